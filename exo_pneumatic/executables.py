@@ -1,0 +1,20 @@
+"""
+The package's executables: one table for setup.py, the dispatcher and the tests.
+
+Each name is what ``ros2 run exo_pneumatic <name>`` starts after ``colcon build``; in a pip
+venv the same names are reached through the single prefixed entry ``exo-pneumatic <name>``.
+This module imports nothing, so that setup.py can read it before the package is installed.
+"""
+
+EXECUTABLES = {
+    'paper': 'exo_pneumatic.paper_cli:main',
+    'joint_drive': 'exo_pneumatic.drive_node:main',
+    'sim_plant': 'exo_pneumatic.plant_node:main',
+    'mode_manager': 'exo_pneumatic.mode_manager_node:main',
+    'bringup': 'exo_pneumatic.bringup:main',
+    'session': 'exo_pneumatic.session:main',
+    'record': 'exo_pneumatic.bag.record_node:main',
+    'bag': 'exo_pneumatic.bag.bag_cli:main',
+}
+
+PREFIXED_ENTRY = 'exo-pneumatic'

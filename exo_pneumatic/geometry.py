@@ -1,0 +1,115 @@
+"""
+Drive geometry of one joint's pneumatic unit (paper section 2, Figure 2).
+
+Two cylinders are cross-connected so that each chamber line (a, b) acts on the piston area
+``s1 + s2``; the pistons drive a reel of radius ``r`` (eq. 13: ``x = q r``).  Chamber a has
+length ``X0 - x`` and chamber b ``L - X0 + x`` (eq. 5, 8).  Pressures are absolute, in Pa.
+
+Two generalisations beyond the paper, both off by default so the defaults reproduce it:
+``polytropic_n`` (1.0 isothermal as in the paper, 1.4 adiabatic) and a dead volume per line
+(piping, end caps), which lengthens the effective air column of that chamber.
+"""
+
+import dataclasses
+import math
+
+P_ATM_PA = 100e3
+"""Atmospheric pressure used by the paper, Pa absolute."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveGeometry:
+    """
+    Geometry and gas law of one drive unit; SI units, paper values as defaults.
+
+    :param s1_m2: piston area on one side, m^2 (paper: 804e-6).
+    :param s2_m2: piston area on the other side, m^2 (paper: 725e-6).
+    :param reel_radius_m: radius r of reel R1, m (paper: 0.032).
+    :param length_m: cylinder length L, m (paper: 0.125).
+    :param x0_m: piston position X0 at the set position, m (paper: 0.0625).
+    :param p_atm_pa: atmospheric pressure, Pa absolute (paper: 100 kPa).
+    :param polytropic_n: polytropic exponent n of ``p V^n = C`` (paper eq. 3: 1).
+    :param dead_volume_a_m3: dead volume of line a (piping, end caps), m^3 (paper: 0).
+    :param dead_volume_b_m3: dead volume of line b, m^3 (paper: 0).
+    """
+
+    s1_m2: float = 804e-6
+    s2_m2: float = 725e-6
+    reel_radius_m: float = 0.032
+    length_m: float = 0.125
+    x0_m: float = 0.0625
+    p_atm_pa: float = P_ATM_PA
+    polytropic_n: float = 1.0
+    dead_volume_a_m3: float = 0.0
+    dead_volume_b_m3: float = 0.0
+
+    def __post_init__(self):
+        for name in ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'x0_m', 'p_atm_pa',
+                     'polytropic_n', 'dead_volume_a_m3', 'dead_volume_b_m3'):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
+        for name in ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'p_atm_pa'):
+            if getattr(self, name) <= 0.0:
+                raise ValueError('{} must be > 0, got {!r}'.format(name, getattr(self, name)))
+        if not 0.0 < self.x0_m < self.length_m:
+            raise ValueError('x0_m must lie strictly inside (0, length_m={}), got {!r}'.format(
+                self.length_m, self.x0_m))
+        if not 1.0 <= self.polytropic_n <= 1.67:
+            raise ValueError('polytropic_n must be in [1.0, 1.67], got {!r}'.format(
+                self.polytropic_n))
+        for name in ('dead_volume_a_m3', 'dead_volume_b_m3'):
+            if getattr(self, name) < 0.0:
+                raise ValueError('{} must be >= 0, got {!r}'.format(name, getattr(self, name)))
+
+    @property
+    def area_m2(self):
+        """Chamber area ``s1 + s2`` acting for each line, m^2."""
+        return self.s1_m2 + self.s2_m2
+
+    @property
+    def torque_per_pa(self):
+        """Joint torque per Pa of line pressure, ``(s1 + s2) r``, N m / Pa (eq. 7, 10-12)."""
+        return self.area_m2 * self.reel_radius_m
+
+    @property
+    def column_a_m(self):
+        """Effective air column of chamber a at the set position, ``X0 + V_dead,a / A``, m."""
+        return self.x0_m + self.dead_volume_a_m3 / self.area_m2
+
+    @property
+    def column_b_m(self):
+        """Effective air column of chamber b at the set position, ``L - X0 + V_dead,b / A``."""
+        return self.length_m - self.x0_m + self.dead_volume_b_m3 / self.area_m2
+
+    @property
+    def x_min_m(self):
+        """Smallest piston deviation before chamber b's piston reaches its end, m (< 0)."""
+        return -(self.length_m - self.x0_m)
+
+    @property
+    def x_max_m(self):
+        """Largest piston deviation before chamber a's piston reaches its end, m (> 0)."""
+        return self.x0_m
+
+    def shifted(self, x_set_m):
+        """
+        Return the geometry seen from a set position ``x_set_m`` off the stroke centre.
+
+        A joint whose chambers are trapped at a piston position ``X0 - x_set`` rather than
+        at ``X0`` has chamber lengths ``X0 - x_set`` and ``L - X0 + x_set``: the same model
+        with ``x0_m`` replaced.
+
+        :param x_set_m: piston offset of the set position from ``x0_m``, m (``q_set r``).
+        :raises ValueError: when the set position lies outside the stroke.
+        """
+        if x_set_m == 0.0:
+            return self
+        if not self.x_min_m < x_set_m < self.x_max_m:
+            raise ValueError('x_set_m must lie inside the stroke ({}, {}), got {!r}'.format(
+                self.x_min_m, self.x_max_m, x_set_m))
+        return dataclasses.replace(self, x0_m=self.x0_m - x_set_m)
+
+
+PAPER_GEOMETRY = DriveGeometry()
+"""The drive of the paper: s1 = 804 mm^2, s2 = 725 mm^2, r = 32 mm, L = 125 mm, X0 = 62.5 mm."""
