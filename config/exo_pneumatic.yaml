@@ -1,0 +1,215 @@
+# exo_pneumatic: ROS 2 parameters of the simulated plant, the twelve drives and the mode manager.
+# Load with --ros-args --params-file <this file>; bringup and session load it by default.
+# Units are SI (rad, m, kg, Pa absolute, N m); every value shown is the built-in default.
+/**:
+  ros__parameters:
+    # Drive unit geometry (paper section 2), shared by the plant and the drives.
+    geometry:
+      s1_m2: 0.000804  # piston area s1, m^2
+      s2_m2: 0.000725  # piston area s2, m^2
+      reel_radius_m: 0.032  # reel radius r, m
+      length_m: 0.125  # cylinder length L, m
+      x0_m: 0.0625  # piston position X0 at the stroke centre, m
+      p_atm_pa: 100000.0  # atmospheric pressure, Pa absolute
+      polytropic_n: 1.0  # polytropic exponent n (1 isothermal, 1.4 adiabatic)
+      dead_volume_a_m3: 0.0  # dead volume of line a, m^3
+      dead_volume_b_m3: 0.0  # dead volume of line b, m^3
+    # Drive tuning (joint_drive), shared by the twelve drives.
+    vacuum_floor_pa: 5000.0  # lowest line pressure ever commanded, Pa abs
+    supply_ceiling_pa: 600000.0  # highest line pressure ever commanded, Pa abs
+    tolerance_pa: 1500.0  # a closed line further than this is re-trimmed, Pa
+    patient_stiffness_nm_per_rad: 0.0  # stiffness asked for in patient_in_charge (0 = least)
+    robot_stiffness_nm_per_rad: 15.0  # stiffness asked for in robot_in_charge, N m/rad
+    robot_damping_nms_per_rad: 0.0  # damping added in robot_in_charge, N m s/rad
+    follow_threshold_rad: 0.1  # patient_in_charge re-traps beyond this deviation, rad
+    max_torque_step_nm: 0.5  # bound on the reference torque change per cycle, N m
+    ramp_rate_pa_s: 300000.0  # rate of a line reference change, Pa/s
+    robot_max_velocity_rad_s: 0.6  # speed of the robot_in_charge set position, rad/s
+    slow_zone_rad: 0.15  # robot_in_charge slows within this distance of the range ends, rad
+    control_rate_hz: 200.0  # drive control rate, Hz
+    stale_timeout_s: 0.025  # inputs older than this -> safe state (valves closed), s
+    # Per-joint data, read by the plant and by the drive of that joint.
+    # Ranges of motion (paper): J1 15 deg, J2 15 deg, J3 120 deg, J4 120 deg, J5 150 deg, J6 135 deg.
+    left_j1:
+      lower_rad: -0.1309
+      upper_rad: 0.1309
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.019716
+      com_m: 0.1
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.02
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    left_j2:
+      lower_rad: -0.1309
+      upper_rad: 0.1309
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.019716
+      com_m: 0.1
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.02
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    left_j3:
+      lower_rad: -1.047198
+      upper_rad: 1.047198
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.631546
+      com_m: 0.25
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.12
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    left_j4:
+      lower_rad: -1.047198
+      upper_rad: 1.047198
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 0.61183
+      com_m: 0.25
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.12
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    left_j5:
+      lower_rad: -1.308997
+      upper_rad: 1.308997
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.359622
+      com_m: 0.15
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.04
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    left_j6:
+      lower_rad: -1.178097
+      upper_rad: 1.178097
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.019716
+      com_m: 0.05
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.04
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    right_j1:
+      lower_rad: -0.1309
+      upper_rad: 0.1309
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.019716
+      com_m: 0.1
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.02
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    right_j2:
+      lower_rad: -0.1309
+      upper_rad: 0.1309
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.019716
+      com_m: 0.1
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.02
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    right_j3:
+      lower_rad: -1.047198
+      upper_rad: 1.047198
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.631546
+      com_m: 0.25
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.12
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    right_j4:
+      lower_rad: -1.047198
+      upper_rad: 1.047198
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 0.61183
+      com_m: 0.25
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.12
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    right_j5:
+      lower_rad: -1.308997
+      upper_rad: 1.308997
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.359622
+      com_m: 0.15
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.04
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+    right_j6:
+      lower_rad: -1.178097
+      upper_rad: 1.178097
+      stroke_centre_rad: 0.0
+      set_position_rad: 0.0
+      mass_kg: 1.019716
+      com_m: 0.05
+      horizontal_rad: 0.0
+      inertia_kgm2: 0.04
+      viscous_nms_per_rad: 0.3
+      coulomb_nm: 0.05
+sim_plant:
+  ros__parameters:
+    joint_names: [left_j1, left_j2, left_j3, left_j4, left_j5, left_j6, right_j1, right_j2, right_j3, right_j4, right_j5, right_j6]
+    rate_hz: 200.0  # publication rate, Hz
+    step_s: 0.001  # internal integration step, s
+    realtime: true  # false: lockstep with the drives, as fast as they answer
+    supply_pa: 600000.0  # supply pressure, Pa abs
+    vacuum_pa: 0.0  # vacuum source, Pa abs (the paper's full vacuum)
+    pressure_noise_std_pa: 0.0
+    position_noise_std_rad: 0.0
+    seed: 0
+    valve_timeout_s: 0.1  # a joint whose valve command is older is closed, sim s
+left_j1_drive:
+  ros__parameters:
+    joint: left_j1
+left_j2_drive:
+  ros__parameters:
+    joint: left_j2
+left_j3_drive:
+  ros__parameters:
+    joint: left_j3
+left_j4_drive:
+  ros__parameters:
+    joint: left_j4
+left_j5_drive:
+  ros__parameters:
+    joint: left_j5
+left_j6_drive:
+  ros__parameters:
+    joint: left_j6
+right_j1_drive:
+  ros__parameters:
+    joint: right_j1
+right_j2_drive:
+  ros__parameters:
+    joint: right_j2
+right_j3_drive:
+  ros__parameters:
+    joint: right_j3
+right_j4_drive:
+  ros__parameters:
+    joint: right_j4
+right_j5_drive:
+  ros__parameters:
+    joint: right_j5
+right_j6_drive:
+  ros__parameters:
+    joint: right_j6
+mode_manager:
+  ros__parameters:
+    initial_mode: patient_in_charge
