@@ -174,6 +174,9 @@ sim_plant:
     position_noise_std_rad: 0.0
     seed: 0
     valve_timeout_s: 0.1  # a joint whose valve command is older is closed, sim s
+    startup_brake_s: 2.0  # joints held at start while the drives build pressure, sim s
+    human_stiffness_nm_per_rad: 30.0  # simulated patient impedance
+    human_damping_nms_per_rad: 2.0
 left_j1_drive:
   ros__parameters:
     joint: left_j1

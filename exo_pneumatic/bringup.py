@@ -1,0 +1,192 @@
+"""
+``bringup``: the plant, the drives and the mode manager in one process, one EventsExecutor.
+
+Separate processes, or the multi-threaded executor, cost far more on a small machine (see
+the README's benchmarks), so the whole simulated exoskeleton is composed here.  Each node
+still runs on its own too (``ros2 run exo_pneumatic joint_drive ...``).
+
+:class:`Stack` is the in-process API the session, the tests and the benchmarks use.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import PackageNotFoundError
+from exo_pneumatic import spinning
+from exo_pneumatic.drive_node import JointDrive
+from exo_pneumatic.joints import arm_joints
+from exo_pneumatic.joints import JOINT_NAMES
+from exo_pneumatic.mode_manager_node import ModeManager
+from exo_pneumatic.plant_node import SimPlant
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+
+PARAMS_FILE_NAME = 'exo_pneumatic.yaml'
+
+
+def default_params_file():
+    """
+    Return the package's parameter file: the source tree's if run from one, else share/'s.
+
+    :returns: a path, or None when neither exists.
+    """
+    source = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                          'config', PARAMS_FILE_NAME)
+    if os.path.isfile(source):
+        return source
+    try:
+        share = get_package_share_directory('exo_pneumatic')
+    except PackageNotFoundError:
+        return None
+    path = os.path.join(share, 'config', PARAMS_FILE_NAME)
+    return path if os.path.isfile(path) else None
+
+
+def with_default_params_file(args):
+    """Return ROS ``args`` with the default parameter file unless one is given."""
+    args = list(args)
+    if '--params-file' in args:
+        return args
+    path = default_params_file()
+    if path is None:
+        return args
+    return args + ['--ros-args', '--params-file', path]
+
+
+def _overrides(values):
+    return [Parameter(name, value=value) for name, value in (values or {}).items()]
+
+
+class Stack:
+    """
+    The simulated exoskeleton in one process: plant, drives, mode manager on one executor.
+
+    :param context: an initialised rclpy Context (its args may carry ``--params-file``).
+    :param joints: joint names to run (default all twelve).
+    :param realtime: wall-clock plant (True) or lockstep as fast as possible (False).
+    :param plant_params: parameter overrides of the plant (dict).
+    :param drive_params: parameter overrides of every drive (dict).
+    :param manager_params: parameter overrides of the mode manager (dict), or None to run
+        without a mode manager.
+    """
+
+    def __init__(self, context=None, joints=JOINT_NAMES, realtime=False, plant_params=None,
+                 drive_params=None, manager_params=None):
+        self.context = context
+        self.joints = tuple(joints)
+        plant = dict(plant_params or {})
+        plant.setdefault('joint_names', list(self.joints))
+        plant.setdefault('realtime', realtime)
+        drive_overrides = dict(drive_params or {})
+        if not realtime:
+            # Lockstep runs on the plant's /clock: wall-time gaps are not sensor dropouts.
+            drive_overrides.setdefault('use_sim_time', True)
+        self.nodes = []
+        try:
+            self.plant = SimPlant(context=context, parameter_overrides=_overrides(plant))
+            self.nodes.append(self.plant)
+            self.drives = {}
+            for joint in self.joints:
+                drive = JointDrive(node_name='{}_drive'.format(joint), joint=joint,
+                                   context=context,
+                                   parameter_overrides=_overrides(drive_overrides))
+                self.drives[joint] = drive
+                self.nodes.append(drive)
+            self.mode_manager = None
+            if manager_params is not None:
+                manager = dict(manager_params)
+                manager.setdefault('joint_names', list(self.joints))
+                self.mode_manager = ModeManager(context=context,
+                                                parameter_overrides=_overrides(manager))
+                self.nodes.append(self.mode_manager)
+            self.executor = spinning.make_executor(self.nodes, context=context)
+        except Exception:
+            for node in self.nodes:
+                node.destroy_node()
+            raise
+
+    def add_node(self, node):
+        """Add another node (a recorder, a test probe) to the stack's executor."""
+        self.executor.add_node(node)
+        self.nodes.append(node)
+
+    def spin_until(self, predicate, timeout_s, spin_timeout_s=0.05):
+        """
+        Spin until ``predicate()`` is true or ``timeout_s`` of wall time has passed.
+
+        :returns: the predicate's last value.
+        """
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline or not rclpy.ok(context=self.context):
+                return predicate()
+            self.executor.spin_once(timeout_sec=spin_timeout_s)
+        return True
+
+    def run_for(self, sim_seconds, timeout_s=None):
+        """
+        Spin until the plant's simulated time has advanced by ``sim_seconds``.
+
+        :param timeout_s: wall-time bound (default 30 s + 20 x sim_seconds).
+        :returns: True when the simulated time was reached.
+        """
+        end = self.plant.plant.time_s + sim_seconds
+        if timeout_s is None:
+            timeout_s = 30.0 + 20.0 * sim_seconds
+        return self.spin_until(lambda: self.plant.plant.time_s >= end - 1e-9, timeout_s)
+
+    def shutdown(self):
+        """Leave every drive's valves closed, stop the executor, destroy the nodes."""
+        try:
+            if rclpy.ok(context=self.context):
+                for drive in self.drives.values():
+                    drive.safe_stop()
+                for _ in range(5):
+                    self.executor.spin_once(timeout_sec=0.01)
+        finally:
+            self.executor.shutdown()
+            for node in self.nodes:
+                node.destroy_node()
+
+
+def build_parser():
+    """Return the argument parser of ``bringup``."""
+    parser = argparse.ArgumentParser(
+        prog='bringup',
+        description='Run the simulated plant, the drives and the mode manager in one process. '
+                    'ROS arguments go after --ros-args; the package parameter file is loaded '
+                    'unless --params-file is given.')
+    parser.add_argument('--arms', nargs='+', choices=('left', 'right'),
+                        default=['left', 'right'], help='which arms to run (default both)')
+    parser.add_argument('--fast', action='store_true',
+                        help='lockstep, as fast as possible, instead of real time')
+    return parser
+
+
+def main(args=None):
+    """Run the composed stack until SIGINT / SIGTERM."""
+    argv = sys.argv if args is None else list(args)
+    options = build_parser().parse_args(remove_ros_args(argv)[1:])
+    spinning.init(args=with_default_params_file(argv))
+    stack = None
+    try:
+        stack = Stack(joints=arm_joints(options.arms), realtime=not options.fast,
+                      manager_params={})
+        stack.plant.get_logger().info('bringup: {} joints, {}'.format(
+            len(stack.joints), 'lockstep' if options.fast else 'real time'))
+        spinning.spin(stack.executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        print('bringup: {}'.format(error), file=sys.stderr)
+        return 2
+    finally:
+        if stack is not None:
+            stack.shutdown()
+        rclpy.try_shutdown()
+    return 0

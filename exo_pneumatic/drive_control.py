@@ -1,0 +1,412 @@
+"""
+The per-joint drive logic, without ROS: targets, chamber references and valve commands.
+
+Each control cycle the drive gets the joint angle and the two measured line pressures and
+returns the valve command of both lines.  It works on a *reference*: for each line, open to
+atmosphere or closed with a trapped pressure ``p0`` at the set position ``theta_s``.  At the
+current deviation ``x = (theta - theta_s) r`` a closed line should read ``p0`` carried through
+the gas law (eq. 6, 9); the drive keeps the valve closed while the measured pressure agrees
+within ``tolerance_pa`` (the trapped air *is* the spring: that gives the stiffness), and opens
+supply, vacuum or atmosphere only to bring a line back (a leak, a new reference).
+
+Targets:
+
+* ``patient_in_charge``: torque = gravity compensation at ``theta_s`` with the least stiffness
+  (profile A's principle).  When the patient moves the joint more than ``follow_threshold_rad``
+  from ``theta_s`` the set position follows him: the chambers are re-trapped where the joint is,
+  at gravity-compensating pressures, so transparency holds over the whole range.
+* ``robot_in_charge``: the same torque with high stiffness (profile C's principle) at a set
+  position that moves towards the commanded position at a bounded speed (slowing near the
+  ends of the range): the stiff air spring pulls the joint along.
+
+Bumpless transfer: the reference never jumps.  On a new target it moves towards the solver's
+configuration at a bounded rate, both lines arriving together, so the reference torque changes
+linearly and by at most ``max_torque_step_nm`` per cycle; a new request during a transition
+simply retargets from wherever the reference is.  After a hold, a restart or a re-trap the
+reference is first resynchronised to the measured pressures, so nothing steps.
+
+Safe state (``hold``): both valves closed.  The trapped air keeps the torque and stiffness of
+that moment without supply or vacuum; venting instead would leave ``Q_p = 0`` and drop the arm
+under gravity.
+"""
+
+import dataclasses
+import math
+
+from exo_pneumatic import valves
+from exo_pneumatic.chamber import closed_pressure_a_pa
+from exo_pneumatic.chamber import closed_pressure_b_pa
+from exo_pneumatic.chamber import stiffness_at_pressures_nm_per_rad
+from exo_pneumatic.chamber import torque_at_pressures_nm
+from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.gravity import GravityModel
+from exo_pneumatic.solver import solve
+from exo_pneumatic.solver import torque_range_nm
+
+PATIENT_IN_CHARGE = 'patient_in_charge'
+ROBOT_IN_CHARGE = 'robot_in_charge'
+MODES = (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE)
+
+
+def validate_mode(mode):
+    """
+    Return ``mode`` if it is a known mode.
+
+    :raises ValueError: naming the allowed values otherwise.
+    """
+    if mode not in MODES:
+        raise ValueError('unknown mode {!r}; allowed: {}'.format(mode, ', '.join(MODES)))
+    return mode
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveSettings:
+    """
+    Tuning of one drive; SI units.
+
+    :param geometry: the drive unit (paper defaults).
+    :param p_floor_pa: vacuum floor, the lowest pressure ever commanded, Pa absolute.
+    :param p_ceil_pa: supply ceiling, the highest pressure ever commanded, Pa absolute.
+    :param tolerance_pa: a closed line further than this from its reference is re-trimmed.
+    :param control_period_s: nominal control period (1 / control rate), s.
+    :param patient_stiffness_nm_per_rad: stiffness asked for in patient_in_charge (0 = least).
+    :param robot_stiffness_nm_per_rad: stiffness asked for in robot_in_charge.
+    :param robot_damping_nms_per_rad: damping added in robot_in_charge, N m s/rad.
+    :param follow_threshold_rad: patient_in_charge re-traps beyond this deviation, rad.
+    :param max_torque_step_nm: bound on the reference torque change per control cycle.
+    :param ramp_rate_pa_s: rate at which a line's reference pressure moves, Pa/s.
+    :param robot_max_velocity_rad_s: speed of the robot_in_charge set position, rad/s.
+    :param slow_zone_rad: robot_in_charge slows within this distance of the range ends, rad.
+    """
+
+    geometry: object = PAPER_GEOMETRY
+    p_floor_pa: float = 5e3
+    p_ceil_pa: float = 600e3
+    tolerance_pa: float = 1.5e3
+    control_period_s: float = 0.005
+    patient_stiffness_nm_per_rad: float = 0.0
+    robot_stiffness_nm_per_rad: float = 15.0
+    robot_damping_nms_per_rad: float = 0.0
+    follow_threshold_rad: float = 0.1
+    max_torque_step_nm: float = 0.5
+    ramp_rate_pa_s: float = 300e3
+    robot_max_velocity_rad_s: float = 0.6
+    slow_zone_rad: float = 0.15
+
+    def __post_init__(self):
+        for field in dataclasses.fields(self):
+            if field.name == 'geometry':
+                continue
+            value = getattr(self, field.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0.0:
+                raise ValueError('{} must be a finite number >= 0, got {!r}'.format(
+                    field.name, value))
+        p_atm = self.geometry.p_atm_pa
+        if not self.p_floor_pa < p_atm < self.p_ceil_pa:
+            raise ValueError('need p_floor_pa < p_atm < p_ceil_pa, got {} < {} < {}'.format(
+                self.p_floor_pa, p_atm, self.p_ceil_pa))
+        for name in ('tolerance_pa', 'control_period_s', 'max_torque_step_nm', 'ramp_rate_pa_s'):
+            if getattr(self, name) <= 0.0:
+                raise ValueError('{} must be > 0, got {!r}'.format(name, getattr(self, name)))
+
+
+@dataclasses.dataclass(frozen=True)
+class LineReference:
+    """
+    What the drive wants of both lines, referred to the set position.
+
+    :param a_open: line a open to atmosphere.
+    :param pa0_pa: trapped pressure of line a at the set position (p_atm when open), Pa.
+    :param b_open: line b open to atmosphere.
+    :param pb0_pa: trapped pressure of line b at the set position (p_atm when open), Pa.
+    """
+
+    a_open: bool
+    pa0_pa: float
+    b_open: bool
+    pb0_pa: float
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveOutput:
+    """
+    One control cycle's result.
+
+    :param valve_a: valve code of line a (0 closed, 1 supply, 2 vacuum, 3 atmosphere).
+    :param valve_b: valve code of line b.
+    :param effort_nm: Q_p from the measured pressures (eq. 2), N m.
+    :param stiffness_nm_per_rad: K of the trapped air at the current deviation (eq. 14).
+    :param target_pa_pa: line a pressure the drive regulates to now (NaN when open), Pa.
+    :param target_pb_pa: line b pressure the drive regulates to now (NaN when open), Pa.
+    :param set_position_rad: the set position theta_s, rad.
+    :param tracking_error_rad: command minus position in robot_in_charge, else NaN.
+    :param reference_torque_nm: torque of the reference at the set position, N m.
+    """
+
+    valve_a: int
+    valve_b: int
+    effort_nm: float
+    stiffness_nm_per_rad: float
+    target_pa_pa: float
+    target_pb_pa: float
+    set_position_rad: float
+    tracking_error_rad: float
+    reference_torque_nm: float
+
+
+class DriveController:
+    """
+    One joint's drive: call :meth:`step` every control cycle with fresh, valid measurements.
+
+    :param spec: the joint (:class:`exo_pneumatic.joints.JointSpec`).
+    :param settings: the drive's :class:`DriveSettings`.
+    :param mode: initial mode.
+    """
+
+    def __init__(self, spec, settings=DriveSettings(), mode=PATIENT_IN_CHARGE):
+        self.spec = spec
+        self.settings = settings
+        self.gravity = GravityModel(mass_kg=spec.mass_kg, com_m=spec.com_m,
+                                    horizontal_rad=spec.horizontal_rad)
+        self.mode = validate_mode(mode)
+        self.command_rad = None
+        self.robot_goal_rad = spec.set_position_rad
+        self.stiffness_targets = {PATIENT_IN_CHARGE: settings.patient_stiffness_nm_per_rad,
+                                  ROBOT_IN_CHARGE: settings.robot_stiffness_nm_per_rad}
+        self.set_position_rad = spec.set_position_rad
+        self.reference = None
+        self.torque_clipped = False
+        self._geometry_at_set = None
+        self._target = None
+        self._target_key = None
+        self._valves = [valves.CLOSED, valves.CLOSED]
+        self._last_pressure = [None, None]
+        self._last_valves = [valves.CLOSED, valves.CLOSED]
+        self._last_time_s = None
+
+    # -- inputs -----------------------------------------------------------------------------
+
+    def set_mode(self, mode):
+        """
+        Switch mode; the reference ramps to the new target from where it is.
+
+        :raises ValueError: for an unknown mode.
+        """
+        if mode == ROBOT_IN_CHARGE and self.mode != ROBOT_IN_CHARGE:
+            # Without a command the robot holds where the patient left the joint.
+            self.robot_goal_rad = self.set_position_rad
+        self.mode = validate_mode(mode)
+        if mode == PATIENT_IN_CHARGE:
+            self.command_rad = None
+
+    def set_command(self, position_rad):
+        """
+        Set the robot_in_charge desired position, clamped to the range.
+
+        :returns: the clamped position, rad.
+        :raises ValueError: for a non-finite position.
+        """
+        if not math.isfinite(position_rad):
+            raise ValueError('commanded position must be finite, got {!r}'.format(position_rad))
+        self.command_rad = self.spec.clamp(position_rad)
+        self.robot_goal_rad = self.command_rad
+        return self.command_rad
+
+    def set_stiffness_target(self, mode, stiffness_nm_per_rad):
+        """
+        Set the stiffness asked for in ``mode`` (0 = the least), N m/rad.
+
+        :raises ValueError: for an unknown mode or a negative / non-finite stiffness.
+        """
+        validate_mode(mode)
+        if not math.isfinite(stiffness_nm_per_rad) or stiffness_nm_per_rad < 0.0:
+            raise ValueError('stiffness target must be finite and >= 0, got {!r}'.format(
+                stiffness_nm_per_rad))
+        self.stiffness_targets[mode] = float(stiffness_nm_per_rad)
+
+    def hold(self):
+        """
+        Enter the safe state: both valves closed; the next :meth:`step` resynchronises.
+
+        :returns: the valve codes ``(0, 0)``.
+        """
+        self.reference = None
+        self._valves = [valves.CLOSED, valves.CLOSED]
+        self._last_pressure = [None, None]
+        return valves.CLOSED, valves.CLOSED
+
+    # -- the control cycle ------------------------------------------------------------------
+
+    def step(self, time_s, position_rad, velocity_rad_s, pa_pa, pb_pa):
+        """
+        Run one control cycle on valid measurements and return a :class:`DriveOutput`.
+
+        :param time_s: time of the measurement (the joint state's stamp), s.
+        :param position_rad: joint angle, rad.
+        :param velocity_rad_s: joint velocity, rad/s.
+        :param pa_pa: measured pressure of line a, Pa absolute.
+        :param pb_pa: measured pressure of line b, Pa absolute.
+        """
+        s = self.settings
+        dt = s.control_period_s
+        if self._last_time_s is not None and time_s > self._last_time_s:
+            dt = min(time_s - self._last_time_s, 10.0 * s.control_period_s)
+        self._last_time_s = time_s
+
+        if self.reference is None:
+            self._resync(position_rad, pa_pa, pb_pa)
+        elif self.mode == PATIENT_IN_CHARGE:
+            if abs(position_rad - self.set_position_rad) > s.follow_threshold_rad:
+                self._resync(position_rad, pa_pa, pb_pa)
+        else:
+            self._advance_set_position(dt)
+
+        target = self._target_reference()
+        self._ramp_reference(target, dt)
+
+        r = s.geometry.reel_radius_m
+        x = (position_rad - self.set_position_rad) * r
+        geom = self._geometry_at_set
+        ref = self.reference
+        damping_pa = 0.0
+        if self.mode == ROBOT_IN_CHARGE and s.robot_damping_nms_per_rad > 0.0:
+            damping_pa = 0.5 * s.robot_damping_nms_per_rad * velocity_rad_s / geom.torque_per_pa
+        target_pa = math.nan if ref.a_open else self._clip(
+            closed_pressure_a_pa(ref.pa0_pa, x, geom) + damping_pa)
+        target_pb = math.nan if ref.b_open else self._clip(
+            closed_pressure_b_pa(ref.pb0_pa, x, geom) - damping_pa)
+        valve_a = self._line_valve(0, ref.a_open, target_pa, pa_pa)
+        valve_b = self._line_valve(1, ref.b_open, target_pb, pb_pa)
+
+        effort = torque_at_pressures_nm(pa_pa, pb_pa, geom)
+        stiffness = stiffness_at_pressures_nm_per_rad(
+            max(pa_pa, 0.0), max(pb_pa, 0.0), x, geom, a_open=ref.a_open, b_open=ref.b_open)
+        if self.mode == ROBOT_IN_CHARGE and self.command_rad is not None:
+            tracking = self.command_rad - position_rad
+        else:
+            tracking = math.nan
+        return DriveOutput(
+            valve_a=valve_a, valve_b=valve_b, effort_nm=effort, stiffness_nm_per_rad=stiffness,
+            target_pa_pa=target_pa, target_pb_pa=target_pb,
+            set_position_rad=self.set_position_rad, tracking_error_rad=tracking,
+            reference_torque_nm=(ref.pa0_pa - ref.pb0_pa) * geom.torque_per_pa)
+
+    # -- internals --------------------------------------------------------------------------
+
+    def _clip(self, pressure_pa):
+        return min(max(pressure_pa, self.settings.p_floor_pa), self.settings.p_ceil_pa)
+
+    def _move_set_position(self, position_rad):
+        position_rad = self.spec.clamp(position_rad)
+        if position_rad != self.set_position_rad or self._geometry_at_set is None:
+            self.set_position_rad = position_rad
+            geometry = self.settings.geometry
+            offset = (position_rad - self.spec.stroke_centre_rad) * geometry.reel_radius_m
+            self._geometry_at_set = geometry.shifted(offset)
+
+    def _resync(self, position_rad, pa_pa, pb_pa):
+        """Re-trap at the current position: the reference becomes the measured pressures."""
+        self._move_set_position(position_rad)
+        self.reference = LineReference(False, self._clip(pa_pa), False, self._clip(pb_pa))
+
+    def _advance_set_position(self, dt):
+        s = self.settings
+        # After a hold or a restart the set position resynchronises where the joint is and
+        # then returns to the goal at the bounded speed.
+        error = self.robot_goal_rad - self.set_position_rad
+        if error == 0.0:
+            return
+        # Slow down near the ends of the range so the stiff spring never drives into a stop.
+        room = (self.spec.upper_rad - self.set_position_rad if error > 0.0
+                else self.set_position_rad - self.spec.lower_rad)
+        speed = s.robot_max_velocity_rad_s * min(1.0, max(room, 0.0) / s.slow_zone_rad)
+        speed = max(speed, 0.05 * s.robot_max_velocity_rad_s)
+        step = min(abs(error), speed * dt)
+        self._move_set_position(self.set_position_rad + math.copysign(step, error))
+
+    def _target_reference(self):
+        """Return the solver's configuration for the current mode at the set position."""
+        s = self.settings
+        stiffness = self.stiffness_targets[self.mode]
+        key = (self.mode, self.set_position_rad, stiffness)
+        if key == self._target_key:
+            return self._target
+        geom = self._geometry_at_set
+        torque = self.gravity.compensation_nm(self.set_position_rad)
+        q_min, q_max = torque_range_nm(geom, s.p_floor_pa, s.p_ceil_pa)
+        margin = 0.02 * (q_max - q_min)
+        clipped = min(max(torque, q_min + margin), q_max - margin)
+        self.torque_clipped = clipped != torque
+        config = solve(clipped, stiffness, geom, s.p_floor_pa, s.p_ceil_pa)
+        self._target = LineReference(config.a_open, config.pa0_pa, config.b_open, config.pb0_pa)
+        self._target_key = key
+        return self._target
+
+    def _ramp_reference(self, target, dt):
+        """Move the reference towards ``target``, both lines together, at a bounded rate."""
+        s = self.settings
+        ref = self.reference
+        p_atm = s.geometry.p_atm_pa
+        # Interpolate open lines as lines closed at atmospheric pressure: opening or closing
+        # a line at p_atm changes nothing, so the open/closed switch itself is bumpless.
+        da = target.pa0_pa - ref.pa0_pa
+        db = target.pb0_pa - ref.pb0_pa
+        geom = self._geometry_at_set
+        c = geom.torque_per_pa
+        largest = max(abs(da), abs(db))
+        allowed = s.ramp_rate_pa_s * dt
+        if c * abs(da - db) > 0.0:
+            allowed = min(allowed, largest * s.max_torque_step_nm / (c * abs(da - db)))
+        if largest <= allowed:
+            self.reference = target
+            return
+        f = allowed / largest
+        pa0 = ref.pa0_pa + f * da
+        pb0 = ref.pb0_pa + f * db
+        # A line that is open now closes at p_atm for the ramp; it opens only at the end.
+        a_open = ref.a_open and target.a_open
+        b_open = ref.b_open and target.b_open
+        self.reference = LineReference(a_open, p_atm if a_open else pa0,
+                                       b_open, p_atm if b_open else pb0)
+
+    def _line_valve(self, line, is_open, target_pa, measured_pa):
+        """Return the valve code that brings ``line`` to its reference (bang-bang, trapping)."""
+        s = self.settings
+        p_atm = s.geometry.p_atm_pa
+        current = self._valves[line]
+        last = self._last_pressure[line]
+        rate = 0.0
+        if last is not None and self._last_valves[line] == current:
+            rate = measured_pa - last
+        self._last_pressure[line] = measured_pa
+        self._last_valves[line] = current
+        if is_open:
+            code = valves.ATMOSPHERE
+        else:
+            error = target_pa - measured_pa
+            filling = current == valves.SUPPLY or (
+                current == valves.ATMOSPHERE and measured_pa < p_atm)
+            emptying = current == valves.VACUUM or (
+                current == valves.ATMOSPHERE and measured_pa > p_atm)
+            band = 0.25 * s.tolerance_pa
+            if filling:
+                # Close when on target, or when the next cycle would overshoot by more.
+                done = error <= band or error <= 0.5 * max(rate, 0.0)
+                code = valves.CLOSED if done else current
+            elif emptying:
+                done = error >= -band or -error <= 0.5 * max(-rate, 0.0)
+                code = valves.CLOSED if done else current
+            else:
+                code = valves.CLOSED
+            if code == valves.CLOSED and abs(error) > s.tolerance_pa:
+                if error > 0.0:
+                    code = valves.ATMOSPHERE if target_pa < p_atm - 10e3 else valves.SUPPLY
+                else:
+                    code = valves.ATMOSPHERE if target_pa > p_atm + 10e3 else valves.VACUUM
+        # Hard limits: never feed supply above the ceiling, nor pull vacuum below the floor.
+        if code == valves.SUPPLY and measured_pa >= s.p_ceil_pa:
+            code = valves.CLOSED
+        elif code == valves.VACUUM and measured_pa <= s.p_floor_pa:
+            code = valves.CLOSED
+        self._valves[line] = code
+        return code

@@ -1,0 +1,381 @@
+"""
+``joint_drive``: one joint's pneumatic drive as a ROS 2 node.
+
+A thin wrapper around :class:`exo_pneumatic.drive_control.DriveController`: it validates what
+arrives, runs one control cycle per ``/joint_states`` sample (at most ``control_rate_hz``), and
+publishes the valve command, effort and stiffness of every cycle.  Any stale or invalid input
+puts the drive in its safe state (both valves closed: the trapped air holds the torque and the
+stiffness of that moment; venting would drop the arm), publishes the reason on
+``/exo/<joint>/drive_state``, and it resumes bumplessly once the inputs are good again.
+
+Run: ``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=right_j5
+--params-file install/exo_pneumatic/share/exo_pneumatic/config/exo_pneumatic.yaml``.
+"""
+
+import math
+import sys
+
+from exo_pneumatic import spinning
+from exo_pneumatic import topics
+from exo_pneumatic import valves
+from exo_pneumatic.drive_control import DriveController
+from exo_pneumatic.drive_control import DriveSettings
+from exo_pneumatic.drive_control import MODES
+from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.joints import validate_joint_name
+from exo_pneumatic.params import declare
+from exo_pneumatic.params import declare_geometry
+from exo_pneumatic.params import declare_joint
+from exo_pneumatic.qos import COMMAND_QOS
+from exo_pneumatic.qos import LATCHED_QOS
+from exo_pneumatic.qos import SENSOR_QOS
+from exo_pneumatic.qos import STATE_QOS
+from exo_pneumatic.rejections import RejectionLog
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import String
+from std_msgs.msg import UInt8MultiArray
+
+SENSOR_MAX_PA = 2e6
+"""Highest pressure a line sensor may plausibly report, Pa absolute."""
+
+# parameter -> (DriveSettings field, default, description, low, high)
+TUNING = {
+    'vacuum_floor_pa': ('p_floor_pa', 5e3, 'lowest line pressure ever commanded, Pa abs',
+                        0.0, 99e3),
+    'supply_ceiling_pa': ('p_ceil_pa', 600e3, 'highest line pressure ever commanded, Pa abs',
+                          101e3, 1.0e6),
+    'tolerance_pa': ('tolerance_pa', 1.5e3, 'a closed line further than this is re-trimmed, Pa',
+                     100.0, 50e3),
+    'patient_stiffness_nm_per_rad': ('patient_stiffness_nm_per_rad', 0.0,
+                                     'stiffness asked for in patient_in_charge (0 = least)',
+                                     0.0, 100.0),
+    'robot_stiffness_nm_per_rad': ('robot_stiffness_nm_per_rad', 15.0,
+                                   'stiffness asked for in robot_in_charge, N m/rad',
+                                   0.0, 100.0),
+    'robot_damping_nms_per_rad': ('robot_damping_nms_per_rad', 0.0,
+                                  'damping added in robot_in_charge, N m s/rad', 0.0, 20.0),
+    'follow_threshold_rad': ('follow_threshold_rad', 0.1,
+                             'patient_in_charge re-traps beyond this deviation, rad', 0.005, 1.0),
+    'max_torque_step_nm': ('max_torque_step_nm', 0.5,
+                           'bound on the reference torque change per cycle, N m', 0.01, 5.0),
+    'ramp_rate_pa_s': ('ramp_rate_pa_s', 300e3, 'rate of a line reference change, Pa/s',
+                       1e3, 5e6),
+    'robot_max_velocity_rad_s': ('robot_max_velocity_rad_s', 0.6,
+                                 'speed of the robot_in_charge set position, rad/s', 0.01, 5.0),
+    'slow_zone_rad': ('slow_zone_rad', 0.15,
+                      'robot_in_charge slows within this distance of the range ends, rad',
+                      0.0, 1.0),
+}
+
+
+def _stamp_s(stamp):
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+class JointDrive(Node):
+    """
+    The drive of one joint.
+
+    :param node_name: node name (default ``joint_drive``; bringup uses ``<joint>_drive``).
+    :param joint: joint name, overriding the ``joint`` parameter's default.
+    :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
+    :raises ValueError: when the joint or the parameters are invalid.
+    """
+
+    def __init__(self, node_name='joint_drive', joint='', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.joint = declare(self, 'joint', joint,
+                             'the joint this drive runs: left_j1 ... right_j6', read_only=True)
+        validate_joint_name(self.joint)
+        geometry = declare_geometry(self)
+        self.spec = declare_joint(self, self.joint, fields=(
+            'lower_rad', 'upper_rad', 'stroke_centre_rad', 'set_position_rad', 'mass_kg',
+            'com_m', 'horizontal_rad'))
+        self.control_rate_hz = declare(self, 'control_rate_hz', 200.0,
+                                       'control rate, Hz (one cycle per joint state sample at '
+                                       'most this often)', 1.0, 2000.0, read_only=True)
+        self.stale_timeout_s = declare(self, 'stale_timeout_s', 0.025,
+                                       'inputs older than this put the drive in its safe '
+                                       'state, s (default 5 periods at 200 Hz)', 0.002, 10.0)
+        self.aux_divider = declare(self, 'aux_publish_divider', 10,
+                                   'publish pressure targets, set position and tracking '
+                                   'error every N cycles', 1, 1000)
+        initial_mode = declare(self, 'initial_mode', PATIENT_IN_CHARGE,
+                               'mode until /exo/mode says otherwise', read_only=True)
+        tuning = {}
+        for name, (field, default, text, low, high) in TUNING.items():
+            tuning[field] = declare(self, name, default, text, low, high)
+        self._tuning = dict(tuning)
+        self.settings = DriveSettings(geometry=geometry,
+                                      control_period_s=1.0 / self.control_rate_hz, **tuning)
+        self.controller = DriveController(self.spec, self.settings, mode=initial_mode)
+        self.rejections = RejectionLog(self.get_logger().warning)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        j = self.joint
+        self._pub_valves = self.create_publisher(UInt8MultiArray, topics.joint_topic(j, 'valves'),
+                                                 COMMAND_QOS)
+        self._pub_effort = self.create_publisher(Float64, topics.joint_topic(j, 'effort'),
+                                                 STATE_QOS)
+        self._pub_stiffness = self.create_publisher(
+            Float64, topics.joint_topic(j, 'stiffness'), STATE_QOS)
+        self._pub_targets = self.create_publisher(
+            Float64MultiArray, topics.joint_topic(j, 'pressure_targets'), STATE_QOS)
+        self._pub_set_position = self.create_publisher(
+            Float64, topics.joint_topic(j, 'set_position'), STATE_QOS)
+        self._pub_tracking = self.create_publisher(
+            Float64, topics.joint_topic(j, 'tracking_error'), STATE_QOS)
+        self._pub_state = self.create_publisher(String, topics.joint_topic(j, 'drive_state'),
+                                                LATCHED_QOS)
+
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
+                                 SENSOR_QOS)
+        self.create_subscription(FluidPressure, topics.joint_topic(j, 'pressure_a'),
+                                 lambda msg: self._on_pressure(0, msg), SENSOR_QOS)
+        self.create_subscription(FluidPressure, topics.joint_topic(j, 'pressure_b'),
+                                 lambda msg: self._on_pressure(1, msg), SENSOR_QOS)
+        self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS)
+        for mode in MODES:
+            self.create_subscription(
+                JointState, topics.stiffness_targets(mode),
+                lambda msg, mode=mode: self._on_stiffness_targets(mode, msg), LATCHED_QOS)
+        self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, COMMAND_QOS)
+
+        # line -> (pressure Pa or None when invalid, node-clock receive time s)
+        self._pressure = [(None, None), (None, None)]
+        self._pressure_problem = [None, None]
+        self._last_js_time = None
+        self._last_cycle_stamp = None
+        self._cycle = 0
+        self._state = None
+        self.last_output = None
+        self.cycles = 0
+        self.joint_states_received = 0
+        self._publish_state('hold: waiting for /joint_states and pressures')
+        self._watchdog = self.create_timer(self.stale_timeout_s / 2.0, self._on_watchdog)
+        self._valves_msg = UInt8MultiArray()
+        self._float = Float64()
+
+    # -- parameters ---------------------------------------------------------------------------
+
+    def _on_set_parameters(self, params):
+        tuning = dict(self._tuning)
+        for param in params:
+            if param.name in TUNING:
+                tuning[TUNING[param.name][0]] = param.value
+            elif param.name == 'stale_timeout_s':
+                continue
+        try:
+            settings = DriveSettings(geometry=self.settings.geometry,
+                                     control_period_s=self.settings.control_period_s, **tuning)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self._tuning = tuning
+        self.settings = settings
+        self.controller.settings = settings
+        for mode, field in (('patient_in_charge', 'patient_stiffness_nm_per_rad'),
+                            ('robot_in_charge', 'robot_stiffness_nm_per_rad')):
+            self.controller.stiffness_targets[mode] = tuning[field]
+        for param in params:
+            if param.name == 'stale_timeout_s':
+                self.stale_timeout_s = param.value
+        return SetParametersResult(successful=True)
+
+    # -- inputs -------------------------------------------------------------------------------
+
+    def _now_s(self):
+        # The node clock: wall time, or simulated time under use_sim_time (then a paused
+        # simulation does not look like a sensor dropout).
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_pressure(self, line, msg):
+        value = msg.fluid_pressure
+        name = 'pressure_' + 'ab'[line]
+        if not math.isfinite(value):
+            self._pressure_problem[line] = '{} not finite'.format(name)
+            self.rejections.reject('{}: non-finite pressure'.format(name), repr(value))
+            self._pressure[line] = (None, self._now_s())
+        elif not 0.0 <= value <= SENSOR_MAX_PA:
+            self._pressure_problem[line] = '{} out of range ({:.0f} Pa)'.format(name, value)
+            self.rejections.reject('{}: pressure outside [0, {:.0f}] Pa'.format(
+                name, SENSOR_MAX_PA), '{:.1f} Pa'.format(value))
+            self._pressure[line] = (None, self._now_s())
+        else:
+            self._pressure_problem[line] = None
+            self._pressure[line] = (value, self._now_s())
+
+    def _joint_index(self, msg, what):
+        """Return the index of this joint in ``msg.name``, or None (rejected or absent)."""
+        try:
+            index = msg.name.index(self.joint)
+        except ValueError:
+            return None
+        if msg.name.count(self.joint) > 1:
+            self.rejections.reject('{}: duplicate joint name'.format(what), self.joint)
+            return None
+        return index
+
+    def _on_joint_states(self, msg):
+        self.joint_states_received += 1
+        index = self._joint_index(msg, 'joint_states')
+        if index is None:
+            return
+        n = len(msg.name)
+        if len(msg.position) != n or (msg.velocity and len(msg.velocity) != n):
+            self.rejections.reject('joint_states: array lengths do not match names',
+                                   'names {}, positions {}, velocities {}'.format(
+                                       n, len(msg.position), len(msg.velocity)))
+            self._enter_hold('joint_states malformed')
+            return
+        position = msg.position[index]
+        velocity = msg.velocity[index] if msg.velocity else 0.0
+        if not (math.isfinite(position) and math.isfinite(velocity)):
+            self.rejections.reject('joint_states: non-finite position or velocity',
+                                   '{!r}, {!r}'.format(position, velocity))
+            self._enter_hold('joint_states not finite')
+            return
+        now = self._now_s()
+        self._last_js_time = now
+        stamp = _stamp_s(msg.header.stamp) or now
+        if (self._last_cycle_stamp is not None
+                and 0.0 <= stamp - self._last_cycle_stamp < 0.9 / self.control_rate_hz):
+            return
+        self._last_cycle_stamp = stamp
+        problem = self._input_problem(now)
+        if problem is not None:
+            self._enter_hold(problem)
+            return
+        pa, pb = self._pressure[0][0], self._pressure[1][0]
+        out = self.controller.step(stamp, position, velocity, pa, pb)
+        self.last_output = out
+        self.cycles += 1
+        self._publish_valves(out.valve_a, out.valve_b)
+        self._float.data = out.effort_nm
+        self._pub_effort.publish(self._float)
+        self._float.data = out.stiffness_nm_per_rad
+        self._pub_stiffness.publish(self._float)
+        self._cycle += 1
+        if self._cycle % self.aux_divider == 0:
+            self._pub_targets.publish(Float64MultiArray(data=[out.target_pa_pa, out.target_pb_pa]))
+            self._pub_set_position.publish(Float64(data=out.set_position_rad))
+            if not math.isnan(out.tracking_error_rad):
+                self._pub_tracking.publish(Float64(data=out.tracking_error_rad))
+        self._publish_state('ok: ' + self.controller.mode)
+
+    def _input_problem(self, now):
+        for line in (0, 1):
+            value, received = self._pressure[line]
+            name = 'pressure_' + 'ab'[line]
+            if received is None:
+                return 'no {} yet'.format(name)
+            if value is None:
+                return self._pressure_problem[line] or '{} invalid'.format(name)
+            if now - received > self.stale_timeout_s:
+                return '{} stale'.format(name)
+        return None
+
+    def _on_mode(self, msg):
+        try:
+            self.controller.set_mode(msg.data)
+        except ValueError as error:
+            self.rejections.reject('mode: unknown mode', str(error))
+            return
+        self.get_logger().info('mode: {}'.format(msg.data))
+
+    def _on_stiffness_targets(self, mode, msg):
+        index = self._joint_index(msg, 'stiffness_targets')
+        if index is None:
+            return
+        if len(msg.effort) != len(msg.name):
+            self.rejections.reject('stiffness_targets: effort length does not match names')
+            return
+        try:
+            self.controller.set_stiffness_target(mode, msg.effort[index])
+        except ValueError as error:
+            self.rejections.reject('stiffness_targets: invalid stiffness', str(error))
+
+    def _on_command(self, msg):
+        index = self._joint_index(msg, 'joint_command')
+        if index is None:
+            return
+        if len(msg.position) != len(msg.name):
+            self.rejections.reject('joint_command: position length does not match names')
+            return
+        if self.controller.mode == PATIENT_IN_CHARGE:
+            self.rejections.reject('joint_command: ignored in patient_in_charge')
+            return
+        requested = msg.position[index]
+        try:
+            clamped = self.controller.set_command(requested)
+        except ValueError as error:
+            self.rejections.reject('joint_command: invalid position', str(error))
+            return
+        if clamped != requested:
+            self.rejections.reject('joint_command: clamped to the range of motion',
+                                   '{:.3f} rad -> {:.3f} rad'.format(requested, clamped))
+
+    def _on_watchdog(self):
+        now = self._now_s()
+        if self._last_js_time is None:
+            return
+        if now - self._last_js_time > self.stale_timeout_s:
+            self._enter_hold('joint_states stale')
+
+    # -- outputs ------------------------------------------------------------------------------
+
+    def _publish_valves(self, code_a, code_b):
+        self._valves_msg.data = [valves.validate_code(code_a), valves.validate_code(code_b)]
+        self._pub_valves.publish(self._valves_msg)
+
+    def _enter_hold(self, reason):
+        self.controller.hold()
+        self._publish_valves(valves.CLOSED, valves.CLOSED)
+        self._publish_state('hold: ' + reason)
+
+    def _publish_state(self, state):
+        if state != self._state:
+            self._state = state
+            self._pub_state.publish(String(data=state))
+            if state.startswith('hold: waiting') or state == 'hold: drive stopped':
+                self.get_logger().info('safe state (valves closed): ' + state[6:])
+            elif state.startswith('hold'):
+                self.get_logger().warning('safe state (valves closed): ' + state[6:])
+
+    @property
+    def state(self):
+        """Return the drive state last published: ``ok: <mode>`` or ``hold: <reason>``."""
+        return self._state
+
+    def safe_stop(self):
+        """Command both valves closed (the safe state) before the node goes away."""
+        self.controller.hold()
+        self._publish_valves(valves.CLOSED, valves.CLOSED)
+        self._publish_state('hold: drive stopped')
+
+
+def main(args=None):
+    """Run one joint drive (``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=...``)."""
+    spinning.init(args=args)
+    node = None
+    try:
+        node = JointDrive()
+        spinning.spin(spinning.make_executor([node]))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        print('joint_drive: {}'.format(error), file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            if rclpy.ok():
+                node.safe_stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

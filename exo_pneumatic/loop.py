@@ -1,0 +1,124 @@
+"""
+The closed loop without ROS: drives and plant stepped in lockstep, in one thread.
+
+The same :class:`~exo_pneumatic.drive_control.DriveController` objects that the drive nodes
+wrap, against the same :class:`~exo_pneumatic.plant_model.PneumaticPlant` the plant node
+wraps, exchanging what the topics would carry (positions, velocities, pressures, valve
+codes).  Deterministic and much faster than real time: for studies, tuning and the tests
+that need many simulated seconds.
+"""
+
+from exo_pneumatic.drive_control import DriveController
+from exo_pneumatic.drive_control import DriveSettings
+from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.gravity import GravityModel
+from exo_pneumatic.joints import default_spec
+from exo_pneumatic.plant_model import JointPlantParams
+from exo_pneumatic.plant_model import PneumaticPlant
+from exo_pneumatic.plant_model import ValveSupply
+import numpy as np
+
+
+def plant_params(spec, geometry, **overrides):
+    """
+    Return the plant's :class:`JointPlantParams` of a :class:`JointSpec`.
+
+    :param spec: the joint.
+    :param geometry: the drive geometry.
+    :param overrides: JointPlantParams fields to replace (e.g. ``coulomb_nm=0.0``).
+    """
+    values = {
+        'name': spec.name, 'geometry': geometry, 'stroke_centre_rad': spec.stroke_centre_rad,
+        'lower_rad': spec.lower_rad, 'upper_rad': spec.upper_rad,
+        'inertia_kgm2': spec.inertia_kgm2, 'viscous_nms_per_rad': spec.viscous_nms_per_rad,
+        'coulomb_nm': spec.coulomb_nm,
+        'gravity': GravityModel(mass_kg=spec.mass_kg, com_m=spec.com_m,
+                                horizontal_rad=spec.horizontal_rad)}
+    values.update(overrides)
+    return JointPlantParams(**values)
+
+
+class ClosedLoop:
+    """
+    Drives and plant in lockstep at ``rate_hz``.
+
+    :param joints: joint names, or :class:`JointSpec` objects.
+    :param settings: the drives' :class:`DriveSettings`.
+    :param rate_hz: control rate, Hz.
+    :param mode: initial mode.
+    :param plant_overrides: JointPlantParams fields applied to every joint.
+    :param plant_kwargs: keyword arguments of :class:`PneumaticPlant` (noise, seed, step).
+    :param supply: the plant's :class:`ValveSupply`.
+    :param startup_brake_s: joints are braked for this much simulated time at start, s.
+    """
+
+    def __init__(self, joints, settings=None, rate_hz=200.0, mode=PATIENT_IN_CHARGE,
+                 plant_overrides=None, plant_kwargs=None, supply=None, startup_brake_s=2.0):
+        self.specs = [default_spec(j) if isinstance(j, str) else j for j in joints]
+        if settings is None:
+            settings = DriveSettings(control_period_s=1.0 / rate_hz)
+        self.settings = settings
+        self.rate_hz = rate_hz
+        self.controllers = [DriveController(spec, settings, mode=mode) for spec in self.specs]
+        params = [plant_params(spec, settings.geometry, **(plant_overrides or {}))
+                  for spec in self.specs]
+        kwargs = dict(plant_kwargs or {})
+        kwargs.setdefault('initial_positions_rad', [s.set_position_rad for s in self.specs])
+        self.plant = PneumaticPlant(params, supply=supply or ValveSupply(), **kwargs)
+        self.outputs = [None] * len(self.specs)
+        self.startup_brake_s = startup_brake_s
+        for i in range(len(self.specs)):
+            self.plant.set_brake(i, startup_brake_s > 0.0)
+
+    def index(self, name):
+        """Return the index of joint ``name``."""
+        return [s.name for s in self.specs].index(name)
+
+    def set_mode(self, mode):
+        """Switch every drive to ``mode``."""
+        for controller in self.controllers:
+            controller.set_mode(mode)
+
+    def cycle(self):
+        """Run one control cycle: measure, control, command the valves, advance the plant."""
+        plant = self.plant
+        pa, pb = plant.measured_pressures_pa()
+        q = plant.measured_positions_rad()
+        qd = plant.velocities_rad_s
+        t = plant.time_s
+        for i, controller in enumerate(self.controllers):
+            out = controller.step(t, float(q[i]), float(qd[i]), float(pa[i]), float(pb[i]))
+            self.outputs[i] = out
+            plant.set_valves(i, out.valve_a, out.valve_b)
+        plant.advance(1.0 / self.rate_hz)
+        if plant.time_s >= self.startup_brake_s - 1e-9 and plant.braked.any():
+            for i in range(len(self.specs)):
+                plant.set_brake(i, False)
+
+    def run(self, seconds, record=None):
+        """
+        Run for ``seconds`` of simulated time.
+
+        :param record: optional callable ``record(loop)`` called after every cycle.
+        """
+        for _ in range(int(round(seconds * self.rate_hz))):
+            self.cycle()
+            if record is not None:
+                record(self)
+
+    def trace(self, seconds, fields=('positions_rad', 'pneumatic_torque_nm')):
+        """
+        Run for ``seconds`` and return a dict of arrays (cycles x joints) of plant fields.
+
+        Fields are attributes of :class:`PneumaticPlant`; ``'time_s'`` is always included.
+        """
+        rows = {name: [] for name in fields}
+        rows['time_s'] = []
+
+        def record(loop):
+            rows['time_s'].append(loop.plant.time_s)
+            for name in fields:
+                rows[name].append(np.array(getattr(loop.plant, name), dtype=float))
+
+        self.run(seconds, record)
+        return {name: np.array(values) for name, values in rows.items()}

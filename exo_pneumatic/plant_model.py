@@ -1,0 +1,927 @@
+"""
+Physics of the simulated plant: valves, chamber air and the arm of every joint (no ROS).
+
+Per joint (vectorised over joints with numpy), at a fixed step (default 1 kHz):
+
+- piston deviation ``x = (q - stroke_centre) r`` (eq. 13), chamber volumes
+  ``V_a = A (X0 - x) + Vdead_a``, ``V_b = A (L - X0 + x) + Vdead_b``, ``A = s1 + s2``;
+- line mass flow through the valve in effect (ISO 6358, :mod:`exo_pneumatic.valves`) from the
+  supply, to the vacuum or to/from the atmosphere, plus an injected leak to atmosphere;
+- chamber gas: ``dp/dt = (n / V) (R T m_dot - p dV/dt)``.  The state integrated is the
+  polytropic constant ``c = p V^n`` with ``dc/dt = n R T V^(n-1) m_dot``: a closed chamber keeps
+  ``c`` exactly, so it follows eq. 6/9 (``p V^n = const``) to rounding at any step size;
+- joint: ``J q'' = tau_h - Q_p - Q_g(q) - b q' - Fc tanh(q'/v_eps)`` (resistive-torque
+  convention, eq. 1), ``Q_p = (p_a - p_b) (s1 + s2) r`` (eq. 2, 7, 10), semi-implicit Euler
+  (velocity first, with the linear damping ``b + D_h`` implicit; position with the new
+  velocity; gas with the new volume); inelastic hard stops at the joint range.
+
+Faults (issue 8) are injected with ``set_leak``, ``set_stuck_valve``, ``set_sensor_fault``,
+``set_supply_pressure_pa`` and ``set_vacuum_pressure_pa``.  See docs/plant.md.
+"""
+
+import dataclasses
+import math
+
+from exo_pneumatic.geometry import DriveGeometry
+from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.gravity import GravityModel
+from exo_pneumatic.valves import ATMOSPHERE
+from exo_pneumatic.valves import CLOSED
+from exo_pneumatic.valves import flow_coefficient
+from exo_pneumatic.valves import LINEAR_RATIO
+from exo_pneumatic.valves import Orifice
+from exo_pneumatic.valves import RHO0_KG_M3
+from exo_pneumatic.valves import SUPPLY
+from exo_pneumatic.valves import T0_K
+from exo_pneumatic.valves import VACUUM
+from exo_pneumatic.valves import validate_code
+import numpy as np
+
+LINES = ('a', 'b')
+_MAX_EXPLICIT = 1.0
+"""Bound on the explicit terms ``Fc / v_eps dt / J`` and ``K_h dt^2 / J`` (2 and 4 unstable)."""
+_C_FLOOR = 1e-200
+"""Floor of ``p V^n``: keeps pressures >= 0 (and > 0, so pressure ratios stay defined)."""
+SENSOR_FAULTS = ('freeze', 'dropout', 'offset', 'out_of_range')
+
+
+def _finite(name, value, minimum=None, open_min=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
+    if minimum is not None:
+        if open_min and value <= minimum:
+            raise ValueError('{} must be > {}, got {!r}'.format(name, minimum, value))
+        if not open_min and value < minimum:
+            raise ValueError('{} must be >= {}, got {!r}'.format(name, minimum, value))
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class ValveSupply:
+    """
+    Pressure sources and valve seats shared by every line (absolute pressures, Pa).
+
+    The conductances give, for the paper's chamber ``(s1 + s2) X0 = 95.6 cm^3``: filling from
+    600 kPa at ``R T C p_s rho0 / V = 0.63 MPa/s`` (about 3 kPa per 5 ms control period) while
+    choked, emptying to full vacuum exponentially with ``tau = V / (R T C rho0) = 0.48 s``, and
+    venting through the same seat as the vacuum valve.
+
+    :param supply_pa: supply pressure, Pa (the ceiling, 600 kPa).
+    :param vacuum_pa: vacuum pressure, Pa (0: the paper's full vacuum; the lab uses 5 kPa).
+    :param atmosphere_pa: atmospheric pressure, Pa (paper: 100 kPa).
+    :param temperature_k: gas temperature everywhere (isothermal supply and chambers), K.
+    :param gas_constant_j_kg_k: specific gas constant of air, J/(kg K).
+    :param supply_conductance_m3_s_pa: ISO 6358 sonic conductance of the supply valve.
+    :param vacuum_conductance_m3_s_pa: sonic conductance of the vacuum valve.
+    :param atmosphere_conductance_m3_s_pa: sonic conductance of the vent valve.
+    :param supply_critical_ratio: critical ratio b of the supply valve.
+    :param vacuum_critical_ratio: critical ratio b of the vacuum valve.
+    :param atmosphere_critical_ratio: critical ratio b of the vent valve.
+    """
+
+    supply_pa: float = 600e3
+    vacuum_pa: float = 0.0
+    atmosphere_pa: float = 100e3
+    temperature_k: float = 293.15
+    gas_constant_j_kg_k: float = 287.0
+    supply_conductance_m3_s_pa: float = 1.0e-9
+    vacuum_conductance_m3_s_pa: float = 2.0e-9
+    atmosphere_conductance_m3_s_pa: float = 2.0e-9
+    supply_critical_ratio: float = 0.3
+    vacuum_critical_ratio: float = 0.3
+    atmosphere_critical_ratio: float = 0.3
+
+    def __post_init__(self):
+        for name in ('supply_pa', 'vacuum_pa', 'atmosphere_pa'):
+            _finite(name, getattr(self, name), minimum=0.0)
+        for name in ('temperature_k', 'gas_constant_j_kg_k'):
+            _finite(name, getattr(self, name), minimum=0.0, open_min=True)
+        for line in ('supply', 'vacuum', 'atmosphere'):
+            Orifice(_finite(line + '_conductance_m3_s_pa',
+                            getattr(self, line + '_conductance_m3_s_pa'), minimum=0.0),
+                    _ratio(line + '_critical_ratio', getattr(self, line + '_critical_ratio')))
+
+    @property
+    def supply_orifice(self):
+        """Return the supply valve seat as an :class:`Orifice`."""
+        return Orifice(self.supply_conductance_m3_s_pa, self.supply_critical_ratio)
+
+    @property
+    def vacuum_orifice(self):
+        """Return the vacuum valve seat as an :class:`Orifice`."""
+        return Orifice(self.vacuum_conductance_m3_s_pa, self.vacuum_critical_ratio)
+
+    @property
+    def atmosphere_orifice(self):
+        """Return the vent valve seat as an :class:`Orifice`."""
+        return Orifice(self.atmosphere_conductance_m3_s_pa, self.atmosphere_critical_ratio)
+
+
+def _ratio(name, value):
+    value = _finite(name, value, minimum=0.0)
+    if value >= LINEAR_RATIO:
+        raise ValueError('{} must be < {}, got {!r}'.format(name, LINEAR_RATIO, value))
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class JointPlantParams:
+    """
+    Mechanics of one simulated joint.
+
+    The piston sits at ``geometry.x0_m`` when the joint angle equals ``stroke_centre_rad``.
+
+    :param name: joint name (e.g. ``right_j5``).
+    :param geometry: drive geometry (paper defaults; n and dead volumes from here).
+    :param stroke_centre_rad: joint angle at which the piston is at X0, rad.
+    :param lower_rad: lower hard stop, rad.
+    :param upper_rad: upper hard stop, rad (> lower; the range must fit in the stroke).
+    :param inertia_kgm2: inertia J of arm, transmission and pistons about the joint, kg m^2.
+    :param viscous_nms_per_rad: viscous friction b, N m s/rad.
+    :param coulomb_nm: Coulomb friction Fc, N m.
+    :param coulomb_velocity_rad_s: velocity v_eps of the ``tanh`` regularisation, rad/s.
+    :param gravity: gravity model of the driven segment.
+    """
+
+    name: str
+    geometry: DriveGeometry = PAPER_GEOMETRY
+    stroke_centre_rad: float = 0.0
+    lower_rad: float = -0.5
+    upper_rad: float = 0.5
+    inertia_kgm2: float = 0.05
+    viscous_nms_per_rad: float = 0.3
+    coulomb_nm: float = 0.05
+    coulomb_velocity_rad_s: float = 0.02
+    gravity: GravityModel = dataclasses.field(default_factory=GravityModel)
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError('name must be a non-empty string, got {!r}'.format(self.name))
+        if not isinstance(self.geometry, DriveGeometry):
+            raise ValueError('geometry must be a DriveGeometry, got {!r}'.format(self.geometry))
+        if not callable(getattr(self.gravity, 'torque_nm', None)):
+            raise ValueError('gravity must have torque_nm(theta_rad), got {!r}'.format(
+                self.gravity))
+        for name in ('stroke_centre_rad', 'lower_rad', 'upper_rad'):
+            _finite(name, getattr(self, name))
+        _finite('inertia_kgm2', self.inertia_kgm2, minimum=0.0, open_min=True)
+        _finite('viscous_nms_per_rad', self.viscous_nms_per_rad, minimum=0.0)
+        _finite('coulomb_nm', self.coulomb_nm, minimum=0.0)
+        _finite('coulomb_velocity_rad_s', self.coulomb_velocity_rad_s, minimum=0.0,
+                open_min=True)
+        if not self.lower_rad < self.upper_rad:
+            raise ValueError('lower_rad must be < upper_rad, got {!r} >= {!r} ({})'.format(
+                self.lower_rad, self.upper_rad, self.name))
+        r = self.geometry.reel_radius_m
+        x_hi = (self.upper_rad - self.stroke_centre_rad) * r
+        x_lo = (self.lower_rad - self.stroke_centre_rad) * r
+        if not x_hi < self.geometry.x_max_m:
+            raise ValueError(
+                'upper_rad {!r} of {} puts the piston at x = {:.4g} m, beyond the stroke '
+                'x_max_m = {:.4g} m'.format(
+                    self.upper_rad, self.name, x_hi, self.geometry.x_max_m))
+        if not x_lo > self.geometry.x_min_m:
+            raise ValueError(
+                'lower_rad {!r} of {} puts the piston at x = {:.4g} m, beyond the stroke '
+                'x_min_m = {:.4g} m'.format(
+                    self.lower_rad, self.name, x_lo, self.geometry.x_min_m))
+
+
+class PneumaticPlant:
+    """
+    The simulated valves, chambers and arm of several joints, integrated at a fixed step.
+
+    Arrays are indexed by joint (``names``); two-line arrays have columns (a, b).  Every
+    getter returns a copy.
+
+    :param joints: sequence of :class:`JointPlantParams` (unique names).
+    :param supply: the shared :class:`ValveSupply`.
+    :param step_s: fixed integration step, s (default 1 ms).
+    :param initial_positions_rad: joint angles at t = 0 (scalar or one per joint; default the
+        stroke centre clipped into the range).
+    :param initial_pressure_pa: chamber pressures at t = 0 (scalar, one per joint, or
+        ``(n, 2)``; default the atmosphere).
+    :param noise_std_pa: standard deviation of the pressure sensor noise, Pa.
+    :param position_noise_std_rad: standard deviation of the position sensor noise, rad.
+    :param seed: seed of the sensor-noise generators.
+    """
+
+    def __init__(self, joints, supply=ValveSupply(), step_s=1e-3, initial_positions_rad=None,
+                 initial_pressure_pa=None, noise_std_pa=0.0, position_noise_std_rad=0.0,
+                 seed=0):
+        joints = tuple(joints)
+        if not joints:
+            raise ValueError('joints must not be empty')
+        for joint in joints:
+            if not isinstance(joint, JointPlantParams):
+                raise ValueError('joints must be JointPlantParams, got {!r}'.format(joint))
+        names = tuple(j.name for j in joints)
+        if len(set(names)) != len(names):
+            raise ValueError('joints must have unique names, got {!r}'.format(names))
+        if not isinstance(supply, ValveSupply):
+            raise ValueError('supply must be a ValveSupply, got {!r}'.format(supply))
+        self._dt = _finite('step_s', step_s, minimum=0.0, open_min=True)
+        if self._dt > 0.01:
+            raise ValueError('step_s must be <= 0.01 s for a stable integration, got {!r}'.format(
+                step_s))
+        self._noise_pa = _finite('noise_std_pa', noise_std_pa, minimum=0.0)
+        self._noise_rad = _finite('position_noise_std_rad', position_noise_std_rad, minimum=0.0)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError('seed must be a non-negative integer, got {!r}'.format(seed))
+        rng_p, rng_q = np.random.SeedSequence(int(seed)).spawn(2)
+        self._rng_p = np.random.default_rng(rng_p)
+        self._rng_q = np.random.default_rng(rng_q)
+
+        self._joints = joints
+        self._names = names
+        self._index = {name: i for i, name in enumerate(names)}
+        n = len(joints)
+        self._n = n
+        geo = [j.geometry for j in joints]
+        self._area = np.array([g.area_m2 for g in geo])
+        self._r = np.array([g.reel_radius_m for g in geo])
+        self._torque_per_pa = self._area * self._r
+        self._col = np.array([[g.column_a_m, g.column_b_m] for g in geo])
+        self._sgn = np.array([-1.0, 1.0])
+        self._poly_n = np.array([g.polytropic_n for g in geo])[:, None]
+        self._isothermal = bool(np.all(self._poly_n == 1.0))
+        self._centre = np.array([j.stroke_centre_rad for j in joints])
+        self._lower = np.array([j.lower_rad for j in joints])
+        self._upper = np.array([j.upper_rad for j in joints])
+        self._inv_j_dt = self._dt / np.array([j.inertia_kgm2 for j in joints])
+        self._visc = np.array([j.viscous_nms_per_rad for j in joints])
+        self._fc = np.array([j.coulomb_nm for j in joints])
+        self._inv_veps = 1.0 / np.array([j.coulomb_velocity_rad_s for j in joints])
+        self._coulomb = bool(np.any(self._fc > 0.0))
+        # the regularised Coulomb friction is explicit: Fc / v_eps dt / J must stay below 2
+        coulomb_dt = self._fc * self._inv_veps * self._inv_j_dt
+        bad = coulomb_dt >= _MAX_EXPLICIT
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise ValueError(
+                'step_s {!r} is too long for joint {}: coulomb_nm / coulomb_velocity_rad_s * '
+                'step_s / inertia_kgm2 = {:.3g} must be < {}'.format(
+                    step_s, names[i], coulomb_dt[i], _MAX_EXPLICIT))
+        self._setup_gravity()
+
+        # q and v are only ever updated in place: _q_col is a view of q as a column
+        self._q = self._initial_positions(initial_positions_rad)
+        self._v = np.zeros(n)
+        self._q_col = self._q[:, None]
+        # V = slope q + base (both (n, 2)): the chamber volumes as a linear function of q
+        self._v_slope = self._area[:, None] * self._sgn * self._r[:, None]
+        self._v_base = self._area[:, None] * self._col - self._v_slope * self._centre[:, None]
+        self._volume = np.zeros((n, 2))
+        self._q_free = np.zeros(n)
+        self._braked = np.zeros(n, dtype=bool)
+        self._brake_q = np.zeros(n)
+        self._supply = supply
+        self._rt = supply.gas_constant_j_kg_k * supply.temperature_k
+        p0 = self._initial_pressures(initial_pressure_pa)
+        self._p = np.empty((n, 2))
+        self._c = np.empty((n, 2))
+        self._set_pressures(p0, np.ones((n, 2), dtype=bool))
+
+        self._tau_ext = np.zeros(n)
+        self._k_h = np.zeros(n)
+        self._d_h = np.zeros(n)
+        self._q_h = np.zeros(n)
+        self._tau_h = np.zeros(n)
+        self._spring = np.zeros(n)
+        self._inv_den = np.zeros(n)
+        self._patient_changed()
+        # mass drawn from the supply / pumped to the vacuum, flushed at every valve change;
+        # in between, the valve flow (as R T m dt) is summed per line in _pending
+        self._air_lines = np.zeros((n, 2))
+        self._vac_lines = np.zeros((n, 2))
+        self._pending = np.zeros((n, 2))
+        self._steps = 0
+
+        self._cmd = np.zeros((n, 2), dtype=np.int64)
+        self._stuck = np.full((n, 2), -1, dtype=np.int64)
+        self._leak_c = np.zeros((n, 2))
+        self._leak_b = np.full((n, 2), 0.3)
+        self._sensor = {}
+        self._supply_pa = supply.supply_pa
+        self._vacuum_pa = supply.vacuum_pa
+        # Orifice bank (reservoir pressure, coefficient, b, 1/(1-b)), each (2, n, 2): the valves
+        # in effect [0] and the leaks [1]; rebuilt on every command or fault change, not per
+        # step.  Without leaks only the [0] views are evaluated.
+        self._bank = tuple(np.zeros((2, n, 2)) for _ in range(4))
+        self._valve_bank = tuple(arr[0] for arr in self._bank)
+        self._supply_mask = np.zeros((n, 2))
+        self._vacuum_mask = np.zeros((n, 2))
+        self._p_a = self._p[:, 0]
+        self._p_b = self._p[:, 1]
+        self._any_leak = False
+        self._rebuild_bank()
+
+    # ----------------------------------------------------------------- set-up helpers
+
+    def _setup_gravity(self):
+        peak = []
+        horiz = []
+        for joint in self._joints:
+            g = joint.gravity
+            try:
+                p_nm = float(g.peak_torque_nm)
+                h_rad = float(g.horizontal_rad)
+            except (AttributeError, TypeError, ValueError):
+                peak, horiz = None, None
+                break
+            peak.append(p_nm)
+            horiz.append(h_rad)
+        self._grav_loop = peak is None
+        if not self._grav_loop:
+            self._grav_peak = np.array(peak)
+            self._grav_h = np.array(horiz)
+            probe = np.array([-1.0, 0.3, 2.0])
+            for i, joint in enumerate(self._joints):
+                ref = np.array([float(joint.gravity.torque_nm(float(t))) for t in probe])
+                if not np.allclose(ref, -peak[i] * np.cos(probe - horiz[i]), rtol=1e-9,
+                                   atol=1e-12):
+                    self._grav_loop = True
+                    break
+
+    def _initial_positions(self, value):
+        if value is None:
+            return np.clip(self._centre, self._lower, self._upper).astype(float)
+        q = self._per_joint('initial_positions_rad', value)
+        bad = (q < self._lower) | (q > self._upper)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise ValueError('initial_positions_rad[{}] = {!r} of {} is outside [{}, {}]'.format(
+                i, q[i], self._names[i], self._lower[i], self._upper[i]))
+        return q
+
+    def _initial_pressures(self, value):
+        if value is None:
+            return np.full((self._n, 2), self._supply.atmosphere_pa)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError('initial_pressure_pa must be numbers, got {!r}'.format(
+                value)) from None
+        if arr.ndim == 1 and arr.shape[0] == self._n:
+            arr = arr[:, None]
+        try:
+            arr = np.broadcast_to(arr, (self._n, 2)).astype(float)
+        except ValueError:
+            raise ValueError('initial_pressure_pa must be a scalar, {} values or ({}, 2), got '
+                             'shape {}'.format(self._n, self._n, arr.shape)) from None
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+            raise ValueError('initial_pressure_pa must be finite and >= 0, got {!r}'.format(
+                value))
+        return arr
+
+    def _per_joint(self, name, value):
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError('{} must be numbers, got {!r}'.format(name, value)) from None
+        if arr.ndim == 0:
+            arr = np.full(self._n, float(arr))
+        if arr.shape != (self._n,):
+            raise ValueError('{} must be a scalar or {} values, got shape {}'.format(
+                name, self._n, arr.shape))
+        if not np.all(np.isfinite(arr)):
+            raise ValueError('{} must be finite, got {!r}'.format(name, value))
+        return arr.copy()
+
+    def _volumes(self, q):
+        return self._v_slope * np.asarray(q, dtype=float)[:, None] + self._v_base
+
+    def _set_pressures(self, p, mask):
+        volume = self._volumes(self._q)
+        self._volume[...] = volume
+        c = p * volume if self._isothermal else p * volume ** self._poly_n
+        c = np.maximum(c, _C_FLOOR)
+        self._c[mask] = c[mask]
+        self._p[mask] = (c / volume if self._isothermal else c / volume ** self._poly_n)[mask]
+
+    def _rebuild_bank(self):
+        s = self._supply
+        eff = np.where(self._stuck >= 0, self._stuck, self._cmd)
+        p_by = np.array([s.atmosphere_pa, self._supply_pa, self._vacuum_pa, s.atmosphere_pa])
+        c_by = np.array([0.0, s.supply_conductance_m3_s_pa, s.vacuum_conductance_m3_s_pa,
+                         s.atmosphere_conductance_m3_s_pa])
+        b_by = np.array([0.3, s.supply_critical_ratio, s.vacuum_critical_ratio,
+                         s.atmosphere_critical_ratio])
+        # coefficient per step: c = p V (isothermal) grows by R T dt m_dot
+        coef = float(flow_coefficient(1.0, s.temperature_k)) * self._rt * self._dt
+        self._flush_usage()
+        p_res, k, b, inv_span = self._bank
+        p_res[0] = p_by[eff]
+        k[0] = c_by[eff] * coef
+        b[0] = b_by[eff]
+        p_res[1] = s.atmosphere_pa
+        k[1] = self._leak_c * coef
+        b[1] = self._leak_b
+        inv_span[...] = 1.0 / (1.0 - b)
+        self._supply_mask[...] = eff == SUPPLY
+        self._vacuum_mask[...] = eff == VACUUM
+        self._any_usage = bool(np.any(self._supply_mask) or np.any(self._vacuum_mask))
+        self._any_valve = bool(np.any(k[0] > 0.0))
+        self._any_leak = bool(np.any(k[1] > 0.0))
+        self._eff = eff
+
+    def _flush_usage(self):
+        self._air_lines += self._pending * self._supply_mask / self._rt
+        self._vac_lines += self._pending * self._vacuum_mask / self._rt
+        self._pending[...] = 0.0
+
+    # ----------------------------------------------------------------- identification
+
+    @property
+    def names(self):
+        """Joint names, in index order (tuple)."""
+        return self._names
+
+    def index(self, joint):
+        """
+        Return the index of a joint given by name or index.
+
+        :param joint: joint name (str) or index (int).
+        :returns: int index.
+        :raises ValueError: for an unknown name or an index out of range.
+        """
+        if isinstance(joint, str):
+            try:
+                return self._index[joint]
+            except KeyError:
+                raise ValueError('unknown joint {!r}; known joints: {}'.format(
+                    joint, ', '.join(self._names))) from None
+        if isinstance(joint, (bool, np.bool_)) or not isinstance(joint, (int, np.integer)):
+            raise ValueError('joint must be a name or an index, got {!r}'.format(joint))
+        if not 0 <= int(joint) < self._n:
+            raise ValueError('joint index {!r} out of range 0..{}'.format(joint, self._n - 1))
+        return int(joint)
+
+    @staticmethod
+    def _line(line):
+        if line not in LINES:
+            raise ValueError("line must be 'a' or 'b', got {!r}".format(line))
+        return LINES.index(line)
+
+    # ----------------------------------------------------------------- state
+
+    @property
+    def step_s(self):
+        """Return the fixed integration step, s."""
+        return self._dt
+
+    @property
+    def time_s(self):
+        """Return the simulated time since construction, s."""
+        return self._steps * self._dt
+
+    @property
+    def positions_rad(self):
+        """Return the true joint angles, rad."""
+        return self._q.copy()
+
+    @property
+    def velocities_rad_s(self):
+        """Return the true joint velocities, rad/s."""
+        return self._v.copy()
+
+    @property
+    def pressures_a_pa(self):
+        """Return the true pressures of lines a, Pa absolute."""
+        return self._p[:, 0].copy()
+
+    @property
+    def pressures_b_pa(self):
+        """Return the true pressures of lines b, Pa absolute."""
+        return self._p[:, 1].copy()
+
+    @property
+    def chamber_volumes_m3(self):
+        """Chamber volumes ``(n, 2)`` (a, b) including dead volumes, m^3."""
+        return self._volumes(self._q)
+
+    @property
+    def pneumatic_torque_nm(self):
+        """Pneumatic torque ``Q_p = (p_a - p_b) (s1 + s2) r`` acting now (eq. 2), N m."""
+        return (self._p[:, 0] - self._p[:, 1]) * self._torque_per_pa
+
+    @property
+    def gravity_torque_nm(self):
+        """Resistive gravity torque ``Q_g(q)`` at the current angles, N m."""
+        return self._gravity(self._q)
+
+    @property
+    def human_torque_nm(self):
+        """Total patient torque (external plus impedance model) applied in the last step."""
+        return self._tau_h.copy()
+
+    @property
+    def air_used_kg(self):
+        """Net mass drawn from the supply per joint since construction, kg."""
+        air = self._air_lines + self._pending * self._supply_mask / self._rt
+        return air.sum(axis=1)
+
+    @property
+    def vacuum_used_kg(self):
+        """Net mass pumped into the vacuum per joint since construction, kg."""
+        vac = self._vac_lines + self._pending * self._vacuum_mask / self._rt
+        return -vac.sum(axis=1)
+
+    @property
+    def valves(self):
+        """Commanded valve codes ``(n, 2)`` int array (a, b)."""
+        return self._cmd.copy()
+
+    @property
+    def effective_valves(self):
+        """Valve codes in effect ``(n, 2)``: the commanded ones unless a valve is stuck."""
+        return self._eff.copy()
+
+    @property
+    def supply_pa(self):
+        """Return the current supply pressure, Pa."""
+        return self._supply_pa
+
+    @property
+    def vacuum_pa(self):
+        """Return the current vacuum pressure, Pa."""
+        return self._vacuum_pa
+
+    def trapped_stiffness_nm_per_rad(self):
+        """
+        Return the eq.-14 stiffness of the trapped air now, N m/rad (per joint).
+
+        ``K = sum over closed, leak-free lines of n p A r^2 / (V / A)``; a line open to a
+        reservoir counts as 0 (eq. 17, 18).
+        """
+        volume = self._volumes(self._q)
+        k_line = self._poly_n * self._p * (self._area ** 2 * self._r ** 2)[:, None] / volume
+        trapped = (self._eff == CLOSED) & (self._leak_c == 0.0)
+        return np.sum(k_line * trapped, axis=1)
+
+    def _gravity(self, q):
+        if self._grav_loop:
+            return np.array([float(j.gravity.torque_nm(float(t)))
+                             for j, t in zip(self._joints, q)])
+        return -self._grav_peak * np.cos(q - self._grav_h)
+
+    # ----------------------------------------------------------------- measurement
+
+    def measured_pressures_pa(self):
+        """
+        Return the sensor readings ``(p_a, p_b)``, Pa: truth plus seeded noise, with faults.
+
+        Noise is drawn for every line even when faulted, so the random stream does not depend
+        on the faults.  A 'dropout' line reads NaN.
+        """
+        meas = self._p.copy()
+        if self._noise_pa > 0.0:
+            meas += self._rng_p.normal(0.0, self._noise_pa, meas.shape)
+        for (i, k), (kind, value) in self._sensor.items():
+            if kind == 'freeze' or kind == 'out_of_range':
+                meas[i, k] = value
+            elif kind == 'dropout':
+                meas[i, k] = math.nan
+            else:
+                meas[i, k] += value
+        return meas[:, 0].copy(), meas[:, 1].copy()
+
+    def measured_positions_rad(self):
+        """Return the position sensor readings, rad: truth plus seeded noise."""
+        q = self._q.copy()
+        if self._noise_rad > 0.0:
+            q += self._rng_q.normal(0.0, self._noise_rad, q.shape)
+        return q
+
+    # ----------------------------------------------------------------- inputs
+
+    def set_valves(self, joint, code_a, code_b):
+        """
+        Command the valves of one joint.
+
+        :param joint: joint name or index.
+        :param code_a: valve code of line a (0 closed, 1 supply, 2 vacuum, 3 atmosphere).
+        :param code_b: valve code of line b.
+        :raises ValueError: on an unknown joint or an invalid code.
+        """
+        i = self.index(joint)
+        a = validate_code(code_a, 'code_a')
+        b = validate_code(code_b, 'code_b')
+        if self._cmd[i, 0] != a or self._cmd[i, 1] != b:
+            self._cmd[i, 0] = a
+            self._cmd[i, 1] = b
+            self._rebuild_bank()
+
+    def set_human_torque(self, joint, torque_nm):
+        """
+        Set the constant external torque the patient applies (+q direction), N m.
+
+        :param joint: joint name or index.
+        :param torque_nm: torque, N m (finite).
+        :raises ValueError: on an unknown joint or a non-finite torque.
+        """
+        i = self.index(joint)
+        self._tau_ext[i] = _finite('torque_nm', torque_nm)
+
+    def set_patient_target(self, joint, position_rad, stiffness_nm_per_rad=30.0,
+                           damping_nms_per_rad=2.0):
+        """
+        Model a patient who wants the joint at ``position_rad`` (impedance, added each step).
+
+        ``tau_h = K_h (theta_h - q) - D_h q'`` is added to the external torque; the interaction
+        torque needed to move the arm is :attr:`human_torque_nm`.
+
+        :param joint: joint name or index.
+        :param position_rad: the patient's target angle, rad; None or NaN clears the model.
+        :param stiffness_nm_per_rad: K_h, N m/rad, >= 0.
+        :param damping_nms_per_rad: D_h, N m s/rad, >= 0.
+        :raises ValueError: on an unknown joint or invalid numbers.
+        """
+        i = self.index(joint)
+        if position_rad is None or (isinstance(position_rad, (float, np.floating)) and
+                                    math.isnan(position_rad)):
+            self._k_h[i] = 0.0
+            self._d_h[i] = 0.0
+            self._q_h[i] = 0.0
+            self._patient_changed()
+            return
+        q_h = _finite('position_rad', position_rad)
+        k_h = _finite('stiffness_nm_per_rad', stiffness_nm_per_rad, minimum=0.0)
+        d_h = _finite('damping_nms_per_rad', damping_nms_per_rad, minimum=0.0)
+        if k_h * self._inv_j_dt[i] * self._dt >= _MAX_EXPLICIT:
+            raise ValueError('stiffness_nm_per_rad {!r} is too high for joint {} at step_s {}'
+                             .format(k_h, self._names[i], self._dt))
+        self._q_h[i] = q_h
+        self._k_h[i] = k_h
+        self._d_h[i] = d_h
+        self._patient_changed()
+
+    def _patient_changed(self):
+        self._patient = bool(np.any(self._k_h > 0.0) or np.any(self._d_h > 0.0))
+        self._inv_den[...] = 1.0 / (1.0 + self._inv_j_dt * (self._visc + self._d_h))
+
+    def set_brake(self, joint, engaged):
+        """
+        Engage or release a joint's brake: while engaged the joint holds its angle.
+
+        The simulated arm starts braked (as an arm rests supported while the drives build
+        their pressures); the pneumatic torque still acts on the brake, not on the arm.
+
+        :param joint: index or name.
+        :param engaged: True to hold the joint where it is now.
+        """
+        i = self.index(joint)
+        self._braked[i] = bool(engaged)
+        self._brake_q[i] = self._q[i]
+        if engaged:
+            self._v[i] = 0.0
+
+    @property
+    def braked(self):
+        """Return a bool array: True where a joint is held by its brake."""
+        return self._braked.copy()
+
+    def set_state(self, joint, position_rad=None, velocity_rad_s=None, pressure_a_pa=None,
+                  pressure_b_pa=None):
+        """
+        Overwrite part of one joint's state (tests, resets); None keeps a value.
+
+        After a jump in position the pressures (the ones given, or the current ones) hold at
+        the new position: the trapped masses are reset to match.
+
+        :param joint: joint name or index.
+        :param position_rad: angle, rad, inside the range.
+        :param velocity_rad_s: velocity, rad/s.
+        :param pressure_a_pa: pressure of line a, Pa, >= 0.
+        :param pressure_b_pa: pressure of line b, Pa, >= 0.
+        :raises ValueError: on an unknown joint or invalid numbers.
+        """
+        i = self.index(joint)
+        if position_rad is not None:
+            q = _finite('position_rad', position_rad)
+            if not self._lower[i] <= q <= self._upper[i]:
+                raise ValueError('position_rad {!r} of {} is outside [{}, {}]'.format(
+                    q, self._names[i], self._lower[i], self._upper[i]))
+        if velocity_rad_s is not None:
+            self._v[i] = _finite('velocity_rad_s', velocity_rad_s)
+        p = self._p.copy()
+        mask = np.zeros((self._n, 2), dtype=bool)
+        for k, (name, value) in enumerate((('pressure_a_pa', pressure_a_pa),
+                                           ('pressure_b_pa', pressure_b_pa))):
+            if value is not None:
+                p[i, k] = _finite(name, value, minimum=0.0)
+        if position_rad is not None:
+            self._q[i] = q
+            mask[i, :] = True
+        else:
+            mask[i, 0] = pressure_a_pa is not None
+            mask[i, 1] = pressure_b_pa is not None
+        self._set_pressures(p, mask)
+
+    # ----------------------------------------------------------------- faults
+
+    def set_leak(self, joint, line, sonic_conductance_m3_s_pa, critical_ratio=0.3):
+        """
+        Inject (or clear with 0) a leak: an ISO 6358 orifice from a line to the atmosphere.
+
+        :param joint: joint name or index.
+        :param line: 'a' or 'b'.
+        :param sonic_conductance_m3_s_pa: sonic conductance of the leak, m^3/(s Pa), >= 0.
+        :param critical_ratio: critical ratio of the leak, in [0, 0.999).
+        :raises ValueError: on invalid inputs.
+        """
+        i = self.index(joint)
+        k = self._line(line)
+        c = _finite('sonic_conductance_m3_s_pa', sonic_conductance_m3_s_pa, minimum=0.0)
+        self._leak_c[i, k] = c
+        self._leak_b[i, k] = _ratio('critical_ratio', critical_ratio)
+        self._rebuild_bank()
+
+    def set_stuck_valve(self, joint, line, code):
+        """
+        Make a line behave as valve ``code`` whatever is commanded; None clears the fault.
+
+        :param joint: joint name or index.
+        :param line: 'a' or 'b'.
+        :param code: valve code 0-3 (stuck closed, or stuck open to a reservoir), or None.
+        :raises ValueError: on invalid inputs.
+        """
+        i = self.index(joint)
+        k = self._line(line)
+        self._stuck[i, k] = -1 if code is None else validate_code(code, 'code')
+        self._rebuild_bank()
+
+    def set_sensor_fault(self, joint, line, kind, value=None):
+        """
+        Inject (or clear with ``kind=None``) a pressure sensor fault on one line.
+
+        - 'freeze': the reading stays at ``value`` (default: the true pressure now).
+        - 'dropout': the reading is NaN.
+        - 'offset': the reading jumps by ``value`` Pa (required).
+        - 'out_of_range': the reading is ``value`` Pa (required, e.g. -5e4 or 2e6).
+
+        :param joint: joint name or index.
+        :param line: 'a' or 'b'.
+        :param kind: one of 'freeze', 'dropout', 'offset', 'out_of_range', or None.
+        :param value: Pa, see above.
+        :raises ValueError: on invalid inputs.
+        """
+        i = self.index(joint)
+        k = self._line(line)
+        if kind is None:
+            self._sensor.pop((i, k), None)
+            return
+        if kind not in SENSOR_FAULTS:
+            raise ValueError('kind must be one of {} or None, got {!r}'.format(
+                ', '.join(SENSOR_FAULTS), kind))
+        if kind == 'dropout':
+            if value is not None:
+                raise ValueError("value must be None for kind 'dropout', got {!r}".format(value))
+            stored = math.nan
+        elif kind == 'freeze':
+            stored = float(self._p[i, k]) if value is None else _finite('value', value)
+        else:
+            if value is None:
+                raise ValueError('value (Pa) is required for kind {!r}'.format(kind))
+            stored = _finite('value', value)
+        self._sensor[(i, k)] = (kind, stored)
+
+    @property
+    def sensor_faults(self):
+        """Active sensor faults: ``{(joint name, line): (kind, value)}``."""
+        return {(self._names[i], LINES[k]): v for (i, k), v in self._sensor.items()}
+
+    def set_supply_pressure_pa(self, pressure_pa):
+        """
+        Set the supply pressure, Pa absolute (loss of supply: the atmosphere).
+
+        :param pressure_pa: >= 0, finite.
+        :raises ValueError: on an invalid pressure.
+        """
+        self._supply_pa = _finite('pressure_pa', pressure_pa, minimum=0.0)
+        self._rebuild_bank()
+
+    def set_vacuum_pressure_pa(self, pressure_pa):
+        """
+        Set the vacuum pressure, Pa absolute (loss of vacuum: the atmosphere).
+
+        :param pressure_pa: >= 0, finite.
+        :raises ValueError: on an invalid pressure.
+        """
+        self._vacuum_pa = _finite('pressure_pa', pressure_pa, minimum=0.0)
+        self._rebuild_bank()
+
+    # ----------------------------------------------------------------- integration
+
+    def step(self):
+        """Advance every joint by one fixed step ``step_s`` (semi-implicit Euler)."""
+        dt = self._dt
+        q = self._q
+        v = self._v
+        p = self._p
+        c = self._c
+        torque = self._p_b - self._p_a
+        torque *= self._torque_per_pa
+        if self._patient:
+            spring = np.subtract(self._q_h, q, out=self._spring)
+            spring *= self._k_h
+            spring += self._tau_ext
+            torque += spring
+        else:
+            torque += self._tau_ext
+        if self._grav_loop:
+            torque -= self._gravity(q)
+        else:
+            torque += self._grav_peak * np.cos(q - self._grav_h)
+        if self._coulomb:
+            torque -= self._fc * np.tanh(v * self._inv_veps)
+        # gas flows at the old pressures (explicit), into the chambers, as R T m_dot dt
+        growth = None
+        if not self._isothermal:
+            growth = self._poly_n * self._volume ** (self._poly_n - 1.0)
+        if self._any_leak:
+            both = self._flows(self._bank, p)
+            if self._any_usage:
+                self._pending += both[0]
+            flow = np.add(both[0], both[1])
+        elif self._any_valve:
+            flow = self._flows(self._valve_bank, p)
+            if self._any_usage:
+                self._pending += flow
+        else:
+            flow = None
+        # mechanics: velocity first, position with the new velocity, inelastic stops
+        # linear damping (b + D_h) implicit: v' = (v + dt F / J) / (1 + dt (b + D_h) / J)
+        torque *= self._inv_j_dt
+        v += torque
+        v *= self._inv_den
+        if self._patient:
+            np.subtract(spring, self._d_h * v, out=self._tau_h)
+        else:
+            self._tau_h[...] = self._tau_ext
+        q_free = np.multiply(v, dt, out=self._q_free)
+        q_free += q
+        np.maximum(q_free, self._lower, out=q)
+        np.minimum(q, self._upper, out=q)
+        v *= q_free == q
+        if self._braked.any():
+            q[self._braked] = self._brake_q[self._braked]
+            v[self._braked] = 0.0
+        # gas: c = p V^n stays constant in a closed chamber (eq. 6/9 exactly)
+        volume = np.multiply(self._v_slope, self._q_col, out=self._volume)
+        volume += self._v_base
+        if flow is not None:
+            if growth is not None:
+                flow *= growth
+            c += flow
+            np.maximum(c, _C_FLOOR, out=c)
+        if growth is None:
+            np.divide(c, volume, out=p)
+        else:
+            np.divide(c, volume ** self._poly_n, out=p)
+        self._steps += 1
+
+    @staticmethod
+    def _flows(bank, p):
+        # valves.signed_flow_kg_s from the reservoirs into the chambers, inlined on buffers
+        p_res, k, b, inv_span = bank
+        p_hi = np.maximum(p_res, p)
+        ratio = np.minimum(p_res, p)
+        ratio /= p_hi
+        span = np.maximum(ratio, b)
+        np.minimum(span, LINEAR_RATIO, out=span)
+        span -= b
+        span *= inv_span
+        span *= span
+        subsonic = np.subtract(1.0, span, out=span)
+        np.sqrt(subsonic, out=subsonic)
+        laminar = np.subtract(1.0, ratio, out=ratio)
+        laminar *= 1.0 / (1.0 - LINEAR_RATIO)
+        np.minimum(laminar, 1.0, out=laminar)
+        flow = np.copysign(p_hi, p_res - p)
+        flow *= k
+        flow *= subsonic
+        flow *= laminar
+        return flow
+
+    def advance(self, duration_s):
+        """
+        Advance by ``round(duration_s / step_s)`` fixed steps.
+
+        :param duration_s: duration, s (>= 0, finite).
+        :returns: the number of steps taken.
+        :raises ValueError: on a negative or non-finite duration.
+        """
+        steps = int(round(_finite('duration_s', duration_s, minimum=0.0) / self._dt))
+        for _ in range(steps):
+            self.step()
+        return steps
+
+
+__all__ = [
+    'ATMOSPHERE', 'CLOSED', 'JointPlantParams', 'LINES', 'PneumaticPlant', 'RHO0_KG_M3',
+    'SENSOR_FAULTS', 'SUPPLY', 'T0_K', 'VACUUM', 'ValveSupply',
+]

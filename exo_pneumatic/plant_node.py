@@ -1,0 +1,288 @@
+"""
+``sim_plant``: the simulated exoskeleton (valves, cylinders, arm) as one ROS 2 node.
+
+It stands in for the hardware driver and speaks the same topics: it publishes
+``/joint_states`` (effort = the pneumatic torque acting) and every line pressure, and takes
+the drives' valve commands.  The physics is :class:`exo_pneumatic.plant_model.PneumaticPlant`,
+integrated with a fixed internal step, so results do not depend on callback timing.
+
+Two clocks:
+
+* ``realtime: true`` (default for ``ros2 run``): a wall timer steps the plant at ``rate_hz``.
+* ``realtime: false``: lockstep, as fast as the drives answer.  After publishing a cycle the
+  plant waits until every joint's drive has sent its valve command for it (or
+  ``lockstep_timeout_s`` of wall time has passed), then steps ``1 / rate_hz`` of simulated
+  time.  Deterministic, and faster than real time on a small machine.
+
+Header stamps are simulated time (from 0); ``/clock`` is published too, for nodes run with
+``use_sim_time``.  Like a hardware driver, the plant closes a joint's valves when its command
+is older than ``valve_timeout_s`` of simulated time.
+"""
+
+import math
+import time
+
+from builtin_interfaces.msg import Time
+from exo_pneumatic import spinning
+from exo_pneumatic import topics
+from exo_pneumatic import valves
+from exo_pneumatic.joints import JOINT_NAMES
+from exo_pneumatic.joints import validate_joint_name
+from exo_pneumatic.loop import plant_params
+from exo_pneumatic.params import declare
+from exo_pneumatic.params import declare_geometry
+from exo_pneumatic.params import declare_joint
+from exo_pneumatic.plant_model import PneumaticPlant
+from exo_pneumatic.plant_model import ValveSupply
+from exo_pneumatic.qos import COMMAND_QOS
+from exo_pneumatic.qos import STATE_QOS
+from exo_pneumatic.rejections import RejectionLog
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure
+from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt8MultiArray
+
+MAX_HUMAN_TORQUE_NM = 100.0
+
+
+def sim_time_msg(time_s):
+    """Return a ``builtin_interfaces/Time`` for ``time_s`` seconds."""
+    sec = int(math.floor(time_s))
+    return Time(sec=sec, nanosec=min(int(round((time_s - sec) * 1e9)), 999999999))
+
+
+class SimPlant(Node):
+    """
+    The simulated plant of all configured joints.
+
+    :param node_name: node name (default ``sim_plant``).
+    :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
+    :raises ValueError: for unknown joints or invalid parameters.
+    """
+
+    def __init__(self, node_name='sim_plant', **kwargs):
+        super().__init__(node_name, **kwargs)
+        names = declare(self, 'joint_names', list(JOINT_NAMES), 'joints to simulate',
+                        read_only=True)
+        for name in names:
+            validate_joint_name(name)
+        if len(set(names)) != len(names) or not names:
+            raise ValueError('joint_names must be non-empty and unique, got {}'.format(names))
+        self.joint_names = tuple(names)
+        geometry = declare_geometry(self)
+        self.specs = [declare_joint(self, name) for name in self.joint_names]
+        self.rate_hz = declare(self, 'rate_hz', 200.0, 'publication rate, Hz', 1.0, 2000.0,
+                               read_only=True)
+        step_s = declare(self, 'step_s', 0.001, 'internal integration step, s', 1e-5, 0.01,
+                         read_only=True)
+        self.realtime = declare(self, 'realtime', True,
+                                'true: wall-clock rate; false: lockstep with the drives',
+                                read_only=True)
+        self.lockstep_timeout_s = declare(self, 'lockstep_timeout_s', 0.5,
+                                          'lockstep: wall time to wait for the drives, s',
+                                          0.001, 60.0)
+        self.valve_timeout_s = declare(self, 'valve_timeout_s', 0.1,
+                                       'close a joint whose valve command is older, sim s',
+                                       0.001, 60.0)
+        supply = ValveSupply(
+            supply_pa=declare(self, 'supply_pa', 600e3, 'supply pressure, Pa abs', 1e5, 1.2e6),
+            vacuum_pa=declare(self, 'vacuum_pa', 0.0, 'vacuum source pressure, Pa abs', 0.0,
+                              1e5),
+            atmosphere_pa=geometry.p_atm_pa)
+        noise = declare(self, 'pressure_noise_std_pa', 0.0, 'pressure sensor noise, Pa',
+                        0.0, 1e5, read_only=True)
+        position_noise = declare(self, 'position_noise_std_rad', 0.0, 'encoder noise, rad',
+                                 0.0, 0.1, read_only=True)
+        seed = declare(self, 'seed', 0, 'noise seed', 0, 2 ** 31 - 1, read_only=True)
+        initial_pressure = declare(self, 'initial_pressure_pa', geometry.p_atm_pa,
+                                   'initial pressure of every line, Pa abs', 0.0, 1.2e6,
+                                   read_only=True)
+        self.patient_stiffness = declare(self, 'human_stiffness_nm_per_rad', 30.0,
+                                         'simulated patient: stiffness towards his target',
+                                         0.0, 1000.0)
+        self.patient_damping = declare(self, 'human_damping_nms_per_rad', 2.0,
+                                       'simulated patient: damping', 0.0, 100.0)
+        self.startup_brake_s = declare(self, 'startup_brake_s', 2.0,
+                                       'joints are braked (held) for this much simulated time '
+                                       'at start, while the drives build their pressures, s',
+                                       0.0, 60.0, read_only=True)
+        self.publish_clock = declare(self, 'publish_clock', True, 'publish /clock',
+                                     read_only=True)
+        joints = [plant_params(spec, geometry) for spec in self.specs]
+        self.plant = PneumaticPlant(
+            joints, supply=supply, step_s=step_s,
+            initial_positions_rad=[spec.set_position_rad for spec in self.specs],
+            initial_pressure_pa=initial_pressure, noise_std_pa=noise,
+            position_noise_std_rad=position_noise, seed=seed)
+        if self.startup_brake_s > 0.0:
+            for i in range(len(self.joint_names)):
+                self.plant.set_brake(i, True)
+        self.rejections = RejectionLog(self.get_logger().warning)
+        self._index = {name: i for i, name in enumerate(self.joint_names)}
+
+        self._pub_js = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+        self._pub_interaction = self.create_publisher(JointState, topics.INTERACTION_TORQUE,
+                                                      STATE_QOS)
+        self._pub_pressure = []
+        for name in self.joint_names:
+            self._pub_pressure.append((
+                self.create_publisher(FluidPressure, topics.joint_topic(name, 'pressure_a'),
+                                      STATE_QOS),
+                self.create_publisher(FluidPressure, topics.joint_topic(name, 'pressure_b'),
+                                      STATE_QOS)))
+            self.create_subscription(
+                UInt8MultiArray, topics.joint_topic(name, 'valves'),
+                lambda msg, name=name: self._on_valves(name, msg), COMMAND_QOS)
+        self._pub_clock = (self.create_publisher(Clock, topics.CLOCK, STATE_QOS)
+                           if self.publish_clock else None)
+        self.create_subscription(JointState, topics.HUMAN_TORQUE, self._on_human_torque,
+                                 COMMAND_QOS)
+        self.create_subscription(JointState, topics.PATIENT_TARGET, self._on_patient_target,
+                                 COMMAND_QOS)
+
+        n = len(self.joint_names)
+        self._valve_time = [-math.inf] * n
+        self._awaiting = set()
+        self._published_at = None
+        self.cycles = 0
+        self.started = False
+        self._js = JointState(name=list(self.joint_names))
+        self._fp = FluidPressure()
+        self._fp.variance = float(noise) ** 2
+        if self.realtime:
+            self._timer = self.create_timer(1.0 / self.rate_hz, self._on_realtime_tick)
+        else:
+            self._timer = self.create_timer(min(self.lockstep_timeout_s, 0.05),
+                                            self._on_lockstep_tick)
+
+    # -- inputs -------------------------------------------------------------------------------
+
+    def _on_valves(self, name, msg):
+        i = self._index[name]
+        data = bytes(msg.data)
+        if len(data) != 2 or data[0] > 3 or data[1] > 3:
+            self.rejections.reject('{} valves: need [line_a, line_b] codes 0-3'.format(name),
+                                   list(data))
+            self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
+        else:
+            self.plant.set_valves(i, data[0], data[1])
+        self._valve_time[i] = self.plant.time_s
+        self._awaiting.discard(i)
+        if not self.realtime and self.started and not self._awaiting:
+            self.step_cycle()
+
+    def _named_values(self, msg, field, what):
+        values = getattr(msg, field)
+        if len(values) != len(msg.name):
+            self.rejections.reject('{}: {} length does not match names'.format(what, field),
+                                   '{} names, {} values'.format(len(msg.name), len(values)))
+            return []
+        if len(set(msg.name)) != len(msg.name):
+            self.rejections.reject('{}: duplicate joint names'.format(what))
+            return []
+        out = []
+        for name, value in zip(msg.name, values):
+            if name not in self._index:
+                self.rejections.reject('{}: unknown joint'.format(what), name)
+                continue
+            out.append((self._index[name], value))
+        return out
+
+    def _on_human_torque(self, msg):
+        for i, value in self._named_values(msg, 'effort', 'human_torque'):
+            if not math.isfinite(value) or abs(value) > MAX_HUMAN_TORQUE_NM:
+                self.rejections.reject('human_torque: not finite or beyond {} N m'.format(
+                    MAX_HUMAN_TORQUE_NM), repr(value))
+                continue
+            self.plant.set_human_torque(i, value)
+
+    def _on_patient_target(self, msg):
+        for i, value in self._named_values(msg, 'position', 'patient_target'):
+            if math.isnan(value):
+                self.plant.set_patient_target(i, None)
+            elif not math.isfinite(value):
+                self.rejections.reject('patient_target: infinite position', repr(value))
+            else:
+                self.plant.set_patient_target(i, self.specs[i].clamp(value),
+                                              self.patient_stiffness, self.patient_damping)
+
+    # -- stepping -----------------------------------------------------------------------------
+
+    def _on_realtime_tick(self):
+        self.step_cycle()
+
+    def _on_lockstep_tick(self):
+        if not self.started:
+            self.started = True
+            self.publish_cycle()
+        elif time.monotonic() - self._published_at > self.lockstep_timeout_s:
+            self.step_cycle()
+
+    def step_cycle(self):
+        """Advance one period of simulated time and publish the new state."""
+        if self.started or self.realtime:
+            now = self.plant.time_s
+            for i, sent in enumerate(self._valve_time):
+                if now - sent > self.valve_timeout_s:
+                    self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
+            self.plant.advance(1.0 / self.rate_hz)
+            if self.startup_brake_s > 0.0 and self.plant.time_s >= self.startup_brake_s - 1e-9:
+                self.release_brakes()
+        self.started = True
+        self.publish_cycle()
+
+    def release_brakes(self):
+        """Release every joint's startup brake (once)."""
+        if self.plant.braked.any():
+            for i in range(len(self.joint_names)):
+                self.plant.set_brake(i, False)
+            self.get_logger().info('startup brakes released at t = {:.2f} s'.format(
+                self.plant.time_s))
+
+    def publish_cycle(self):
+        """Publish pressures, ``/joint_states``, the interaction torque and ``/clock``."""
+        plant = self.plant
+        stamp = sim_time_msg(plant.time_s)
+        pa, pb = plant.measured_pressures_pa()
+        fp = self._fp
+        fp.header.stamp = stamp
+        for i, (pub_a, pub_b) in enumerate(self._pub_pressure):
+            fp.fluid_pressure = float(pa[i])
+            pub_a.publish(fp)
+            fp.fluid_pressure = float(pb[i])
+            pub_b.publish(fp)
+        self._awaiting = set(range(len(self.joint_names)))
+        self._published_at = time.monotonic()
+        js = self._js
+        js.header.stamp = stamp
+        js.position = plant.measured_positions_rad().tolist()
+        js.velocity = plant.velocities_rad_s.tolist()
+        js.effort = plant.pneumatic_torque_nm.tolist()
+        self._pub_js.publish(js)
+        self._pub_interaction.publish(JointState(
+            header=js.header, name=js.name, effort=plant.human_torque_nm.tolist()))
+        if self._pub_clock is not None:
+            self._pub_clock.publish(Clock(clock=stamp))
+        self.cycles += 1
+
+
+def main(args=None):
+    """Run the simulated plant (``ros2 run exo_pneumatic sim_plant``)."""
+    spinning.init(args=args)
+    node = None
+    try:
+        node = SimPlant()
+        spinning.spin(spinning.make_executor([node]))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        print('sim_plant: {}'.format(error))
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,28 @@
+"""
+The QoS profiles of the package's topics, chosen per kind of data.
+
+* ``SENSOR_QOS`` (subscriptions to measurements): best effort, keep last 10.  A lost sample is
+  superseded by the next one, and a best-effort subscription matches both reliable and
+  best-effort publishers, so the drives work with any hardware driver.
+* ``STATE_QOS`` (what the plant, the drives and the tools publish every cycle): reliable, keep
+  last 10, volatile, so in-process consumers and recorders see every message.
+* ``COMMAND_QOS`` (valve commands, joint commands, patient torques): reliable, keep last 10.
+* ``LATCHED_QOS`` (the mode, stiffness targets, drive states): reliable, transient local,
+  depth 1: a late joiner or a restarted node gets the current value at once.
+"""
+
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = STATE_QOS
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)

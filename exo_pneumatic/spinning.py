@@ -1,0 +1,54 @@
+"""
+Running nodes: an EventsExecutor spin loop and clean stops on SIGINT and SIGTERM.
+
+``EventsExecutor().spin()`` hung in the rclpy 7.1.6 wheel (no timer fired, SIGINT ignored), so
+every executable spins with bounded ``spin_once`` calls.  rclpy's own signal handlers shut the
+context down before ``finally`` runs, so a drive could no longer command its valves closed;
+the executables therefore init with ``SignalHandlerOptions.NO`` and turn SIGINT and SIGTERM
+into ``KeyboardInterrupt`` themselves, with the context still valid in ``finally``.
+"""
+
+import signal
+
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt('signal {}'.format(signum))
+
+
+def init(args=None, context=None):
+    """
+    ``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM raise KeyboardInterrupt.
+
+    :param args: command-line arguments (``--ros-args ...``); ``None`` for ``sys.argv``.
+    :param context: the context to initialise (default: the global one).
+    """
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+def make_executor(nodes, context=None):
+    """Return an EventsExecutor (on ``context``) with ``nodes`` added."""
+    executor = EventsExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    return executor
+
+
+def spin(executor, context=None, should_stop=None, timeout_sec=0.1):
+    """
+    Spin ``executor`` until the context shuts down or ``should_stop()`` returns True.
+
+    :param executor: the executor.
+    :param context: the context whose ``ok()`` is checked.
+    :param should_stop: optional callable polled between callbacks.
+    :param timeout_sec: longest wait of one ``spin_once``, s.
+    """
+    while rclpy.ok(context=context):
+        if should_stop is not None and should_stop():
+            return
+        executor.spin_once(timeout_sec=timeout_sec)

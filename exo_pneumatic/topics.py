@@ -1,0 +1,27 @@
+"""Topic names of the package's contract (see the README's topic table)."""
+
+JOINT_STATES = '/joint_states'
+MODE = '/exo/mode'
+MODE_REQUEST = '/exo/mode_request'
+JOINT_COMMAND = '/exo/joint_command'
+HUMAN_TORQUE = '/exo/human_torque'
+PATIENT_TARGET = '/exo/patient_target'
+INTERACTION_TORQUE = '/exo/interaction_torque'
+DIAGNOSTICS = '/diagnostics'
+CLOCK = '/clock'
+
+
+def stiffness_targets(mode):
+    """Return the topic of the per-joint stiffness targets of ``mode``."""
+    return '/exo/stiffness_targets/' + mode
+
+
+def joint_topic(joint, leaf):
+    """
+    Return ``/exo/<joint>/<leaf>``.
+
+    :param joint: joint name, e.g. ``right_j5``.
+    :param leaf: one of pressure_a, pressure_b, valves, effort, stiffness, pressure_targets,
+        set_position, tracking_error, drive_state.
+    """
+    return '/exo/{}/{}'.format(joint, leaf)

@@ -1,0 +1,179 @@
+"""
+Valve codes and the ISO 6358 orifice flow model of the plant's valves.
+
+Each chamber line has three parallel valves (paper section 2, Figure 2): to the supply, to the
+vacuum and to the atmosphere.  A line's command is one code: 0 closed, 1 supply, 2 vacuum,
+3 atmosphere (the topic ``/exo/<joint>/valves``, ``std_msgs/UInt8MultiArray [line_a, line_b]``).
+
+The flow through an open valve follows ISO 6358 with a sonic conductance ``C`` (m^3/(s Pa)) and
+a critical pressure ratio ``b``; ``r = p_down / p_up``::
+
+    choked,   r <= b:  m = C p_up rho0 sqrt(T0 / T_up)
+    subsonic, r >  b:  m = C p_up rho0 sqrt(T0 / T_up) sqrt(1 - ((r - b) / (1 - b))^2)
+
+with rho0 = 1.185 kg/m^3 at T0 = 293.15 K.  The subsonic branch has an infinite slope
+``dm/dp_down`` at ``r -> 1``, which makes an explicit integrator chatter around equal
+pressures; above ``linear_ratio`` (default 0.999) the flow is therefore replaced by the laminar
+linear form ``m(r) = m(linear_ratio) (1 - r) / (1 - linear_ratio)``, continuous at
+``linear_ratio`` and zero at ``r = 1``.  Its slope is finite (about 53 times the choked flow
+per unit ratio at b = 0.3), so a chamber approaches a reservoir exponentially.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+CLOSED, SUPPLY, VACUUM, ATMOSPHERE = 0, 1, 2, 3
+VALVE_NAMES = {0: 'closed', 1: 'supply', 2: 'vacuum', 3: 'atmosphere'}
+
+RHO0_KG_M3 = 1.185
+"""ISO 6358 reference density of air, kg/m^3."""
+T0_K = 293.15
+"""ISO 6358 reference temperature, K."""
+LINEAR_RATIO = 0.999
+"""Pressure ratio above which the orifice flow is linearised (laminar form)."""
+
+
+def validate_code(code, name='valve'):
+    """
+    Return a valve code as an ``int`` after checking it is one of 0-3.
+
+    :param code: the code (``int`` or numpy integer; ``bool`` and floats are rejected).
+    :param name: name of the input, used in the error message.
+    :returns: the code as ``int``.
+    :raises ValueError: when ``code`` is not an integer in 0-3.
+    """
+    if isinstance(code, (bool, np.bool_)) or not isinstance(code, (int, np.integer)):
+        raise ValueError('{} must be an integer valve code 0-3 ({}), got {!r}'.format(
+            name, _codes_text(), code))
+    if int(code) not in VALVE_NAMES:
+        raise ValueError('{} must be a valve code 0-3 ({}), got {!r}'.format(
+            name, _codes_text(), code))
+    return int(code)
+
+
+def _codes_text():
+    return ', '.join('{} {}'.format(k, v) for k, v in VALVE_NAMES.items())
+
+
+def _check_number(name, value, minimum=None, maximum=None, open_min=False, open_max=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
+    if not math.isfinite(value):
+        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
+    if minimum is not None and (value <= minimum if open_min else value < minimum):
+        raise ValueError('{} must be {} {}, got {!r}'.format(
+            name, '>' if open_min else '>=', minimum, value))
+    if maximum is not None and (value >= maximum if open_max else value > maximum):
+        raise ValueError('{} must be {} {}, got {!r}'.format(
+            name, '<' if open_max else '<=', maximum, value))
+    return float(value)
+
+
+def flow_coefficient(sonic_conductance_m3_s_pa, t_up_k=T0_K):
+    """
+    Return ``C rho0 sqrt(T0 / T_up)``: the choked mass flow per Pa of upstream pressure.
+
+    :param sonic_conductance_m3_s_pa: sonic conductance C, m^3/(s Pa) (scalar or array).
+    :param t_up_k: upstream gas temperature, K.
+    :returns: kg/(s Pa).
+    """
+    return np.asarray(sonic_conductance_m3_s_pa, dtype=float) * RHO0_KG_M3 * math.sqrt(
+        T0_K / t_up_k)
+
+
+def signed_flow_kg_s(p1_pa, p2_pa, coefficient_kg_s_pa, critical_ratio,
+                     linear_ratio=LINEAR_RATIO):
+    """
+    Vectorised ISO 6358 mass flow from side 1 to side 2 (negative when it flows from 2 to 1).
+
+    All inputs broadcast (numpy arrays or floats).  This is the kernel the plant calls at every
+    step, so it avoids branches: the ratio is clipped into ``[b, linear_ratio]`` for the square
+    root (1 when choked) and the laminar factor ``min(1, (1 - r) / (1 - linear_ratio))`` does
+    the linearisation.
+
+    :param p1_pa: pressure on side 1, Pa absolute (>= 0).
+    :param p2_pa: pressure on side 2, Pa absolute (>= 0).
+    :param coefficient_kg_s_pa: ``C rho0 sqrt(T0 / T_up)`` (see :func:`flow_coefficient`).
+    :param critical_ratio: critical pressure ratio b, in [0, linear_ratio).
+    :param linear_ratio: ratio above which the flow is linear in the pressure difference.
+    :returns: mass flow, kg/s, positive from 1 to 2.
+    """
+    p1 = np.asarray(p1_pa, dtype=float)
+    p2 = np.asarray(p2_pa, dtype=float)
+    p_hi = np.maximum(p1, p2)
+    ratio = np.minimum(p1, p2) / np.maximum(p_hi, 1e-300)
+    span = (np.minimum(np.maximum(ratio, critical_ratio), linear_ratio) - critical_ratio) / (
+        1.0 - np.asarray(critical_ratio, dtype=float))
+    subsonic = np.sqrt(1.0 - span * span)
+    laminar = np.minimum((1.0 - ratio) * (1.0 / (1.0 - linear_ratio)), 1.0)
+    return np.sign(p1 - p2) * coefficient_kg_s_pa * p_hi * subsonic * laminar
+
+
+@dataclasses.dataclass(frozen=True)
+class Orifice:
+    """
+    An ISO 6358 orifice (a valve seat, a leak): sonic conductance and critical ratio.
+
+    :param sonic_conductance_m3_s_pa: sonic conductance C, m^3/(s Pa), >= 0 (0: no flow).
+    :param critical_ratio: critical pressure ratio b, in [0, 1) (ISO 6358 default 0.3 here,
+        a typical value for solenoid valves; 0.528 is the ideal nozzle).
+    :param linear_ratio: pressure ratio above which the flow is linearised (see module doc),
+        in (b, 1).
+    """
+
+    sonic_conductance_m3_s_pa: float
+    critical_ratio: float = 0.3
+    linear_ratio: float = LINEAR_RATIO
+
+    def __post_init__(self):
+        _check_number('sonic_conductance_m3_s_pa', self.sonic_conductance_m3_s_pa, minimum=0.0)
+        _check_number('critical_ratio', self.critical_ratio, minimum=0.0, maximum=1.0,
+                      open_max=True)
+        _check_number('linear_ratio', self.linear_ratio, minimum=self.critical_ratio,
+                      maximum=1.0, open_min=True, open_max=True)
+
+    def mass_flow_kg_s(self, p_up_pa, p_down_pa, t_up_k=T0_K):
+        """
+        Return the mass flow from ``p_up_pa`` to ``p_down_pa``, kg/s (arrays broadcast).
+
+        Signed: when ``p_down_pa`` is the higher pressure the flow reverses and is negative
+        (then ``t_up_k`` is taken as the temperature of that side too).
+
+        :param p_up_pa: upstream pressure, Pa absolute, >= 0.
+        :param p_down_pa: downstream pressure, Pa absolute, >= 0.
+        :param t_up_k: upstream gas temperature, K, > 0.
+        :returns: mass flow, kg/s (float for scalar inputs, else an array).
+        :raises ValueError: on negative or non-finite pressures or a non-positive temperature.
+        """
+        _check_number('t_up_k', t_up_k, minimum=0.0, open_min=True)
+        p1 = np.asarray(p_up_pa, dtype=float)
+        p2 = np.asarray(p_down_pa, dtype=float)
+        for name, value in (('p_up_pa', p1), ('p_down_pa', p2)):
+            if not np.all(np.isfinite(value)) or np.any(value < 0.0):
+                raise ValueError('{} must be finite and >= 0, got {!r}'.format(name, value))
+        flow = signed_flow_kg_s(p1, p2, flow_coefficient(self.sonic_conductance_m3_s_pa, t_up_k),
+                                self.critical_ratio, self.linear_ratio)
+        return float(flow) if flow.ndim == 0 else flow
+
+    def flow_kg_s(self, p1_pa, p2_pa, t_k=T0_K):
+        """
+        Return the mass flow from side 1 to side 2, kg/s: + from 1 to 2, - from 2 to 1.
+
+        :param p1_pa: pressure on side 1, Pa absolute.
+        :param p2_pa: pressure on side 2, Pa absolute.
+        :param t_k: gas temperature, K.
+        :returns: mass flow, kg/s.
+        """
+        return self.mass_flow_kg_s(p1_pa, p2_pa, t_k)
+
+    def choked_flow_kg_s(self, p_up_pa, t_up_k=T0_K):
+        """
+        Return the choked mass flow ``C p_up rho0 sqrt(T0 / T_up)``, kg/s.
+
+        :param p_up_pa: upstream pressure, Pa absolute.
+        :param t_up_k: upstream gas temperature, K.
+        :returns: mass flow, kg/s.
+        """
+        return self.sonic_conductance_m3_s_pa * p_up_pa * RHO0_KG_M3 * math.sqrt(T0_K / t_up_k)

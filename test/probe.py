@@ -1,0 +1,74 @@
+"""
+A test probe: a node that records what the stack publishes and publishes test inputs.
+
+Subscribes (reliable, deep queues, so nothing is dropped in-process) to the topics a test
+asks for and keeps every message with the plant's simulated time of the last
+``/joint_states`` it saw.
+"""
+
+import collections
+
+from exo_pneumatic import topics
+from exo_pneumatic.qos import LATCHED_QOS
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+DEEP = QoSProfile(depth=1000)
+
+
+class Probe(Node):
+    """
+    Record topics and publish inputs.
+
+    :param context: the rclpy context.
+    :param subscriptions: dict topic -> message type to record.
+    """
+
+    def __init__(self, context, subscriptions=None, name='probe'):
+        super().__init__(name, context=context)
+        self.messages = collections.defaultdict(list)
+        self.sim_time_s = 0.0
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_js, DEEP)
+        for topic, msg_type in (subscriptions or {}).items():
+            qos = LATCHED_QOS if topic == topics.MODE or 'drive_state' in topic else DEEP
+            self.create_subscription(
+                msg_type, topic, lambda msg, topic=topic: self._record(topic, msg), qos)
+        self._test_publishers = {}
+
+    def _on_js(self, msg):
+        self.sim_time_s = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self._record(topics.JOINT_STATES, msg)
+
+    def _record(self, topic, msg):
+        self.messages[topic].append((self.sim_time_s, msg))
+
+    def last(self, topic):
+        """Return the last message on ``topic`` (None if none yet)."""
+        items = self.messages.get(topic)
+        return items[-1][1] if items else None
+
+    def since(self, topic, time_s):
+        """Return the messages on ``topic`` recorded at or after simulated ``time_s``."""
+        return [msg for t, msg in self.messages.get(topic, []) if t >= time_s]
+
+    def publisher(self, msg_type, topic, qos=None):
+        """Return (creating once) a publisher of ``msg_type`` on ``topic``."""
+        if topic not in self._test_publishers:
+            self._test_publishers[topic] = self.create_publisher(msg_type, topic, qos or DEEP)
+        return self._test_publishers[topic]
+
+    def publish_mode(self, mode):
+        """Publish ``mode`` on ``/exo/mode`` as the mode manager would (latched)."""
+        self.publisher(String, topics.MODE, LATCHED_QOS).publish(String(data=mode))
+
+    def publish_human_torque(self, torques):
+        """Publish ``{joint: torque_nm}`` on ``/exo/human_torque``."""
+        self.publisher(JointState, topics.HUMAN_TORQUE).publish(
+            JointState(name=list(torques), effort=[float(v) for v in torques.values()]))
+
+    def joint_position(self, joint):
+        """Return the last position of ``joint`` in ``/joint_states``."""
+        msg = self.last(topics.JOINT_STATES)
+        return msg.position[list(msg.name).index(joint)]

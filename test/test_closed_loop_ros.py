@@ -1,0 +1,188 @@
+"""
+Closed loop over ROS 2 topics: drives and simulated plant in-process, lockstep sim time.
+
+Every quantity checked here is measured in the plant or read off the topics, and compared
+with the model computed independently by the test (solver, gravity model).
+"""
+
+import math
+
+from exo_pneumatic import topics
+from exo_pneumatic.bringup import Stack
+from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.gravity import GravityModel
+from exo_pneumatic.joints import default_spec
+from exo_pneumatic.joints import JOINT_NAMES
+from exo_pneumatic.solver import solve
+from exo_pneumatic.solver import stiffness_range_nm_per_rad
+from probe import Probe
+import pytest
+from sensor_msgs.msg import FluidPressure
+from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import UInt8MultiArray
+
+FLOOR_PA = 5e3
+CEIL_PA = 600e3
+C = PAPER_GEOMETRY.torque_per_pa
+
+
+def joint_subscriptions(joints):
+    subs = {}
+    for joint in joints:
+        for leaf, msg_type in (('effort', Float64), ('stiffness', Float64),
+                               ('valves', UInt8MultiArray), ('pressure_a', FluidPressure),
+                               ('pressure_b', FluidPressure), ('set_position', Float64),
+                               ('pressure_targets', Float64MultiArray)):
+            subs[topics.joint_topic(joint, leaf)] = msg_type
+    return subs
+
+
+def make_stack(context, joints, plant_params=None, drive_params=None):
+    stack = Stack(context=context, joints=joints, realtime=False, plant_params=plant_params,
+                  drive_params=drive_params)
+    probe = Probe(context, joint_subscriptions(joints))
+    stack.add_node(probe)
+    return stack, probe
+
+
+def value(probe, joint, leaf):
+    msg = probe.last(topics.joint_topic(joint, leaf))
+    return msg.fluid_pressure if isinstance(msg, FluidPressure) else msg.data
+
+
+def expected_config(joint, set_position_rad, stiffness):
+    """Return the solver's configuration the drive should reach, computed by the test."""
+    spec = default_spec(joint)
+    gravity = GravityModel(mass_kg=spec.mass_kg, com_m=spec.com_m,
+                           horizontal_rad=spec.horizontal_rad)
+    geometry = PAPER_GEOMETRY.shifted(set_position_rad * PAPER_GEOMETRY.reel_radius_m)
+    return solve(gravity.compensation_nm(set_position_rad), stiffness, geometry, FLOOR_PA,
+                 CEIL_PA), geometry, gravity
+
+
+def check_settled(probe, stack, joint, since_s, stiffness=0.0):
+    """Check that the drive reached the solver's pressures, closed the lines and holds."""
+    set_position = value(probe, joint, 'set_position')
+    config, _, _ = expected_config(joint, set_position, stiffness)
+    plant = stack.plant.plant
+    i = plant.index(joint)
+    x = (plant.positions_rad[i] - set_position) * PAPER_GEOMETRY.reel_radius_m
+    for line, is_open, p0, p in (('a', config.a_open, config.pa0_pa, plant.pressures_a_pa[i]),
+                                 ('b', config.b_open, config.pb0_pa, plant.pressures_b_pa[i])):
+        if is_open:
+            assert p == pytest.approx(PAPER_GEOMETRY.p_atm_pa, abs=2e3), (joint, line)
+        else:
+            # Within the drive's tolerance of the trapped pressure carried to the deviation.
+            column = PAPER_GEOMETRY.x0_m - set_position * 0.032
+            ratio = column / (column - x) if line == 'a' else (
+                (0.125 - column) / (0.125 - column + x))
+            assert p == pytest.approx(p0 * ratio, abs=2.5e3), (joint, line)
+    codes = [tuple(msg.data) for msg in probe.since(topics.joint_topic(joint, 'valves'),
+                                                    since_s)]
+    assert codes, joint
+    expected = (3 if config.a_open else 0, 3 if config.b_open else 0)
+    assert all(code == expected for code in codes[-20:]), (joint, codes[-20:])
+    # Published effort = Q_p of the measured pressures (eq. 2); the plant's effort agrees.
+    # The lines are settled, so consecutive cycles differ by far less than 2 mN m (40 Pa).
+    pa, pb = value(probe, joint, 'pressure_a'), value(probe, joint, 'pressure_b')
+    assert value(probe, joint, 'effort') == pytest.approx((pa - pb) * C, abs=2e-3)
+    js = probe.last(topics.JOINT_STATES)
+    assert js.effort[list(js.name).index(joint)] == pytest.approx(
+        value(probe, joint, 'effort'), abs=2e-3)
+    return config
+
+
+def test_one_joint_reaches_the_solver_pressures_closes_and_holds(ros_context):
+    stack, probe = make_stack(ros_context, ['right_j5'])
+    try:
+        assert stack.run_for(4.0)
+        check_settled(probe, stack, 'right_j5', since_s=3.0)
+        set_position = value(probe, 'right_j5', 'set_position')
+        # The arm holds its set position under gravity for the next two seconds.
+        assert stack.run_for(2.0)
+        assert value(probe, 'right_j5', 'set_position') == set_position
+        assert abs(probe.joint_position('right_j5') - set_position) < 0.02
+    finally:
+        stack.shutdown()
+
+
+def test_twelve_joints_closed_loop(ros_context):
+    stack, probe = make_stack(ros_context, JOINT_NAMES)
+    try:
+        assert stack.run_for(4.0, timeout_s=240.0)
+        for joint in JOINT_NAMES:
+            check_settled(probe, stack, joint, since_s=3.5)
+        for joint in JOINT_NAMES:
+            assert stack.drives[joint].state == 'ok: patient_in_charge'
+    finally:
+        stack.shutdown()
+
+
+def measure_stiffness(stack, probe, joint, torque_nm):
+    """Apply a human torque step; return (dT/dq corrected for gravity, dQp/dq, published K)."""
+    assert stack.run_for(2.0)
+    q0 = probe.joint_position(joint)
+    plant = stack.plant.plant
+    i = plant.index(joint)
+    qp0 = plant.pneumatic_torque_nm[i]
+    published = value(probe, joint, 'stiffness')
+    probe.publish_human_torque({joint: torque_nm})
+    assert stack.run_for(2.5)
+    q1 = probe.joint_position(joint)
+    qp1 = plant.pneumatic_torque_nm[i]
+    spec = default_spec(joint)
+    gravity = GravityModel(mass_kg=spec.mass_kg, com_m=spec.com_m,
+                           horizontal_rad=spec.horizontal_rad)
+    # Static balance: dT = dQp + dQg, so the pneumatic part is dT - dQg.
+    gravity_part = gravity.torque_nm(q1) - gravity.torque_nm(q0)
+    total = (torque_nm - gravity_part) / (q1 - q0)
+    return total, (qp1 - qp0) / (q1 - q0), published
+
+
+@pytest.mark.parametrize('joint', ['right_j5', 'left_j3'])
+def test_stiffness_measured_in_the_plant_patient_vs_robot(ros_context, joint):
+    no_friction = {'{}.coulomb_nm'.format(joint): 0.0}
+    stack, probe = make_stack(ros_context, [joint], plant_params=no_friction)
+    try:
+        assert stack.run_for(3.0)
+        patient, patient_qp, patient_pub = measure_stiffness(stack, probe, joint, 0.05)
+        set_position = value(probe, joint, 'set_position')
+        config, geometry, gravity = expected_config(joint, set_position, 0.0)
+        k_min, _ = stiffness_range_nm_per_rad(gravity.compensation_nm(set_position), geometry,
+                                              FLOOR_PA, CEIL_PA)
+        assert patient_pub == pytest.approx(k_min, rel=0.05, abs=0.05)
+        assert patient == pytest.approx(patient_pub, rel=0.10)
+        assert patient_qp == pytest.approx(patient_pub, rel=0.10)
+
+        probe.publish_human_torque({joint: 0.0})
+        probe.publish_mode('robot_in_charge')
+        assert stack.run_for(3.0)
+        robot, robot_qp, robot_pub = measure_stiffness(stack, probe, joint, 1.0)
+        assert robot_pub == pytest.approx(15.0, rel=0.05)
+        assert robot == pytest.approx(robot_pub, rel=0.10)
+        assert robot_qp == pytest.approx(robot_pub, rel=0.10)
+        assert robot > 3.0 * patient
+    finally:
+        stack.shutdown()
+
+
+def test_commands_stay_within_codes_and_pressure_limits(ros_context):
+    joints = ['left_j3', 'right_j5', 'right_j6']
+    stack, probe = make_stack(ros_context, joints)
+    try:
+        assert stack.run_for(2.0)
+        probe.publish_mode('robot_in_charge')
+        probe.publish_human_torque({'right_j5': 2.0, 'left_j3': -3.0})
+        assert stack.run_for(2.0)
+        probe.publish_mode('patient_in_charge')
+        assert stack.run_for(2.0)
+        for joint in joints:
+            codes = [code for msg in probe.since(topics.joint_topic(joint, 'valves'), 0.0)
+                     for code in msg.data]
+            assert codes and set(codes) <= {0, 1, 2, 3}
+            targets = [p for msg in probe.since(topics.joint_topic(joint, 'pressure_targets'), 0)
+                       for p in msg.data if not math.isnan(p)]
+            assert targets and min(targets) >= FLOOR_PA and max(targets) <= CEIL_PA
+    finally:
+        stack.shutdown()

@@ -1,0 +1,172 @@
+"""Unit tests of the drive logic (no ROS, no plant): valve decisions, ramps, limits."""
+
+import math
+
+from exo_pneumatic import valves
+from exo_pneumatic.chamber import torque_at_pressures_nm
+from exo_pneumatic.drive_control import DriveController
+from exo_pneumatic.drive_control import DriveSettings
+from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.drive_control import validate_mode
+from exo_pneumatic.joints import default_spec
+from exo_pneumatic.solver import solve
+import pytest
+
+P_ATM = 100e3
+
+
+def settled_controller(mode=PATIENT_IN_CHARGE, joint='right_j5', **settings):
+    """Return a controller whose reference has reached its target (held at x = 0)."""
+    controller = DriveController(default_spec(joint), DriveSettings(**settings), mode=mode)
+    target = controller_target(controller)
+    pa = P_ATM if target.a_open else target.pa0_pa
+    pb = P_ATM if target.b_open else target.pb0_pa
+    t = 0.0
+    for _ in range(2000):
+        out = controller.step(t, 0.0, 0.0, pa, pb)
+        t += 0.005
+        if controller.reference == target:
+            break
+    return controller, out
+
+
+def controller_target(controller):
+    spec = controller.spec
+    s = controller.settings
+    torque = controller.gravity.compensation_nm(spec.set_position_rad)
+    config = solve(torque, controller.stiffness_targets[controller.mode], s.geometry,
+                   s.p_floor_pa, s.p_ceil_pa)
+    return config
+
+
+@pytest.mark.parametrize('mode', ['patient_in_charge', 'robot_in_charge'])
+def test_valid_modes(mode):
+    assert validate_mode(mode) == mode
+
+
+@pytest.mark.parametrize('mode', ['', 'PATIENT_IN_CHARGE', 'robot', None, 'idle'])
+def test_invalid_modes_name_the_allowed_values(mode):
+    with pytest.raises(ValueError, match='patient_in_charge, robot_in_charge'):
+        validate_mode(mode)
+
+
+@pytest.mark.parametrize('field, value', [
+    ('p_floor_pa', 150e3), ('p_ceil_pa', 90e3), ('tolerance_pa', 0.0),
+    ('control_period_s', -1.0), ('robot_stiffness_nm_per_rad', math.nan),
+    ('max_torque_step_nm', math.inf)])
+def test_settings_reject_bad_values(field, value):
+    with pytest.raises(ValueError, match=field.split('_')[0]):
+        DriveSettings(**{field: value})
+
+
+def test_first_step_resynchronises_without_a_torque_step():
+    controller = DriveController(default_spec('right_j5'))
+    out = controller.step(0.0, 0.2, 0.0, 180e3, 120e3)
+    measured = torque_at_pressures_nm(180e3, 120e3)
+    assert abs(out.reference_torque_nm - measured) <= controller.settings.max_torque_step_nm
+    assert out.set_position_rad == pytest.approx(0.2)
+    assert (out.valve_a, out.valve_b) == (valves.CLOSED, valves.CLOSED)
+
+
+def test_reference_torque_changes_at_most_the_bound_per_cycle():
+    controller = DriveController(default_spec('right_j3'), DriveSettings(max_torque_step_nm=0.2),
+                                 mode=ROBOT_IN_CHARGE)
+    previous = controller.step(0.0, 0.0, 0.0, 100e3, 100e3).reference_torque_nm
+    steps = []
+    for k in range(1, 600):
+        out = controller.step(0.005 * k, 0.0, 0.0, 100e3, 100e3)
+        steps.append(abs(out.reference_torque_nm - previous))
+        previous = out.reference_torque_nm
+    assert max(steps) <= 0.2 + 1e-9
+    assert previous == pytest.approx(controller.gravity.compensation_nm(0.0), abs=1e-6)
+
+
+def test_settled_lines_stay_closed_and_report_the_target():
+    controller, out = settled_controller(ROBOT_IN_CHARGE)
+    target = controller_target(controller)
+    assert (out.valve_a, out.valve_b) == (valves.CLOSED, valves.CLOSED)
+    assert out.target_pa_pa == pytest.approx(target.pa0_pa)
+    assert out.target_pb_pa == pytest.approx(target.pb0_pa)
+    assert out.stiffness_nm_per_rad == pytest.approx(target.stiffness_nm_per_rad, rel=1e-6)
+
+
+@pytest.mark.parametrize('mode, delta_pa, expected', [
+    # Above atmosphere a high line vents to atmosphere (no vacuum used) and fills from supply.
+    (ROBOT_IN_CHARGE, -5e3, valves.SUPPLY), (ROBOT_IN_CHARGE, +5e3, valves.ATMOSPHERE),
+    (ROBOT_IN_CHARGE, -1e3, valves.CLOSED), (ROBOT_IN_CHARGE, +1e3, valves.CLOSED),
+    # Below atmosphere a low line is pulled by vacuum and refilled from atmosphere.
+    (PATIENT_IN_CHARGE, +5e3, valves.VACUUM), (PATIENT_IN_CHARGE, -1e3, valves.CLOSED)])
+def test_closed_line_is_retrimmed_only_beyond_tolerance(mode, delta_pa, expected):
+    controller, _ = settled_controller(mode, joint='right_j5')
+    target = controller_target(controller)
+    assert not target.a_open and not target.b_open
+    out = controller.step(100.0, 0.0, 0.0, target.pa0_pa, target.pb0_pa + delta_pa)
+    assert out.valve_b == expected
+    assert out.valve_a == valves.CLOSED
+
+
+def test_open_target_line_vents_to_atmosphere():
+    # 4 N m with the least stiffness: a open, b partly evacuated (profile A's phase 1).
+    controller, out = settled_controller(PATIENT_IN_CHARGE, joint='right_j3')
+    target = controller_target(controller)
+    assert target.a_open
+    assert out.valve_a == valves.ATMOSPHERE
+    assert math.isnan(out.target_pa_pa)
+
+
+def test_never_supply_at_or_above_the_ceiling():
+    controller, _ = settled_controller(ROBOT_IN_CHARGE, p_ceil_pa=300e3)
+    controller.reference = controller.reference.__class__(False, 400e3, False, 300e3)
+    out = controller.step(100.0, 0.0, 0.0, 300e3, 300e3)
+    assert out.valve_a != valves.SUPPLY
+    assert out.target_pa_pa <= 300e3
+
+
+def test_hold_closes_both_lines_and_resyncs_next_step():
+    controller, _ = settled_controller(ROBOT_IN_CHARGE)
+    assert controller.hold() == (valves.CLOSED, valves.CLOSED)
+    out = controller.step(200.0, 0.05, 0.0, 250e3, 150e3)
+    measured = torque_at_pressures_nm(250e3, 150e3)
+    assert abs(out.reference_torque_nm - measured) <= controller.settings.max_torque_step_nm
+    assert out.set_position_rad == pytest.approx(0.05)
+
+
+def test_command_is_clamped_to_the_range():
+    controller = DriveController(default_spec('right_j1'), mode=ROBOT_IN_CHARGE)
+    assert controller.set_command(1.0) == pytest.approx(math.radians(7.5))
+    assert controller.set_command(-1.0) == pytest.approx(-math.radians(7.5))
+    with pytest.raises(ValueError, match='finite'):
+        controller.set_command(math.nan)
+
+
+def test_robot_set_position_moves_at_bounded_speed_and_stops_at_the_command():
+    settings = DriveSettings(robot_max_velocity_rad_s=0.5)
+    controller = DriveController(default_spec('right_j5'), settings, mode=ROBOT_IN_CHARGE)
+    controller.set_command(0.5)
+    positions = []
+    for k in range(400):
+        out = controller.step(0.005 * k, 0.0, 0.0, 100e3, 100e3)
+        positions.append(out.set_position_rad)
+    speeds = [(b - a) / 0.005 for a, b in zip(positions, positions[1:])]
+    assert max(speeds) <= 0.5 + 1e-9
+    assert positions[-1] == pytest.approx(0.5)
+
+
+def test_robot_set_position_slows_near_the_end_of_the_range():
+    spec = default_spec('right_j1')
+    settings = DriveSettings(robot_max_velocity_rad_s=0.5, slow_zone_rad=0.1)
+    controller = DriveController(spec, settings, mode=ROBOT_IN_CHARGE)
+    controller.set_command(spec.upper_rad)
+    positions = [controller.step(0.005 * k, 0.0, 0.0, 100e3, 100e3).set_position_rad
+                 for k in range(200)]
+    last_speed = (positions[-1] - positions[-2]) / 0.005
+    assert positions[-1] <= spec.upper_rad
+    assert 0.0 <= last_speed < 0.5 * 0.5
+
+
+@pytest.mark.parametrize('value', [-1.0, math.nan, math.inf])
+def test_stiffness_target_rejects_bad_values(value):
+    controller = DriveController(default_spec('left_j4'))
+    with pytest.raises(ValueError, match='stiffness'):
+        controller.set_stiffness_target(ROBOT_IN_CHARGE, value)

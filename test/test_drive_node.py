@@ -1,0 +1,175 @@
+"""
+The drive node alone against fake inputs: bad input is rejected, stale input holds.
+
+The test plays the plant: it publishes ``/joint_states`` and both pressures for one joint and
+reads what the drive commands.  Every rejection must be logged (counted per cause), the drive
+must never crash, and its documented safe state is both valves closed (``hold: <reason>``).
+"""
+
+import math
+import time
+
+from exo_pneumatic import topics
+from exo_pneumatic.drive_node import JointDrive
+from exo_pneumatic.qos import LATCHED_QOS
+from exo_pneumatic.spinning import make_executor
+from probe import Probe
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import FluidPressure
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_msgs.msg import UInt8MultiArray
+
+JOINT = 'right_j5'
+
+
+class FakePlant:
+    """Publish one joint's measurements and spin the drive until it answers."""
+
+    def __init__(self, context):
+        self.drive = JointDrive(node_name='drive_under_test', joint=JOINT, context=context)
+        self.probe = Probe(context, {
+            topics.joint_topic(JOINT, 'valves'): UInt8MultiArray,
+            topics.joint_topic(JOINT, 'drive_state'): String})
+        self.executor = make_executor([self.drive, self.probe], context=context)
+        self.js = self.probe.publisher(JointState, topics.JOINT_STATES)
+        self.pa = self.probe.publisher(FluidPressure, topics.joint_topic(JOINT, 'pressure_a'))
+        self.pb = self.probe.publisher(FluidPressure, topics.joint_topic(JOINT, 'pressure_b'))
+        self.time_s = 0.0
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def send(self, position=0.0, pa=150e3, pb=100e3, names=None, positions=None,
+             velocities=None):
+        """Publish one cycle and spin until the drive's cycle count or state changes."""
+        self.time_s += 0.005
+        stamp = self.drive.get_clock().now().to_msg()
+        stamp.sec, stamp.nanosec = int(self.time_s), int((self.time_s % 1.0) * 1e9)
+        for pub, value in ((self.pa, pa), (self.pb, pb)):
+            msg = FluidPressure(fluid_pressure=float(value))
+            msg.header.stamp = stamp
+            pub.publish(msg)
+        js = JointState(name=names or [JOINT],
+                        position=positions if positions is not None else [position],
+                        velocity=velocities if velocities is not None else [0.0])
+        js.header.stamp = stamp
+        before = self.drive.joint_states_received
+        self.js.publish(js)
+        deadline = time.monotonic() + 2.0
+        while self.drive.joint_states_received == before and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def connect(self):
+        """Re-publish good cycles until the drive runs (discovery), bounded."""
+        deadline = time.monotonic() + 10.0
+        while self.drive.cycles < 3 and time.monotonic() < deadline:
+            self.send()
+        assert self.drive.cycles >= 3, 'drive never received the fake plant'
+
+    def last_valves(self):
+        return tuple(self.probe.last(topics.joint_topic(JOINT, 'valves')).data)
+
+    def close(self):
+        self.executor.shutdown()
+        self.drive.destroy_node()
+        self.probe.destroy_node()
+
+
+@pytest.fixture
+def fake(ros_context):
+    plant = FakePlant(ros_context)
+    try:
+        plant.connect()
+        yield plant
+    finally:
+        plant.close()
+
+
+BAD_CYCLES = {
+    'nan position': ({'position': math.nan}, 'joint_states: non-finite position or velocity'),
+    'inf velocity': ({'velocities': [math.inf]},
+                     'joint_states: non-finite position or velocity'),
+    'mismatched lengths': ({'positions': [0.0, 0.1], 'names': [JOINT]},
+                           'joint_states: array lengths do not match names'),
+    'negative pressure': ({'pa': -5e3}, 'pressure_a: pressure outside [0, 2000000] Pa'),
+    'nan pressure': ({'pb': math.nan}, 'pressure_b: non-finite pressure'),
+    'huge pressure': ({'pa': 1e9}, 'pressure_a: pressure outside [0, 2000000] Pa'),
+    'duplicate joint': ({'names': [JOINT, JOINT], 'positions': [0.0, 0.0],
+                         'velocities': [0.0, 0.0]}, 'joint_states: duplicate joint name'),
+}
+
+
+@pytest.mark.parametrize('case', sorted(BAD_CYCLES))
+def test_bad_input_is_rejected_logged_and_holds_then_resumes(fake, case):
+    kwargs, cause = BAD_CYCLES[case]
+    for _ in range(20):
+        fake.send(**kwargs)
+    assert fake.drive.rejections.counts.get(cause, 0) >= 1, fake.drive.rejections.counts
+    if case != 'duplicate joint':
+        assert fake.drive.state.startswith('hold'), fake.drive.state
+        assert fake.last_valves() == (0, 0)
+    # Good input again: the drive resumes by itself.
+    deadline = time.monotonic() + 5.0
+    while not fake.drive.state.startswith('ok') and time.monotonic() < deadline:
+        fake.send()
+    assert fake.drive.state == 'ok: patient_in_charge'
+
+
+def test_unknown_joints_are_ignored(fake):
+    cycles = fake.drive.cycles
+    for _ in range(5):
+        fake.send(names=['left_j9', 'nobody'], positions=[0.0, 0.0], velocities=[0.0, 0.0])
+    assert fake.drive.cycles == cycles
+    fake.send(names=['nobody', JOINT], positions=[1.0, 0.0], velocities=[0.0, 0.0])
+    assert fake.drive.cycles == cycles + 1
+
+
+def test_invalid_mode_strings_are_rejected(fake):
+    # /exo/mode is latched: a transient-local publisher, as the mode manager's.
+    pub = fake.probe.publisher(String, topics.MODE, LATCHED_QOS)
+    deadline = time.monotonic() + 5.0
+    while not fake.drive.rejections.counts and time.monotonic() < deadline:
+        for bad in ('', 'ROBOT', 'robot_in_charge '):
+            pub.publish(String(data=bad))
+        fake.spin(0.05)
+    assert fake.drive.rejections.counts.get('mode: unknown mode', 0) >= 1
+    assert fake.drive.controller.mode == 'patient_in_charge'
+
+
+def test_stale_pressures_hold(fake):
+    # Joint states keep coming, the pressures stop: the drive holds, naming the stale line.
+    deadline = time.monotonic() + 2.0
+    while not fake.drive.state.startswith('hold') and time.monotonic() < deadline:
+        stamp_time = time.monotonic()
+        js = JointState(name=[JOINT], position=[0.0], velocity=[0.0])
+        fake.js.publish(js)
+        while time.monotonic() - stamp_time < 0.01:
+            fake.executor.spin_once(timeout_sec=0.005)
+    assert fake.drive.state.startswith('hold: pressure_'), fake.drive.state
+    assert fake.drive.state.endswith('stale'), fake.drive.state
+    assert fake.last_valves() == (0, 0)
+
+
+def test_missing_joint_states_hold(fake):
+    fake.spin(0.2)
+    assert fake.drive.state == 'hold: joint_states stale'
+    assert fake.last_valves() == (0, 0)
+
+
+def test_parameters_out_of_range_are_refused(fake):
+    results = fake.drive.set_parameters([
+        Parameter('supply_ceiling_pa', value=5e6), Parameter('tolerance_pa', value=-1.0)])
+    assert not any(result.successful for result in results)
+    assert fake.drive.settings.p_ceil_pa == 600e3
+    result, = fake.drive.set_parameters([Parameter('robot_stiffness_nm_per_rad', value=20.0)])
+    assert result.successful
+    assert fake.drive.controller.stiffness_targets['robot_in_charge'] == 20.0
+
+
+def test_unknown_joint_parameter_fails_construction(ros_context):
+    with pytest.raises(ValueError, match='unknown joint'):
+        JointDrive(node_name='bad_drive', joint='left_j7', context=ros_context)
