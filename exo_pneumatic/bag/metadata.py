@@ -1,0 +1,188 @@
+"""
+rosbag2 Jazzy ``metadata.yaml`` (version 9) and QoS-profile YAML, written as rosbag2 writes them.
+
+No rclpy. QoS profiles are plain dicts (:func:`qos_dict` converts an ``rclpy.qos.QoSProfile``
+or anything with the same attributes)::
+
+    {'history': 'unknown', 'depth': 0, 'reliability': 'reliable', 'durability': 'volatile',
+     'deadline': {'sec': 9223372036, 'nsec': 854775807}, 'lifespan': {...},
+     'liveliness': 'automatic', 'liveliness_lease_duration': {...},
+     'avoid_ros_namespace_conventions': False}
+
+- :func:`qos_yaml` gives the block-style YAML text of a list of such dicts: the MCAP channel
+  metadata value ``offered_qos_profiles``; in ``metadata.yaml`` (version 9) the same list is a
+  real YAML sequence under ``topic_metadata.offered_qos_profiles``.
+- :func:`metadata_yaml` renders a ``rosbag2_bagfile_information`` document from a dict with the
+  keys rosbag2 uses; :func:`read_metadata` loads one (any version rosbag2 writes), normalising
+  ``offered_qos_profiles`` to a list of dicts.
+"""
+
+import json
+import os
+import re
+
+import yaml
+
+METADATA_FILE = 'metadata.yaml'
+METADATA_VERSION = 9
+INFINITE_SEC = 9223372036
+INFINITE_NSEC = 854775807
+
+# rmw enum value -> rmw_qos_*_policy_to_str text (version 9 metadata writes the names).
+HISTORY_NAMES = {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'}
+RELIABILITY_NAMES = {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                     4: 'best_available'}
+DURABILITY_NAMES = {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                    4: 'best_available'}
+LIVELINESS_NAMES = {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
+                    5: 'best_available'}
+
+_PLAIN = re.compile(r'^[A-Za-z_/][A-Za-z0-9_/.\-]*$')
+_RESERVED = frozenset(('true', 'false', 'yes', 'no', 'on', 'off', 'null', 'y', 'n', '~'))
+
+
+def _policy_name(value, names):
+    if isinstance(value, str):
+        return value
+    return names.get(int(getattr(value, 'value', value)), 'unknown')
+
+
+def _time_dict(value):
+    if isinstance(value, dict):
+        return {'sec': int(value['sec']), 'nsec': int(value['nsec'])}
+    nanoseconds = int(getattr(value, 'nanoseconds', value))
+    return {'sec': nanoseconds // 1000000000, 'nsec': nanoseconds % 1000000000}
+
+
+def qos_dict(profile):
+    """
+    Return the rosbag2 (version 9) dict of one QoS profile.
+
+    :param profile: an ``rclpy.qos.QoSProfile`` (or an object with its attributes, enums as
+        ints or names, durations as ``rclpy.duration.Duration``, ns ints or sec/nsec dicts), or a
+        dict already in the rosbag2 form.
+    """
+    get = profile.get if isinstance(profile, dict) else (
+        lambda key: getattr(profile, key))
+    return {
+        'history': _policy_name(get('history'), HISTORY_NAMES),
+        'depth': int(get('depth')),
+        'reliability': _policy_name(get('reliability'), RELIABILITY_NAMES),
+        'durability': _policy_name(get('durability'), DURABILITY_NAMES),
+        'deadline': _time_dict(get('deadline')),
+        'lifespan': _time_dict(get('lifespan')),
+        'liveliness': _policy_name(get('liveliness'), LIVELINESS_NAMES),
+        'liveliness_lease_duration': _time_dict(get('liveliness_lease_duration')),
+        'avoid_ros_namespace_conventions': bool(get('avoid_ros_namespace_conventions')),
+    }
+
+
+def scalar(value):
+    """Return one YAML scalar as yaml-cpp writes it (plain when safe, else double-quoted)."""
+    if value is None:
+        return '~'
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(value)
+    text = str(value)
+    if _PLAIN.match(text) and text.lower() not in _RESERVED:
+        return text
+    return json.dumps(text)
+
+
+def _emit(value, indent, lines):
+    pad = ' ' * indent
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if isinstance(item, dict) and item:
+                lines.append('{}{}:'.format(pad, key))
+                _emit(item, indent + 2, lines)
+            elif isinstance(item, list) and item:
+                lines.append('{}{}:'.format(pad, key))
+                _emit(item, indent + 2, lines)
+            elif isinstance(item, (dict, list)):
+                lines.append('{}{}: {}'.format(pad, key, '~' if isinstance(item, dict) else '[]'))
+            else:
+                lines.append('{}{}: {}'.format(pad, key, scalar(item)))
+    elif isinstance(value, list):
+        for item in value:
+            if isinstance(item, (dict, list)) and item:
+                sub = []
+                _emit(item, indent + 2, sub)
+                sub[0] = pad + '- ' + sub[0][indent + 2:]
+                lines.extend(sub)
+            else:
+                lines.append('{}- {}'.format(pad, scalar(item)))
+
+
+def dump(value, indent=0):
+    """Return block-style YAML text (no trailing newline) of nested dicts/lists/scalars."""
+    if isinstance(value, list) and not value:
+        return '[]'
+    lines = []
+    _emit(value, indent, lines)
+    return '\n'.join(lines)
+
+
+def qos_yaml(profiles):
+    """
+    Return the YAML text of a list of QoS profiles, as rosbag2 stores ``offered_qos_profiles``.
+
+    :param profiles: iterable of QoS profiles (see :func:`qos_dict`).
+    """
+    return dump([qos_dict(profile) for profile in profiles])
+
+
+def parse_qos(value):
+    """
+    Return ``offered_qos_profiles`` as a list of dicts.
+
+    :param value: a YAML string (metadata versions 4-8 and MCAP channel metadata), a list
+        (version 9), or ``None``/``''``.
+    """
+    if not value:
+        return []
+    if isinstance(value, str):
+        value = yaml.safe_load(value) or []
+    return list(value)
+
+
+def metadata_yaml(info):
+    """
+    Return the ``metadata.yaml`` text of a bag.
+
+    :param info: dict with the ``rosbag2_bagfile_information`` keys (``version``,
+        ``storage_identifier``, ``duration``, ...), in rosbag2's order.
+    """
+    return dump({'rosbag2_bagfile_information': info}) + '\n'
+
+
+def write_metadata(bag_dir, info):
+    """Write ``bag_dir/metadata.yaml`` atomically (temporary file, then rename)."""
+    path = os.path.join(bag_dir, METADATA_FILE)
+    temporary = path + '.tmp'
+    with open(temporary, 'w', encoding='utf-8') as stream:
+        stream.write(metadata_yaml(info))
+    os.replace(temporary, path)
+
+
+def read_metadata(bag_dir):
+    """
+    Load ``bag_dir/metadata.yaml``.
+
+    :returns: the ``rosbag2_bagfile_information`` dict, with every topic's
+        ``offered_qos_profiles`` normalised to a list of dicts.
+    :raises FileNotFoundError: when there is no ``metadata.yaml``.
+    :raises ValueError: when the file is not rosbag2 metadata.
+    """
+    path = os.path.join(bag_dir, METADATA_FILE)
+    with open(path, encoding='utf-8') as stream:
+        document = yaml.safe_load(stream)
+    if not isinstance(document, dict) or 'rosbag2_bagfile_information' not in document:
+        raise ValueError('{} has no rosbag2_bagfile_information'.format(path))
+    info = document['rosbag2_bagfile_information']
+    for entry in info.get('topics_with_message_count') or []:
+        topic = entry['topic_metadata']
+        topic['offered_qos_profiles'] = parse_qos(topic.get('offered_qos_profiles'))
+    return info

@@ -1,0 +1,552 @@
+"""
+A rosbag2-Jazzy-compatible MCAP bag directory writer, and recovery of a hard-killed bag.
+
+No rclpy. Public API::
+
+    from exo_pneumatic.bag.writer import BagWriter, recover
+
+    writer = BagWriter('/tmp/run1', compression='zstd')   # creates the directory
+    writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState', qos_profiles_yaml)
+    writer.write('/joint_states', cdr_bytes, log_time_ns)  # CDR bytes as they came off the wire
+    writer.close()                                         # summary section + metadata.yaml
+    writer.message_counts                                  # {'/joint_states': 1}
+
+The directory holds ``<name>_0.mcap`` (``_1``, ``_2`` ... when split by
+``max_bag_size_bytes`` / ``max_bag_duration_s``) and ``metadata.yaml``
+(``rosbag2_bagfile_information`` version 9, ``storage_identifier: mcap``). Each MCAP file has
+profile ``ros2``, one schema per type (encoding ``ros2msg``, the full definition text rosbag2
+writes, see :mod:`exo_pneumatic.bag.msgdefs`), one channel per topic (message encoding ``cdr``,
+metadata ``offered_qos_profiles`` and ``topic_type_hash``), chunks compressed with zstd (default),
+lz4 or none, chunk and message indexes, statistics and a ``rosbag2`` metadata record, so
+``ros2 bag info``, Foxglove, PlotJuggler, ``rosbags`` and ``mcap`` read it.
+
+Each finished chunk goes straight to the operating system (the stream is unbuffered), so a
+hard-killed writer (SIGKILL, power kept) loses at most the chunk it was filling: up to
+``chunk_size_bytes`` of data or ``chunk_max_age_s`` seconds, whichever comes first.
+:func:`recover` rewrites such a file (no summary section) from its intact chunks and rebuilds
+``metadata.yaml``; it also rebuilds a missing ``metadata.yaml`` of intact files.
+"""
+
+import os
+import threading
+import time
+
+from exo_pneumatic import __version__
+from exo_pneumatic.bag import metadata as bag_metadata
+from exo_pneumatic.bag import msgdefs
+
+COMPRESSIONS = ('zstd', 'lz4', 'none')
+DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
+LIBRARY = 'exo_pneumatic {} (mcap python)'.format(__version__)
+
+
+class _UnbufferedFile:
+    """A write-through file for ``mcap.writer.Writer``: every record write reaches the OS."""
+
+    def __init__(self, path):
+        self._file = open(path, 'xb', buffering=0)
+        self._position = 0
+
+    def write(self, data):
+        view = memoryview(data)
+        while view:
+            written = self._file.write(view)
+            view = view[written:]
+            self._position += written
+        return len(data)
+
+    def tell(self):
+        return self._position
+
+    def flush(self):
+        pass
+
+    def close(self):
+        self._file.close()
+
+
+def _compression_type(compression):
+    from mcap import writer as mcap_writer
+    from mcap.writer import CompressionType
+    if compression not in COMPRESSIONS:
+        raise ValueError('compression must be one of {}, got {!r}'.format(
+            ', '.join(COMPRESSIONS), compression))
+    if compression == 'lz4' and getattr(mcap_writer, 'lz4', None) is None:
+        raise ValueError("compression 'lz4' needs the Python package lz4 (pip install lz4)")
+    return {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+            'none': CompressionType.NONE}[compression]
+
+
+class _Topic:
+    __slots__ = ('name', 'type_name', 'qos_profiles_yaml', 'type_hash', 'definition',
+                 'count', 'channel_id')
+
+    def __init__(self, name, type_name, qos_profiles_yaml, type_hash, definition):
+        self.name = name
+        self.type_name = type_name
+        self.qos_profiles_yaml = qos_profiles_yaml
+        self.type_hash = type_hash
+        self.definition = definition
+        self.count = 0
+        self.channel_id = None
+
+    def topic_metadata(self):
+        return {
+            'name': self.name,
+            'type': self.type_name,
+            'serialization_format': 'cdr',
+            'offered_qos_profiles': bag_metadata.parse_qos(self.qos_profiles_yaml),
+            'type_description_hash': self.type_hash,
+        }
+
+
+class _File:
+    """One MCAP file of the bag being written."""
+
+    def __init__(self, path, compression, chunk_size_bytes):
+        from mcap.writer import Writer
+        self.path = path
+        self.stream = _UnbufferedFile(path)
+        self.writer = Writer(self.stream, chunk_size=chunk_size_bytes,
+                             compression=_compression_type(compression))
+        self.writer.start(profile='ros2', library=LIBRARY)
+        self.schema_ids = {}
+        self.channel_ids = {}
+        self.count = 0
+        self.start_ns = None
+        self.end_ns = None
+        self.chunk_start_ns = None
+
+    def flush(self):
+        """Write the chunk being filled, if it holds a message."""
+        self.writer.flush()
+        self.chunk_start_ns = None
+
+    def add_topic(self, topic):
+        schema_id = self.schema_ids.get(topic.type_name)
+        if schema_id is None:
+            schema_id = self.writer.register_schema(
+                name=topic.type_name, encoding='ros2msg',
+                data=topic.definition.encode('utf-8'))
+            self.schema_ids[topic.type_name] = schema_id
+        self.channel_ids[topic.name] = self.writer.register_channel(
+            topic=topic.name, message_encoding='cdr', schema_id=schema_id,
+            metadata={'offered_qos_profiles': topic.qos_profiles_yaml,
+                      'topic_type_hash': topic.type_hash})
+
+    def info(self):
+        return {
+            'path': os.path.basename(self.path),
+            'starting_time': {'nanoseconds_since_epoch': self.start_ns or 0},
+            'duration': {'nanoseconds': (self.end_ns - self.start_ns) if self.count else 0},
+            'message_count': self.count,
+        }
+
+
+def _bag_info(files, topics, custom_data):
+    starts = [f['starting_time']['nanoseconds_since_epoch'] for f in files if f['message_count']]
+    ends = [f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
+            for f in files if f['message_count']]
+    start = min(starts) if starts else 0
+    return {
+        'version': bag_metadata.METADATA_VERSION,
+        'storage_identifier': 'mcap',
+        'duration': {'nanoseconds': (max(ends) - start) if ends else 0},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': sum(f['message_count'] for f in files),
+        'topics_with_message_count': [
+            {'topic_metadata': metadata, 'message_count': count} for metadata, count in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [f['path'] for f in files],
+        'files': files,
+        'custom_data': dict(custom_data or {}),
+        'ros_distro': 'jazzy',
+    }
+
+
+class BagWriter:
+    """
+    Write a rosbag2 (Jazzy, storage ``mcap``) bag directory from serialized CDR messages.
+
+    Thread-safe: ``add_topic``, ``write`` and ``close`` take one lock.
+
+    :param bag_dir: the bag directory to create (must not exist, or be empty).
+    :param compression: chunk compression, ``'zstd'`` (default), ``'lz4'`` or ``'none'``.
+    :param chunk_size_bytes: uncompressed size at which a chunk is closed and written.
+    :param max_bag_size_bytes: start a new file when the current one reaches this size;
+        0 = never.
+    :param max_bag_duration_s: start a new file when a message is this much later than the
+        first of the current file; 0 = never.
+    :param chunk_max_age_s: close a chunk whose first message is this old (bounds what a hard
+        kill loses on slow topics); 0 = only by size.
+    :param custom_data: str -> str dict stored as ``custom_data`` in ``metadata.yaml``.
+    :raises ValueError: for an invalid option.
+    :raises FileExistsError: when ``bag_dir`` exists and is not empty.
+    """
+
+    def __init__(self, bag_dir, compression='zstd', chunk_size_bytes=DEFAULT_CHUNK_SIZE_BYTES,
+                 max_bag_size_bytes=0, max_bag_duration_s=0.0, chunk_max_age_s=1.0,
+                 custom_data=None):
+        _compression_type(compression)
+        if int(chunk_size_bytes) <= 0:
+            raise ValueError('chunk_size_bytes must be > 0, got {}'.format(chunk_size_bytes))
+        if max_bag_size_bytes < 0:
+            raise ValueError('max_bag_size_bytes must be >= 0, got {}'.format(
+                max_bag_size_bytes))
+        if max_bag_duration_s < 0:
+            raise ValueError('max_bag_duration_s must be >= 0, got {}'.format(
+                max_bag_duration_s))
+        if chunk_max_age_s < 0:
+            raise ValueError('chunk_max_age_s must be >= 0, got {}'.format(chunk_max_age_s))
+        if not bag_dir:
+            raise ValueError('bag_dir must not be empty')
+        if os.path.exists(bag_dir) and (not os.path.isdir(bag_dir) or os.listdir(bag_dir)):
+            raise FileExistsError('bag_dir {} exists and is not an empty directory'.format(
+                bag_dir))
+        os.makedirs(bag_dir, exist_ok=True)
+        self.bag_dir = bag_dir
+        self.compression = compression
+        self.chunk_size_bytes = int(chunk_size_bytes)
+        self.max_bag_size_bytes = int(max_bag_size_bytes)
+        self.max_bag_duration_ns = int(max_bag_duration_s * 1e9)
+        self.chunk_max_age_ns = int(chunk_max_age_s * 1e9)
+        self.custom_data = dict(custom_data or {})
+        self._name = os.path.basename(os.path.normpath(os.path.abspath(bag_dir)))
+        self._lock = threading.Lock()
+        self._topics = {}
+        self._closed_files = []
+        self._file = None
+        self._closed = False
+        self._open_file()
+
+    # -- public API -------------------------------------------------------------------------
+    @property
+    def closed(self):
+        """Return True once :meth:`close` has run."""
+        return self._closed
+
+    @property
+    def message_counts(self):
+        """Return a dict: topic name -> number of messages written so far."""
+        with self._lock:
+            return {name: topic.count for name, topic in self._topics.items()}
+
+    @property
+    def paths(self):
+        """Paths of the bag's MCAP files so far (the last one still open unless closed)."""
+        with self._lock:
+            return [f['path'] for f in self._closed_files] + (
+                [os.path.basename(self._file.path)] if self._file else [])
+
+    def has_topic(self, name):
+        """Return whether topic ``name`` has been added."""
+        with self._lock:
+            return name in self._topics
+
+    def add_topic(self, name, type_name, qos_profiles_yaml='', type_hash=None, definition=None):
+        """
+        Declare a topic (an MCAP channel, with its type's schema).
+
+        Adding a topic twice with the same type is a no-op.
+
+        :param name: topic name, e.g. ``/joint_states``.
+        :param type_name: ``pkg/msg/Type``.
+        :param qos_profiles_yaml: offered QoS profiles as YAML text (see
+            :func:`exo_pneumatic.bag.metadata.qos_yaml`), a list of profiles, or ``''``.
+        :param type_hash: ``RIHS01_...``; looked up from the installed type when ``None``.
+        :param definition: full ``ros2msg`` text; built from the installed ``.msg`` when
+            ``None``.
+        :raises ValueError: when the topic exists with another type, or the type is malformed.
+        :raises exo_pneumatic.bag.msgdefs.DefinitionNotFoundError: type not installed and no
+            ``definition`` given.
+        """
+        type_name = msgdefs.full_type_name(type_name)
+        if not isinstance(qos_profiles_yaml, str):
+            qos_profiles_yaml = bag_metadata.qos_yaml(qos_profiles_yaml)
+        with self._lock:
+            self._check_open()
+            existing = self._topics.get(name)
+            if existing is not None:
+                if existing.type_name != type_name:
+                    raise ValueError('topic {} already recorded as {}, not {}'.format(
+                        name, existing.type_name, type_name))
+                return
+            if definition is None:
+                definition = msgdefs.full_definition(type_name)
+            if type_hash is None:
+                type_hash = msgdefs.type_hash(type_name)
+            topic = _Topic(name, type_name, qos_profiles_yaml or '', type_hash, definition)
+            self._topics[name] = topic
+            self._file.add_topic(topic)
+
+    def write(self, topic, cdr_bytes, log_time_ns, publish_time_ns=None):
+        """
+        Append one serialized message.
+
+        :param topic: a topic added with :meth:`add_topic`.
+        :param cdr_bytes: the CDR-serialized message (bytes-like), written unchanged.
+        :param log_time_ns: receive time, ns since the Unix epoch.
+        :param publish_time_ns: send time, ns; defaults to ``log_time_ns``.
+        :raises KeyError: when the topic was not added.
+        :raises ValueError: when the writer is closed.
+        """
+        data = cdr_bytes if type(cdr_bytes) is bytes else bytes(cdr_bytes)
+        log_time_ns = int(log_time_ns)
+        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        with self._lock:
+            self._check_open()
+            entry = self._topics[topic]
+            current = self._file
+            if current.count and (
+                    (self.max_bag_size_bytes
+                     and current.stream.tell() >= self.max_bag_size_bytes)
+                    or (self.max_bag_duration_ns
+                        and log_time_ns - current.start_ns >= self.max_bag_duration_ns)):
+                # Split before this message, so that the last file is never empty.
+                self._split()
+                current = self._file
+            if (self.chunk_max_age_ns and current.chunk_start_ns is not None
+                    and log_time_ns - current.chunk_start_ns >= self.chunk_max_age_ns):
+                current.flush()
+            before = current.stream.tell()
+            current.writer.add_message(current.channel_ids[topic], log_time_ns, data,
+                                       publish_time_ns)
+            if current.stream.tell() != before:
+                current.chunk_start_ns = None  # the chunk holding this message was written
+            elif current.chunk_start_ns is None:
+                current.chunk_start_ns = log_time_ns
+            entry.count += 1
+            current.count += 1
+            if current.start_ns is None or log_time_ns < current.start_ns:
+                current.start_ns = log_time_ns
+            if current.end_ns is None or log_time_ns > current.end_ns:
+                current.end_ns = log_time_ns
+
+    def flush_stale(self, now_ns=None):
+        """
+        Write the chunk being filled if its first message is older than ``chunk_max_age_s``.
+
+        Call it periodically (the recorder does) so that slow topics reach the disk too.
+
+        :param now_ns: current time in ns since the epoch; the system clock when ``None``.
+        """
+        now_ns = time.time_ns() if now_ns is None else int(now_ns)
+        with self._lock:
+            if self._closed or not self.chunk_max_age_ns:
+                return
+            start = self._file.chunk_start_ns
+            if start is not None and now_ns - start >= self.chunk_max_age_ns:
+                self._file.flush()
+
+    def flush(self):
+        """Write the chunk being filled now (costs compression ratio if done often)."""
+        with self._lock:
+            if not self._closed:
+                self._file.flush()
+
+    def close(self):
+        """Finish the current file (summary section) and write ``metadata.yaml``; idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._finish_file()
+            bag_metadata.write_metadata(self.bag_dir, self._info())
+
+    def __enter__(self):
+        """Return the writer (context manager use)."""
+        return self
+
+    def __exit__(self, *exc_info):
+        """Close the writer."""
+        self.close()
+
+    # -- internals --------------------------------------------------------------------------
+    def _check_open(self):
+        if self._closed:
+            raise ValueError('bag writer for {} is closed'.format(self.bag_dir))
+
+    def _info(self):
+        files = list(self._closed_files)
+        topics = [(t.topic_metadata(), t.count) for t in self._topics.values()]
+        return _bag_info(files, topics, self.custom_data)
+
+    def _open_file(self):
+        index = len(self._closed_files)
+        path = os.path.join(self.bag_dir, '{}_{}.mcap'.format(self._name, index))
+        self._file = _File(path, self.compression, self.chunk_size_bytes)
+        for topic in self._topics.values():
+            self._file.add_topic(topic)
+
+    def _finish_file(self):
+        current = self._file
+        self._file = None
+        self._closed_files.append(current.info())
+        info = self._info()
+        current.writer.add_metadata('rosbag2', {
+            'serialized_metadata': bag_metadata.dump(info),
+            'ROS_DISTRO': 'jazzy'})
+        current.writer.finish()
+        current.stream.close()
+
+    def _split(self):
+        self._finish_file()
+        self._open_file()
+
+
+# -- recovery ---------------------------------------------------------------------------------
+def _read_errors():
+    import struct
+
+    from mcap.exceptions import McapError
+    errors = [McapError, ValueError, EOFError, RuntimeError, struct.error, OSError]
+    try:
+        import zstandard
+        errors.append(zstandard.ZstdError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def has_summary(path):
+    """Return whether the MCAP file at ``path`` ends with a readable summary section."""
+    from mcap.reader import make_reader
+    try:
+        with open(path, 'rb') as stream:
+            return make_reader(stream).get_summary() is not None
+    except _read_errors():
+        return False
+
+
+def _salvage(path):
+    """Rewrite a truncated MCAP file from its intact records; return messages kept."""
+    from mcap.records import Channel
+    from mcap.records import Chunk
+    from mcap.records import Header
+    from mcap.records import Message
+    from mcap.records import Metadata
+    from mcap.records import Schema
+    from mcap.stream_reader import breakup_chunk
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import Writer
+
+    temporary = path + '.recovering'
+    kept = 0
+    with open(path, 'rb') as source, open(temporary, 'wb') as target:
+        writer = None
+        schema_ids = {}
+        channel_ids = {}
+        records = StreamReader(source, emit_chunks=True).records
+        while True:
+            try:
+                record = next(records)
+                inner = breakup_chunk(record) if isinstance(record, Chunk) else [record]
+            except StopIteration:
+                break
+            except _read_errors():
+                break
+            for item in inner:
+                if isinstance(item, Header):
+                    writer = Writer(target, compression=_compression_type('zstd'))
+                    writer.start(profile=item.profile or 'ros2', library=item.library)
+                elif writer is None:
+                    continue
+                elif isinstance(item, Schema) and item.id not in schema_ids:
+                    schema_ids[item.id] = writer.register_schema(item.name, item.encoding,
+                                                                 item.data)
+                elif isinstance(item, Channel) and item.id not in channel_ids:
+                    channel_ids[item.id] = writer.register_channel(
+                        item.topic, item.message_encoding, schema_ids.get(item.schema_id, 0),
+                        dict(item.metadata))
+                elif isinstance(item, Message) and item.channel_id in channel_ids:
+                    writer.add_message(channel_ids[item.channel_id], item.log_time, item.data,
+                                       item.publish_time, item.sequence)
+                    kept += 1
+                elif isinstance(item, Metadata) and item.name != 'rosbag2':
+                    writer.add_metadata(item.name, dict(item.metadata))
+        if writer is None:
+            raise ValueError('{} is not an MCAP file (no header)'.format(path))
+        writer.finish()
+    os.replace(temporary, path)
+    return kept
+
+
+def _file_contents(path):
+    """Return (file info dict, {topic: (topic_metadata, count)}) from an intact MCAP file."""
+    from mcap.reader import make_reader
+    with open(path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    stats = summary.statistics
+    topics = {}
+    for channel in summary.channels.values():
+        schema = summary.schemas.get(channel.schema_id)
+        count = stats.channel_message_counts.get(channel.id, 0) if stats else 0
+        topics[channel.topic] = ({
+            'name': channel.topic,
+            'type': schema.name if schema else '',
+            'serialization_format': channel.message_encoding,
+            'offered_qos_profiles': bag_metadata.parse_qos(
+                channel.metadata.get('offered_qos_profiles', '')),
+            'type_description_hash': channel.metadata.get('topic_type_hash', ''),
+        }, count)
+    count = stats.message_count if stats else 0
+    start = stats.message_start_time if stats and count else 0
+    info = {
+        'path': os.path.basename(path),
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'duration': {'nanoseconds': (stats.message_end_time - start) if count else 0},
+        'message_count': count,
+    }
+    return info, topics
+
+
+def _file_order(name):
+    stem = name[:-len('.mcap')]
+    head, _, tail = stem.rpartition('_')
+    return (head, int(tail)) if tail.isdigit() else (stem, -1)
+
+
+def recover(bag_dir, custom_data=None):
+    """
+    Make a bag directory readable after a hard kill, and (re)write its ``metadata.yaml``.
+
+    Every ``*.mcap`` file without a summary section (the writer was killed) is rewritten from
+    its intact chunks with mcap's non-seeking reader; the chunk that was being filled when the
+    writer died is lost. Then ``metadata.yaml`` is rebuilt from the files' summaries (counts,
+    times, topics, QoS and type hashes from the channel metadata).
+
+    :param bag_dir: the bag directory.
+    :param custom_data: ``custom_data`` for the new metadata; kept from an old
+        ``metadata.yaml`` when ``None``.
+    :returns: dict with ``metadata`` (the new ``rosbag2_bagfile_information``), ``repaired``
+        (file names rewritten) and ``messages`` (message count per topic).
+    :raises FileNotFoundError: when ``bag_dir`` is missing or holds no ``.mcap`` file.
+    """
+    if not os.path.isdir(bag_dir):
+        raise FileNotFoundError('bag directory {} does not exist'.format(bag_dir))
+    names = sorted((n for n in os.listdir(bag_dir) if n.endswith('.mcap')), key=_file_order)
+    if not names:
+        raise FileNotFoundError('no .mcap file in {}'.format(bag_dir))
+    if custom_data is None:
+        try:
+            custom_data = bag_metadata.read_metadata(bag_dir).get('custom_data') or {}
+        except (OSError, ValueError):
+            custom_data = {}
+    repaired = []
+    files = []
+    topics = {}
+    for name in names:
+        path = os.path.join(bag_dir, name)
+        if not has_summary(path):
+            _salvage(path)
+            repaired.append(name)
+        info, file_topics = _file_contents(path)
+        files.append(info)
+        for topic, (metadata, count) in file_topics.items():
+            previous = topics.get(topic)
+            topics[topic] = (metadata, count + (previous[1] if previous else 0))
+    info = _bag_info(files, list(topics.values()), custom_data)
+    bag_metadata.write_metadata(bag_dir, info)
+    return {'metadata': info, 'repaired': repaired,
+            'messages': {topic: count for topic, (_, count) in topics.items()}}

@@ -1,0 +1,360 @@
+"""
+The recorder, in-process and as the ``record`` executable in a subprocess.
+
+In-process: topics that come and go, a burst without drops. Subprocess: stopped by SIGINT /
+SIGTERM (finalised) or SIGKILL (recovered).
+
+Every bag is read back with rosbags (``AnyReader``, Jazzy typestore) and mcap + mcap_ros2, and
+the decoded values are compared with what was published.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from exo_pneumatic.bag import metadata as bag_metadata
+from exo_pneumatic.bag.writer import has_summary
+from exo_pneumatic.bag.writer import recover
+import pytest
+
+rosbags_typesys = pytest.importorskip('rosbags.typesys')
+rosbags_highlevel = pytest.importorskip('rosbags.highlevel')
+mcap_reader = pytest.importorskip('mcap.reader')
+mcap_ros2_decoder = pytest.importorskip('mcap_ros2.decoder')
+rclpy = pytest.importorskip('rclpy')
+
+TYPESTORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+JOINTS = ['left_j{}'.format(i) for i in range(1, 7)] + ['right_j{}'.format(i) for i in range(1, 7)]
+
+
+def read_rosbags(bag_dir):
+    """Return {topic: [decoded rosbags messages]} in log-time order, and the connections."""
+    from pathlib import Path
+    found = {}
+    with rosbags_highlevel.AnyReader([Path(bag_dir)], default_typestore=TYPESTORE) as reader:
+        for connection, _, raw in reader.messages():
+            found.setdefault(connection.topic, []).append(
+                reader.deserialize(raw, connection.msgtype))
+        return found, {c.topic: c for c in reader.connections}
+
+
+def read_mcap_ros2(bag_dir):
+    """Return {topic: [messages decoded by mcap_ros2]} over all files of the bag."""
+    found = {}
+    for name in sorted(os.listdir(bag_dir)):
+        if name.endswith('.mcap'):
+            with open(os.path.join(bag_dir, name), 'rb') as stream:
+                reader = mcap_reader.make_reader(
+                    stream, decoder_factories=[mcap_ros2_decoder.DecoderFactory()])
+                for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=True):
+                    found.setdefault(channel.topic, []).append(msg)
+    return found
+
+
+def spin_until(executor, predicate, timeout_s, what):
+    """Spin ``executor`` until ``predicate()`` holds; fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            pytest.fail('timed out after {} s waiting for {}'.format(timeout_s, what))
+        executor.spin_once(timeout_sec=0.02)
+
+
+def values_of(msgs, field):
+    return [getattr(m, field) for m in msgs]
+
+
+class Graph:
+    """A test node with an executor, publishers created on demand."""
+
+    def __init__(self, context, recorder=None):
+        from rclpy.experimental import EventsExecutor
+        self.node = rclpy.create_node('bag_test_publisher', context=context)
+        self.executor = EventsExecutor(context=context)
+        self.executor.add_node(self.node)
+        if recorder is not None:
+            self.executor.add_node(recorder)
+
+    def publisher(self, msg_type, topic, depth=10, latched=False, best_effort=False):
+        from rclpy.qos import DurabilityPolicy
+        from rclpy.qos import QoSProfile
+        from rclpy.qos import ReliabilityPolicy
+        qos = QoSProfile(
+            depth=depth,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+            reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                         else ReliabilityPolicy.RELIABLE))
+        return self.node.create_publisher(msg_type, topic, qos)
+
+    def wait_matched(self, publisher, timeout_s=10.0):
+        spin_until(self.executor, lambda: publisher.get_subscription_count() >= 1, timeout_s,
+                   'a subscriber on {}'.format(publisher.topic_name))
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def test_in_process_recording_while_topics_come_and_go(ros_context, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from diagnostic_msgs.msg import KeyValue
+    from exo_pneumatic.bag.record_node import Recorder
+    from sensor_msgs.msg import FluidPressure
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+    from std_msgs.msg import String
+    from std_msgs.msg import UInt8MultiArray
+
+    bag = str(tmp_path / 'session')
+    graph = Graph(ros_context)
+    # Latched before the recorder exists: recorded thanks to transient-local matching.
+    mode = graph.publisher(String, '/exo/mode', depth=1, latched=True)
+    mode.publish(String(data='patient_in_charge'))
+    recorder = Recorder(context=ros_context, output=bag, discovery_period_s=0.05,
+                        topics=['/joint_states', '/exo/*', 're:/diag.*'])
+    graph.executor.add_node(recorder)
+    try:
+        joints = graph.publisher(JointState, '/joint_states', depth=100)
+        pressure = graph.publisher(FluidPressure, '/exo/left_j1/pressure_a', depth=100,
+                                   best_effort=True)
+        ignored = graph.publisher(Float64, '/not_recorded')
+        for publisher in (joints, pressure):
+            graph.wait_matched(publisher)
+        spin_until(graph.executor, lambda: recorder.message_counts.get('/exo/mode') == 1, 10,
+                   'the latched mode message')
+        for i in range(20):
+            joints.publish(JointState(name=JOINTS, position=[0.01 * i] * 12,
+                                      velocity=[0.0] * 12, effort=[float(i)] * 12))
+            pressure.publish(FluidPressure(fluid_pressure=100e3 + 1000 * i))
+            ignored.publish(Float64(data=1.0))
+        spin_until(graph.executor, lambda: recorder.message_counts.get(
+            '/exo/left_j1/pressure_a', 0) == 20 and recorder.message_counts.get(
+            '/joint_states', 0) == 20, 10, 'the first 20 messages')
+        # The pressure topic goes away; three new topics appear during the recording.
+        graph.node.destroy_publisher(pressure)
+        effort = graph.publisher(Float64, '/exo/left_j1/effort')
+        valves = graph.publisher(UInt8MultiArray, '/exo/left_j1/valves')
+        diagnostics = graph.publisher(DiagnosticArray, '/diagnostics')
+        for publisher in (effort, valves, diagnostics):
+            graph.wait_matched(publisher)
+        for i in range(10):
+            effort.publish(Float64(data=i / 7.0))
+            valves.publish(UInt8MultiArray(data=[i % 4, 3 - i % 4]))
+            status = DiagnosticStatus(level=DiagnosticStatus.WARN, name='left_j1',
+                                      message='tick {}'.format(i),
+                                      values=[KeyValue(key='p_a', value=str(i))])
+            diagnostics.publish(DiagnosticArray(status=[status]))
+        spin_until(graph.executor, lambda: sum(recorder.message_counts.values()) == 71, 10,
+                   '71 messages')
+        hashes = {topic: str(graph.node.get_publishers_info_by_topic(topic)[0].topic_type_hash)
+                  for topic in ('/joint_states', '/exo/left_j1/effort', '/diagnostics')}
+        recorder.close()
+        recorder.close()
+        assert recorder.message_counts == {
+            '/exo/mode': 1, '/joint_states': 20, '/exo/left_j1/pressure_a': 20,
+            '/exo/left_j1/effort': 10, '/exo/left_j1/valves': 10, '/diagnostics': 10}
+    finally:
+        graph.close()
+        recorder.destroy_node()
+
+    for found in (read_rosbags(bag)[0], read_mcap_ros2(bag)):
+        assert set(found) == set(recorder.message_counts)
+        assert found['/exo/mode'][0].data == 'patient_in_charge'
+        assert [list(m.name) for m in found['/joint_states']] == [JOINTS] * 20
+        assert [list(m.position) for m in found['/joint_states']] == [
+            [0.01 * i] * 12 for i in range(20)]
+        assert [list(m.effort) for m in found['/joint_states']] == [
+            [float(i)] * 12 for i in range(20)]
+        assert values_of(found['/exo/left_j1/pressure_a'], 'fluid_pressure') == [
+            100e3 + 1000 * i for i in range(20)]
+        assert values_of(found['/exo/left_j1/effort'], 'data') == [i / 7.0 for i in range(10)]
+        assert [[int(v) for v in m.data] for m in found['/exo/left_j1/valves']] == [
+            [i % 4, 3 - i % 4] for i in range(10)]
+        assert [m.status[0].message for m in found['/diagnostics']] == [
+            'tick {}'.format(i) for i in range(10)]
+        assert [m.status[0].values[0].value for m in found['/diagnostics']] == [
+            str(i) for i in range(10)]
+    meta = bag_metadata.read_metadata(bag)
+    topics = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
+    assert {name: t['message_count'] for name, t in topics.items()} == recorder.message_counts
+    assert meta['message_count'] == 71
+    for topic, type_hash in hashes.items():
+        assert topics[topic]['topic_metadata']['type_description_hash'] == type_hash
+    offered = {name: t['topic_metadata']['offered_qos_profiles'][0]
+               for name, t in topics.items()}
+    assert offered['/exo/mode']['durability'] == 'transient_local'
+    assert offered['/exo/left_j1/pressure_a']['reliability'] == 'best_effort'
+    assert offered['/joint_states']['reliability'] == 'reliable'
+
+
+def test_burst_of_joint_states_is_recorded_without_drops(ros_context, tmp_path):
+    from exo_pneumatic.bag.record_node import Recorder
+    from sensor_msgs.msg import JointState
+
+    n = 4000
+    bag = str(tmp_path / 'burst')
+    recorder = Recorder(context=ros_context, output=bag, discovery_period_s=0.05)
+    graph = Graph(ros_context, recorder)
+    try:
+        publisher = graph.publisher(JointState, '/joint_states', depth=n)
+        graph.wait_matched(publisher)
+        start = time.monotonic()
+        for i in range(n):
+            publisher.publish(JointState(name=JOINTS, position=[float(i)] * 12,
+                                         velocity=[0.5] * 12, effort=[-float(i)] * 12))
+            if i % 20 == 0:
+                graph.executor.spin_once(timeout_sec=0)
+        spin_until(graph.executor, lambda: recorder.message_counts.get('/joint_states') == n,
+                   20, '{} recorded messages'.format(n))
+        rate = n / (time.monotonic() - start)
+        recorder.close()
+    finally:
+        graph.close()
+        recorder.destroy_node()
+    recorded = read_rosbags(bag)[0]['/joint_states']
+    assert len(recorded) == n  # sent == recorded: nothing dropped
+    assert [m.position[0] for m in recorded] == [float(i) for i in range(n)]
+    assert rate > 1000, 'publish + record only {:.0f} msgs/s'.format(rate)
+
+
+# -- the `record` executable in a subprocess --------------------------------------------------
+def start_recorder(bag, *parameters):
+    command = [sys.executable, '-m', 'exo_pneumatic', 'record', '--ros-args',
+               '-p', 'output:={}'.format(bag), '-p', 'discovery_period_s:=0.05']
+    for parameter in parameters:
+        command += ['-p', parameter]
+    env = dict(os.environ)
+    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def wait_for_path(path, proc, timeout_s=20.0):
+    deadline = time.monotonic() + timeout_s
+    while not os.path.exists(path):
+        if proc.poll() is not None:
+            pytest.fail('recorder exited early: {}'.format(proc.stdout.read().decode()))
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail('no {} after {} s'.format(path, timeout_s))
+        time.sleep(0.05)
+
+
+def publish_and_ack(graph, publishers, n):
+    from rclpy.duration import Duration
+    for i in range(n):
+        for publisher, make in publishers:
+            publisher.publish(make(i))
+    for publisher, _ in publishers:
+        assert publisher.wait_for_all_acked(Duration(seconds=10))
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_record_subprocess_finalises_on_signal(ros_context, tmp_path, signum):
+    from sensor_msgs.msg import FluidPressure
+    from sensor_msgs.msg import JointState
+
+    bag = str(tmp_path / 'signalled')
+    proc = start_recorder(bag)
+    graph = Graph(ros_context)
+    try:
+        wait_for_path(bag, proc)
+        joints = graph.publisher(JointState, '/joint_states', depth=1000)
+        pressure = graph.publisher(FluidPressure, '/exo/right_j3/pressure_b', depth=1000)
+        graph.wait_matched(joints, 20)
+        graph.wait_matched(pressure, 20)
+        publish_and_ack(graph, [
+            (joints, lambda i: JointState(name=JOINTS, position=[i * 1e-3] * 12)),
+            (pressure, lambda i: FluidPressure(fluid_pressure=50e3 + i)),
+        ], 500)
+        proc.send_signal(signum)
+        output = proc.communicate(timeout=20)[0].decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert proc.returncode == 0, output
+    assert os.path.exists(os.path.join(bag, 'metadata.yaml')), output
+    assert has_summary(os.path.join(bag, 'signalled_0.mcap'))
+    found, _ = read_rosbags(bag)
+    assert [m.position[0] for m in found['/joint_states']] == [i * 1e-3 for i in range(500)]
+    assert values_of(found['/exo/right_j3/pressure_b'], 'fluid_pressure') == [
+        50e3 + i for i in range(500)]
+    meta = bag_metadata.read_metadata(bag)
+    assert meta['message_count'] == 1000
+
+
+def test_hard_killed_recorder_is_recovered(ros_context, tmp_path):
+    from std_msgs.msg import Float64
+
+    bag = str(tmp_path / 'killed')
+    proc = start_recorder(bag, 'chunk_size_bytes:=2048', 'chunk_max_age_s:=0.2',
+                          "topics:=['/exo/*']")
+    graph = Graph(ros_context)
+    path = os.path.join(bag, 'killed_0.mcap')
+    try:
+        wait_for_path(path, proc)
+        effort = graph.publisher(Float64, '/exo/left_j2/effort', depth=1000)
+        graph.wait_matched(effort, 20)
+        publish_and_ack(graph, [(effort, lambda i: Float64(data=i * 0.5))], 600)
+        # The flush timer writes the last chunk within chunk_max_age_s: wait for the file to
+        # stop growing, then kill without any chance to finalise.
+        deadline = time.monotonic() + 10
+        size, stable_since = -1, time.monotonic()
+        while time.monotonic() - stable_since < 1.0 and time.monotonic() < deadline:
+            if os.path.getsize(path) != size:
+                size, stable_since = os.path.getsize(path), time.monotonic()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert not os.path.exists(os.path.join(bag, 'metadata.yaml'))
+    assert not has_summary(path)
+    result = recover(bag)
+    assert result['repaired'] == ['killed_0.mcap']
+    found, _ = read_rosbags(bag)
+    got = values_of(found['/exo/left_j2/effort'], 'data')
+    assert got == [i * 0.5 for i in range(600)][:len(got)]
+    assert len(got) == 600  # every chunk had been flushed before the kill
+    assert bag_metadata.read_metadata(bag)['message_count'] == 600
+
+
+@pytest.mark.parametrize('overrides, match', [
+    ({'compresion': 'zstd'}, 'unknown Recorder parameter'),
+    ({'compression': 'gzip'}, 'compression'),
+    ({'discovery_period_s': 0.0}, 'discovery_period_s'),
+    ({'queue_depth': 0}, 'queue_depth'),
+    ({'topics': ['re:(']}, 'invalid regex'),
+])
+def test_recorder_rejects_invalid_parameters(ros_context, tmp_path, overrides, match):
+    from exo_pneumatic.bag.record_node import Recorder
+    bag = tmp_path / 'never'
+    with pytest.raises(ValueError, match=match):
+        Recorder(context=ros_context, output=str(bag), **overrides)
+    assert not bag.exists()
+
+
+def test_topic_patterns():
+    from exo_pneumatic.bag.record_node import compile_patterns
+    match = compile_patterns(['/joint_states', '/exo/*', 're:/diag(nostics)?', 'plain'])
+    assert match('/joint_states') and match('/exo/mode') and match('/exo/left_j5/pressure_a')
+    assert match('/diagnostics') and match('/diag') and match('/plain')
+    assert not match('/joint_states_raw') and not match('/exo') and not match('/diagnostics2')
+    assert not match('/rosout')
+
+
+def test_context_shutdown_finalises_the_bag(ros_context, tmp_path):
+    from exo_pneumatic.bag.record_node import Recorder
+    bag = tmp_path / 'shutdown'
+    recorder = Recorder(context=ros_context, output=str(bag))
+    assert not (bag / 'metadata.yaml').exists()
+    rclpy.try_shutdown(context=ros_context)
+    assert has_summary(str(bag / 'shutdown_0.mcap'))
+    assert bag_metadata.read_metadata(str(bag))['message_count'] == 0
+    recorder.destroy_node()

@@ -1,0 +1,371 @@
+"""
+BagWriter, msgdefs, metadata and recover(), checked through independent readers.
+
+Messages are serialized with rosbags' CDR serializer (not ours), read back with rosbags'
+``AnyReader`` (Jazzy typestore) and with ``mcap`` + ``mcap_ros2``; schemas are compared with the
+installed ``.msg`` files and type hashes with rosbags' own REP-2011 implementation.
+"""
+
+import os
+import shutil
+
+from exo_pneumatic.bag import metadata as bag_metadata
+from exo_pneumatic.bag import msgdefs
+from exo_pneumatic.bag.writer import BagWriter
+from exo_pneumatic.bag.writer import has_summary
+from exo_pneumatic.bag.writer import recover
+import numpy as np
+import pytest
+import yaml
+
+rosbags_typesys = pytest.importorskip('rosbags.typesys')
+rosbags_highlevel = pytest.importorskip('rosbags.highlevel')
+mcap_reader = pytest.importorskip('mcap.reader')
+mcap_ros2_decoder = pytest.importorskip('mcap_ros2.decoder')
+
+TYPESTORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+T0_NS = 1_700_000_000_000_000_000
+SEPARATOR = '=' * 80
+
+QOS_RELIABLE = [{
+    'history': 3, 'depth': 0, 'reliability': 1, 'durability': 2,
+    'deadline': 2 ** 63 - 1, 'lifespan': 2 ** 63 - 1, 'liveliness': 1,
+    'liveliness_lease_duration': 2 ** 63 - 1, 'avoid_ros_namespace_conventions': False}]
+QOS_LATCHED = [dict(QOS_RELIABLE[0], durability=1)]
+
+
+def _ts(type_name, **fields):
+    return TYPESTORE.types[type_name](**fields)
+
+
+def _header(i):
+    stamp = _ts('builtin_interfaces/msg/Time', sec=i, nanosec=7 * i)
+    return _ts('std_msgs/msg/Header', stamp=stamp, frame_id='base')
+
+
+def sample(type_name, i):
+    """Return (rosbags message, dict of expected field values) number ``i`` of a type."""
+    if type_name == 'sensor_msgs/msg/JointState':
+        position = np.array([0.1 * i, -0.2 * i])
+        msg = _ts(type_name, header=_header(i), name=['left_j5', 'right_j5'],
+                  position=position, velocity=np.array([1.0, 2.0]),
+                  effort=np.array([0.5 * i, 0.25]))
+        return msg, {'name': ['left_j5', 'right_j5'], 'position': list(position),
+                     'effort': [0.5 * i, 0.25], 'stamp_sec': i}
+    if type_name == 'sensor_msgs/msg/FluidPressure':
+        msg = _ts(type_name, header=_header(i), fluid_pressure=100e3 + i, variance=0.0)
+        return msg, {'fluid_pressure': 100e3 + i}
+    if type_name == 'std_msgs/msg/Float64':
+        return _ts(type_name, data=i / 3.0), {'data': i / 3.0}
+    if type_name == 'std_msgs/msg/String':
+        return _ts(type_name, data='mode-{}'.format(i)), {'data': 'mode-{}'.format(i)}
+    if type_name == 'std_msgs/msg/UInt8MultiArray':
+        layout = _ts('std_msgs/msg/MultiArrayLayout', dim=[], data_offset=0)
+        data = np.array([i % 4, (i + 1) % 4], dtype=np.uint8)
+        return _ts(type_name, layout=layout, data=data), {'data': [i % 4, (i + 1) % 4]}
+    if type_name == 'diagnostic_msgs/msg/DiagnosticArray':
+        value = _ts('diagnostic_msgs/msg/KeyValue', key='p_a', value=str(i))
+        status = _ts('diagnostic_msgs/msg/DiagnosticStatus', level=b'\x01'[0], name='left_j5',
+                     message='ok {}'.format(i), hardware_id='valve', values=[value])
+        return _ts(type_name, header=_header(i), status=[status]), {
+            'status_name': 'left_j5', 'status_message': 'ok {}'.format(i), 'value': str(i)}
+    raise AssertionError(type_name)
+
+
+def observed(type_name, msg):
+    """Return the dict of ``sample`` fields from a decoded message (rosbags or mcap_ros2)."""
+    if type_name == 'sensor_msgs/msg/JointState':
+        return {'name': list(msg.name), 'position': list(msg.position),
+                'effort': list(msg.effort), 'stamp_sec': msg.header.stamp.sec}
+    if type_name == 'sensor_msgs/msg/FluidPressure':
+        return {'fluid_pressure': msg.fluid_pressure}
+    if type_name == 'std_msgs/msg/UInt8MultiArray':
+        return {'data': [int(v) for v in msg.data]}
+    if type_name == 'diagnostic_msgs/msg/DiagnosticArray':
+        status = msg.status[0]
+        return {'status_name': status.name, 'status_message': status.message,
+                'value': status.values[0].value}
+    return {'data': msg.data}
+
+
+TOPICS = [
+    ('/joint_states', 'sensor_msgs/msg/JointState', QOS_RELIABLE),
+    ('/exo/left_j5/pressure_a', 'sensor_msgs/msg/FluidPressure', QOS_RELIABLE),
+    ('/exo/left_j5/effort', 'std_msgs/msg/Float64', QOS_RELIABLE),
+    ('/exo/mode', 'std_msgs/msg/String', QOS_LATCHED),
+    ('/exo/left_j5/valves', 'std_msgs/msg/UInt8MultiArray', QOS_RELIABLE),
+    ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', QOS_RELIABLE),
+]
+
+
+def write_bag(bag_dir, n=50, **options):
+    """Write ``n`` messages per topic of TOPICS; return {topic: [expected dicts]}."""
+    expected = {topic: [] for topic, _, _ in TOPICS}
+    with BagWriter(str(bag_dir), **options) as writer:
+        for topic, type_name, qos in TOPICS:
+            writer.add_topic(topic, type_name, bag_metadata.qos_yaml(qos))
+        for i in range(n):
+            for k, (topic, type_name, _) in enumerate(TOPICS):
+                msg, values = sample(type_name, i)
+                writer.write(topic, TYPESTORE.serialize_cdr(msg, type_name),
+                             T0_NS + i * 10_000_000 + k)
+                expected[topic].append(values)
+    return expected
+
+
+def read_rosbags(bag_dir):
+    """Decode every message with rosbags; return {topic: [observed dicts]}, connections."""
+    from pathlib import Path
+    found = {}
+    with rosbags_highlevel.AnyReader([Path(bag_dir)], default_typestore=TYPESTORE) as reader:
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            found.setdefault(connection.topic, []).append(observed(connection.msgtype, msg))
+        connections = {c.topic: c for c in reader.connections}
+    return found, connections
+
+
+def mcap_files(bag_dir):
+    return sorted(os.path.join(bag_dir, n) for n in os.listdir(bag_dir) if n.endswith('.mcap'))
+
+
+def read_mcap_ros2(bag_dir):
+    """Decode every message with mcap + mcap_ros2; return {topic: [observed dicts]}."""
+    found = {}
+    for path in mcap_files(bag_dir):
+        with open(path, 'rb') as stream:
+            reader = mcap_reader.make_reader(
+                stream, decoder_factories=[mcap_ros2_decoder.DecoderFactory()])
+            for schema, channel, _, msg in reader.iter_decoded_messages(log_time_order=True):
+                found.setdefault(channel.topic, []).append(observed(schema.name, msg))
+    return found
+
+
+# -- message definitions and hashes -----------------------------------------------------------
+@pytest.mark.parametrize('type_name, nested', [
+    ('std_msgs/msg/Float64', []),
+    ('sensor_msgs/msg/JointState', ['std_msgs/Header', 'builtin_interfaces/Time']),
+    ('sensor_msgs/msg/FluidPressure', ['std_msgs/Header', 'builtin_interfaces/Time']),
+    ('std_msgs/msg/UInt8MultiArray', ['std_msgs/MultiArrayLayout',
+                                      'std_msgs/MultiArrayDimension']),
+    ('diagnostic_msgs/msg/DiagnosticArray', ['diagnostic_msgs/DiagnosticStatus',
+                                             'diagnostic_msgs/KeyValue', 'std_msgs/Header',
+                                             'builtin_interfaces/Time']),
+])
+def test_full_definition_is_installed_msg_files_depth_first(type_name, nested):
+    from ament_index_python.packages import get_package_share_directory
+
+    def installed(name):
+        package, _, base = name.replace('/msg/', '/').partition('/')
+        path = os.path.join(get_package_share_directory(package), 'msg', base + '.msg')
+        with open(path, encoding='utf-8') as stream:
+            return stream.read()
+
+    expected = installed(type_name) + ''.join(
+        '\n{}\nMSG: {}\n{}'.format(SEPARATOR, name, installed(name)) for name in nested)
+    text = msgdefs.full_definition(type_name)
+    assert text == expected
+    # rosbags parses the concatenated text into every type it names.
+    types = rosbags_typesys.get_types_from_msg(text, type_name)
+    assert type_name in types
+    assert len(types) == 1 + len(nested)
+
+
+@pytest.mark.parametrize('type_name', [t for _, t, _ in TOPICS])
+def test_type_hash_equals_rosbags_rihs01(type_name):
+    assert msgdefs.type_hash(type_name) == TYPESTORE.hash_rihs01(type_name)
+    assert msgdefs.type_hash(type_name).startswith('RIHS01_')
+
+
+@pytest.mark.parametrize('bad', ['JointState', 'sensor_msgs/srv/X/Y', '', 'a/b/c/d'])
+def test_malformed_type_name_is_rejected(bad):
+    with pytest.raises(ValueError, match='type_name'):
+        msgdefs.split_type_name(bad)
+
+
+def test_missing_type_raises_definition_not_found():
+    with pytest.raises(msgdefs.DefinitionNotFoundError):
+        msgdefs.full_definition('std_msgs/msg/NoSuchType')
+    assert msgdefs.type_hash('no_such_pkg/msg/X') == ''
+
+
+# -- QoS and metadata YAML --------------------------------------------------------------------
+def test_qos_yaml_is_rosbag2_sequence_text():
+    text = bag_metadata.qos_yaml(QOS_LATCHED)
+    assert text.startswith('- history: unknown\n  depth: 0\n  reliability: reliable\n'
+                           '  durability: transient_local\n  deadline:\n    sec: 9223372036\n'
+                           '    nsec: 854775807\n')
+    parsed = yaml.safe_load(text)
+    assert isinstance(parsed, list) and len(parsed) == 1
+    assert parsed[0]['liveliness'] == 'automatic'
+    assert parsed[0]['avoid_ros_namespace_conventions'] is False
+    assert bag_metadata.qos_yaml([]) == '[]'
+    qos = rosbags_rosbag2_metadata().parse_qos(text)[0]
+    assert qos.durability.name == 'TRANSIENT_LOCAL'
+
+
+def rosbags_rosbag2_metadata():
+    return pytest.importorskip('rosbags.rosbag2.metadata')
+
+
+# -- round trips -------------------------------------------------------------------------------
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_round_trip_through_rosbags_and_mcap_ros2(tmp_path, compression):
+    bag = tmp_path / 'bag'
+    expected = write_bag(bag, n=40, compression=compression, chunk_size_bytes=4096)
+    assert sorted(os.listdir(bag)) == ['bag_0.mcap', 'metadata.yaml']
+    by_rosbags, connections = read_rosbags(bag)
+    assert by_rosbags == expected
+    assert read_mcap_ros2(bag) == expected
+    for topic, type_name, qos in TOPICS:
+        connection = connections[topic]
+        assert connection.msgtype == type_name
+        assert connection.ext.offered_qos_profiles[0].durability.value == qos[0]['durability']
+    with open(bag / 'bag_0.mcap', 'rb') as stream:
+        reader = mcap_reader.make_reader(stream)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        assert header.profile == 'ros2'
+        assert summary.statistics.message_count == 40 * len(TOPICS)
+        assert len(summary.chunk_indexes) > 1
+        wanted = '' if compression == 'none' else compression
+        assert {c.compression for c in summary.chunk_indexes} == {wanted}
+        assert all(c.message_index_length > 0 for c in summary.chunk_indexes)
+        for channel in summary.channels.values():
+            schema = summary.schemas[channel.schema_id]
+            assert channel.message_encoding == 'cdr'
+            assert schema.encoding == 'ros2msg'
+            assert schema.data.decode() == msgdefs.full_definition(schema.name)
+            assert channel.metadata['topic_type_hash'] == TYPESTORE.hash_rihs01(schema.name)
+            assert isinstance(yaml.safe_load(channel.metadata['offered_qos_profiles']), list)
+        names = [m.name for m in reader.iter_metadata()]
+        assert names == ['rosbag2']
+
+
+def test_metadata_yaml_matches_files(tmp_path):
+    bag = tmp_path / 'run'
+    write_bag(bag, n=25)
+    with open(bag / 'metadata.yaml', encoding='utf-8') as stream:
+        raw = yaml.safe_load(stream)['rosbag2_bagfile_information']
+    assert raw['version'] == 9
+    assert raw['storage_identifier'] == 'mcap'
+    assert raw['ros_distro'] == 'jazzy'
+    assert raw['compression_format'] == '' and raw['compression_mode'] == ''
+    assert raw['relative_file_paths'] == ['run_0.mcap']
+    assert raw['message_count'] == 25 * len(TOPICS)
+    assert raw['starting_time']['nanoseconds_since_epoch'] == T0_NS
+    last = T0_NS + 24 * 10_000_000 + len(TOPICS) - 1
+    assert raw['duration']['nanoseconds'] == last - T0_NS
+    assert raw['files'] == [{
+        'path': 'run_0.mcap', 'starting_time': {'nanoseconds_since_epoch': T0_NS},
+        'duration': {'nanoseconds': last - T0_NS}, 'message_count': 25 * len(TOPICS)}]
+    for entry, (topic, type_name, qos) in zip(raw['topics_with_message_count'], TOPICS):
+        meta = entry['topic_metadata']
+        assert entry['message_count'] == 25
+        assert meta['name'] == topic and meta['type'] == type_name
+        assert meta['serialization_format'] == 'cdr'
+        assert meta['type_description_hash'] == TYPESTORE.hash_rihs01(type_name)
+        assert isinstance(meta['offered_qos_profiles'], list)
+        assert meta['offered_qos_profiles'] == [bag_metadata.qos_dict(qos[0])]
+    with open(bag / 'run_0.mcap', 'rb') as stream:
+        stats = mcap_reader.make_reader(stream).get_summary().statistics
+    assert sum(stats.channel_message_counts.values()) == raw['message_count']
+
+
+def test_split_by_size_and_duration(tmp_path):
+    by_size = tmp_path / 'size'
+    expected = write_bag(by_size, n=300, chunk_size_bytes=2048, max_bag_size_bytes=20_000)
+    meta = bag_metadata.read_metadata(str(by_size))
+    files = meta['relative_file_paths']
+    assert len(files) >= 3
+    assert files == ['size_{}.mcap'.format(i) for i in range(len(files))]
+    assert sum(f['message_count'] for f in meta['files']) == meta['message_count'] == 1800
+    assert read_rosbags(by_size)[0] == expected
+    by_time = tmp_path / 'time'
+    write_bag(by_time, n=300, max_bag_duration_s=1.0)  # 3 s of messages at 100 Hz
+    meta = bag_metadata.read_metadata(str(by_time))
+    assert len(meta['files']) == 3
+    assert [f['message_count'] for f in meta['files']] == [600, 600, 600]
+    assert all(f['duration']['nanoseconds'] < 1e9 for f in meta['files'])
+    assert sum(len(v) for v in read_mcap_ros2(by_time).values()) == 1800
+
+
+# -- hard kill and recover ----------------------------------------------------------------------
+def test_recover_rewrites_truncated_file_from_intact_chunks(tmp_path):
+    live = tmp_path / 'live'
+    writer = BagWriter(str(live), chunk_size_bytes=4096)
+    for topic, type_name, qos in TOPICS:
+        writer.add_topic(topic, type_name, bag_metadata.qos_yaml(qos))
+    sent = []
+    for i in range(200):
+        msg, values = sample('std_msgs/msg/Float64', i)
+        writer.write('/exo/left_j5/effort', TYPESTORE.serialize_cdr(msg, msg.__msgtype__),
+                     T0_NS + i * 1000)
+        sent.append(values)
+    # What a SIGKILL leaves: the finished chunks, no summary, no metadata.yaml.
+    killed = tmp_path / 'killed'
+    shutil.copytree(live, killed)
+    writer.close()
+    path = str(killed / 'live_0.mcap')
+    assert not has_summary(path)
+    assert not os.path.exists(killed / 'metadata.yaml')
+    # And a chunk cut in the middle of its write.
+    with open(path, 'r+b') as stream:
+        stream.truncate(os.path.getsize(path) - 100)
+    result = recover(str(killed))
+    assert result['repaired'] == ['live_0.mcap']
+    assert has_summary(path)
+    recovered, connections = read_rosbags(killed)
+    got = recovered['/exo/left_j5/effort']
+    assert 0 < len(got) < 200
+    assert got == sent[:len(got)]  # a prefix: nothing but the unfinished chunks lost
+    assert 200 - len(got) <= 2 * (4096 // 30)  # two chunks of ~30-byte messages at most
+    assert set(connections) == {topic for topic, _, _ in TOPICS}
+    meta = bag_metadata.read_metadata(str(killed))
+    assert meta['message_count'] == len(got)
+    assert meta['relative_file_paths'] == ['live_0.mcap']
+    latched = [t for t in meta['topics_with_message_count']
+               if t['topic_metadata']['name'] == '/exo/mode'][0]
+    assert latched['topic_metadata']['offered_qos_profiles'][0]['durability'] == \
+        'transient_local'
+
+
+def test_recover_of_intact_bag_only_rebuilds_metadata(tmp_path):
+    bag = tmp_path / 'ok'
+    write_bag(bag, n=10)
+    before = bag_metadata.read_metadata(str(bag))
+    os.remove(bag / 'metadata.yaml')
+    result = recover(str(bag))
+    assert result['repaired'] == []
+    after = bag_metadata.read_metadata(str(bag))
+    for key in ('message_count', 'duration', 'starting_time', 'files', 'relative_file_paths'):
+        assert after[key] == before[key]
+    assert sorted(after['topics_with_message_count'], key=lambda t: t['topic_metadata']['name']) \
+        == sorted(before['topics_with_message_count'],
+                  key=lambda t: t['topic_metadata']['name'])
+
+
+# -- errors ------------------------------------------------------------------------------------
+def test_writer_rejects_bad_use(tmp_path):
+    with pytest.raises(ValueError, match='compression'):
+        BagWriter(str(tmp_path / 'a'), compression='gzip')
+    with pytest.raises(ValueError, match='chunk_size_bytes'):
+        BagWriter(str(tmp_path / 'b'), chunk_size_bytes=0)
+    with pytest.raises(ValueError, match='max_bag_size_bytes'):
+        BagWriter(str(tmp_path / 'c'), max_bag_size_bytes=-1)
+    (tmp_path / 'full').mkdir()
+    (tmp_path / 'full' / 'x').write_text('x')
+    with pytest.raises(FileExistsError, match='full'):
+        BagWriter(str(tmp_path / 'full'))
+    writer = BagWriter(str(tmp_path / 'd'))
+    writer.add_topic('/a', 'std_msgs/msg/Float64')
+    with pytest.raises(ValueError, match='already recorded'):
+        writer.add_topic('/a', 'std_msgs/msg/String')
+    with pytest.raises(KeyError):
+        writer.write('/b', b'', T0_NS)
+    writer.close()
+    writer.close()  # idempotent
+    with pytest.raises(ValueError, match='closed'):
+        writer.write('/a', b'', T0_NS)
+    with pytest.raises(FileNotFoundError):
+        recover(str(tmp_path / 'nothing'))
