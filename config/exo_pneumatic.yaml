@@ -23,8 +23,9 @@
     robot_damping_nms_per_rad: 0.0  # damping added in robot_in_charge, N m s/rad
     follow_threshold_rad: 0.1  # patient_in_charge re-traps beyond this deviation, rad
     max_torque_step_nm: 0.5  # bound on the reference torque change per cycle, N m
-    ramp_rate_pa_s: 300000.0  # rate of a line reference change, Pa/s
+    ramp_rate_pa_s: 100000.0  # rate of a line reference change, Pa/s
     robot_max_velocity_rad_s: 0.6  # speed of the robot_in_charge set position, rad/s
+    robot_max_acceleration_rad_s2: 2.0  # the robot set position decelerates into its goal at this rate, rad/s^2 (0 = no ramp)
     slow_zone_rad: 0.15  # robot_in_charge slows within this distance of the range ends, rad
     control_rate_hz: 200.0  # drive control rate, Hz
     stale_timeout_s: 0.025  # inputs older than this -> safe state (valves closed), s
@@ -174,7 +175,7 @@ sim_plant:
     position_noise_std_rad: 0.0
     seed: 0
     valve_timeout_s: 0.1  # a joint whose valve command is older is closed, sim s
-    startup_brake_s: 2.0  # joints held at start while the drives build pressure, sim s
+    startup_brake_s: 3.0  # joints held at start while the drives build pressure, sim s
     human_stiffness_nm_per_rad: 30.0  # simulated patient impedance
     human_damping_nms_per_rad: 2.0
 left_j1_drive:

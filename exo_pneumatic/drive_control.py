@@ -46,6 +46,8 @@ from exo_pneumatic.solver import torque_range_nm
 PATIENT_IN_CHARGE = 'patient_in_charge'
 ROBOT_IN_CHARGE = 'robot_in_charge'
 MODES = (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE)
+ATMOSPHERE_MARGIN_PA = 10e3
+"""Atmosphere fills or vents a line only this far from p_atm; beyond: supply or vacuum, Pa."""
 
 
 def validate_mode(mode):
@@ -77,6 +79,10 @@ class DriveSettings:
     :param ramp_rate_pa_s: rate at which a line's reference pressure moves, Pa/s.
     :param robot_max_velocity_rad_s: speed of the robot_in_charge set position, rad/s.
     :param slow_zone_rad: robot_in_charge slows within this distance of the range ends, rad.
+    :param robot_max_acceleration_rad_s2: the set position decelerates into its goal at this
+        rate, rad/s^2 (a stiff spring behind a stopping set position would overshoot).
+    :param degraded_stiffness_nm_per_rad: with a line lost, the torque servo of the other line
+        adds this spring towards the position where the loss was found, N m/rad.
     """
 
     geometry: object = PAPER_GEOMETRY
@@ -89,9 +95,11 @@ class DriveSettings:
     robot_damping_nms_per_rad: float = 0.0
     follow_threshold_rad: float = 0.1
     max_torque_step_nm: float = 0.5
-    ramp_rate_pa_s: float = 300e3
+    ramp_rate_pa_s: float = 100e3
     robot_max_velocity_rad_s: float = 0.6
     slow_zone_rad: float = 0.15
+    robot_max_acceleration_rad_s2: float = 2.0
+    degraded_stiffness_nm_per_rad: float = 5.0
 
     def __post_init__(self):
         for field in dataclasses.fields(self):
@@ -183,6 +191,8 @@ class DriveController:
         self._last_pressure = [None, None]
         self._last_valves = [valves.CLOSED, valves.CLOSED]
         self._last_time_s = None
+        self.lost_lines = frozenset()
+        self.degraded_hold_rad = None
 
     # -- inputs -----------------------------------------------------------------------------
 
@@ -235,6 +245,22 @@ class DriveController:
         self._last_pressure = [None, None]
         return valves.CLOSED, valves.CLOSED
 
+    def set_lost_lines(self, lines):
+        """
+        Declare lines lost (0 a, 1 b): their pressure follows a reservoir whatever is commanded.
+
+        A lost line's valve is commanded closed and the other line alone carries the gravity
+        torque at the joint's position (degraded: no stiffness target, no joint command);
+        clearing the set resynchronises the reference, bumplessly.
+        """
+        lines = frozenset(lines)
+        if not lines <= {0, 1}:
+            raise ValueError('lost lines must be 0 (a) or 1 (b), got {}'.format(sorted(lines)))
+        if lines != self.lost_lines:
+            self.lost_lines = lines
+            self.reference = None
+            self.degraded_hold_rad = None
+
     # -- the control cycle ------------------------------------------------------------------
 
     def step(self, time_s, position_rad, velocity_rad_s, pa_pa, pb_pa):
@@ -252,6 +278,8 @@ class DriveController:
         if self._last_time_s is not None and time_s > self._last_time_s:
             dt = min(time_s - self._last_time_s, 10.0 * s.control_period_s)
         self._last_time_s = time_s
+        if len(self.lost_lines) == 1:
+            return self._step_degraded(position_rad, pa_pa, pb_pa)
 
         if self.reference is None:
             self._resync(position_rad, pa_pa, pb_pa)
@@ -268,19 +296,35 @@ class DriveController:
         x = (position_rad - self.set_position_rad) * r
         geom = self._geometry_at_set
         ref = self.reference
+        p_atm = s.geometry.p_atm_pa
         damping_pa = 0.0
         if self.mode == ROBOT_IN_CHARGE and s.robot_damping_nms_per_rad > 0.0:
             damping_pa = 0.5 * s.robot_damping_nms_per_rad * velocity_rad_s / geom.torque_per_pa
-        target_pa = math.nan if ref.a_open else self._clip(
-            closed_pressure_a_pa(ref.pa0_pa, x, geom) + damping_pa)
-        target_pb = math.nan if ref.b_open else self._clip(
-            closed_pressure_b_pa(ref.pb0_pa, x, geom) - damping_pa)
-        valve_a = self._line_valve(0, ref.a_open, target_pa, pa_pa)
-        valve_b = self._line_valve(1, ref.b_open, target_pb, pb_pa)
+        # The reference pressures at the current deviation (eq. 6, 9); an open line: p_atm.
+        ref_pa = p_atm if ref.a_open else closed_pressure_a_pa(ref.pa0_pa, x, geom) + damping_pa
+        ref_pb = p_atm if ref.b_open else closed_pressure_b_pa(ref.pb0_pa, x, geom) - damping_pa
+        # A line due to open vents only once it has reached atmosphere: opening it earlier
+        # would step the torque while the other line still lags its target.
+        a_open = ref.a_open and (ref.b_open or abs(pa_pa - p_atm) <= s.tolerance_pa)
+        b_open = ref.b_open and (ref.a_open or abs(pb_pa - p_atm) <= s.tolerance_pa)
+        target_pa = math.nan if a_open else self._clip(ref_pa)
+        target_pb = math.nan if b_open else self._clip(ref_pb)
+        if not a_open and not b_open:
+            # Torque first: the higher line regulates the pressure difference (the torque,
+            # eq. 2) against the measured lower line, which alone follows its reference (the
+            # stiffness, the sum).  While a line lags (vacuum is slow near the floor) the
+            # torque still holds the arm; the stiffness arrives a little later.
+            difference = ref_pa - ref_pb
+            if difference >= 0.0:
+                target_pa = self._clip(pb_pa + difference)
+            else:
+                target_pb = self._clip(pa_pa - difference)
+        valve_a = self._line_valve(0, a_open, target_pa, pa_pa)
+        valve_b = self._line_valve(1, b_open, target_pb, pb_pa)
 
         effort = torque_at_pressures_nm(pa_pa, pb_pa, geom)
         stiffness = stiffness_at_pressures_nm_per_rad(
-            max(pa_pa, 0.0), max(pb_pa, 0.0), x, geom, a_open=ref.a_open, b_open=ref.b_open)
+            max(pa_pa, 0.0), max(pb_pa, 0.0), x, geom, a_open=a_open, b_open=b_open)
         if self.mode == ROBOT_IN_CHARGE and self.command_rad is not None:
             tracking = self.command_rad - position_rad
         else:
@@ -290,6 +334,37 @@ class DriveController:
             target_pa_pa=target_pa, target_pb_pa=target_pb,
             set_position_rad=self.set_position_rad, tracking_error_rad=tracking,
             reference_torque_nm=(ref.pa0_pa - ref.pb0_pa) * geom.torque_per_pa)
+
+    def _step_degraded(self, position_rad, pa_pa, pb_pa):
+        """One line lost: servo the other so that Q_p compensates gravity where the joint is."""
+        if self.degraded_hold_rad is None:
+            self.degraded_hold_rad = self.spec.clamp(position_rad)
+        self._move_set_position(position_rad)
+        geom = self._geometry_at_set
+        c = geom.torque_per_pa
+        # Gravity where the joint is, plus a soft spring back to where the fault was found.
+        torque = (self.gravity.compensation_nm(self.set_position_rad)
+                  + self.settings.degraded_stiffness_nm_per_rad
+                  * (self.set_position_rad - self.degraded_hold_rad))
+        codes = [valves.CLOSED, valves.CLOSED]
+        targets = [math.nan, math.nan]
+        if 0 in self.lost_lines:
+            targets[1] = self._clip(pa_pa - torque / c)
+            codes[1] = self._line_valve(1, False, targets[1], pb_pa)
+            self._valves[0] = valves.CLOSED
+        else:
+            targets[0] = self._clip(pb_pa + torque / c)
+            codes[0] = self._line_valve(0, False, targets[0], pa_pa)
+            self._valves[1] = valves.CLOSED
+        stiffness = stiffness_at_pressures_nm_per_rad(
+            max(pa_pa, 0.0), max(pb_pa, 0.0), 0.0, geom, a_open=0 in self.lost_lines,
+            b_open=1 in self.lost_lines)
+        return DriveOutput(
+            valve_a=codes[0], valve_b=codes[1], effort_nm=torque_at_pressures_nm(
+                pa_pa, pb_pa, geom), stiffness_nm_per_rad=stiffness,
+            target_pa_pa=targets[0], target_pb_pa=targets[1],
+            set_position_rad=self.set_position_rad, tracking_error_rad=math.nan,
+            reference_torque_nm=torque)
 
     # -- internals --------------------------------------------------------------------------
 
@@ -321,6 +396,8 @@ class DriveController:
                 else self.set_position_rad - self.spec.lower_rad)
         speed = s.robot_max_velocity_rad_s * min(1.0, max(room, 0.0) / s.slow_zone_rad)
         speed = max(speed, 0.05 * s.robot_max_velocity_rad_s)
+        if s.robot_max_acceleration_rad_s2 > 0.0:
+            speed = min(speed, math.sqrt(2.0 * s.robot_max_acceleration_rad_s2 * abs(error)))
         step = min(abs(error), speed * dt)
         self._move_set_position(self.set_position_rad + math.copysign(step, error))
 
@@ -384,25 +461,27 @@ class DriveController:
             code = valves.ATMOSPHERE
         else:
             error = target_pa - measured_pa
+            band = 0.25 * s.tolerance_pa
+            # Atmosphere is free air, but it fills a line only up to p_atm - margin and vents
+            # it only down to p_atm + margin: beyond, supply or vacuum takes over at once.
+            margin = ATMOSPHERE_MARGIN_PA
+            fill = valves.ATMOSPHERE if target_pa < p_atm - margin else valves.SUPPLY
+            empty = valves.ATMOSPHERE if target_pa > p_atm + margin else valves.VACUUM
             filling = current == valves.SUPPLY or (
                 current == valves.ATMOSPHERE and measured_pa < p_atm)
             emptying = current == valves.VACUUM or (
                 current == valves.ATMOSPHERE and measured_pa > p_atm)
-            band = 0.25 * s.tolerance_pa
             if filling:
                 # Close when on target, or when the next cycle would overshoot by more.
                 done = error <= band or error <= 0.5 * max(rate, 0.0)
-                code = valves.CLOSED if done else current
+                code = valves.CLOSED if done else fill
             elif emptying:
                 done = error >= -band or -error <= 0.5 * max(-rate, 0.0)
-                code = valves.CLOSED if done else current
+                code = valves.CLOSED if done else empty
             else:
                 code = valves.CLOSED
             if code == valves.CLOSED and abs(error) > s.tolerance_pa:
-                if error > 0.0:
-                    code = valves.ATMOSPHERE if target_pa < p_atm - 10e3 else valves.SUPPLY
-                else:
-                    code = valves.ATMOSPHERE if target_pa > p_atm + 10e3 else valves.VACUUM
+                code = fill if error > 0.0 else empty
         # Hard limits: never feed supply above the ceiling, nor pull vacuum below the floor.
         if code == valves.SUPPLY and measured_pa >= s.p_ceil_pa:
             code = valves.CLOSED

@@ -7,14 +7,22 @@ publishes the valve command, effort and stiffness of every cycle.  Any stale or 
 puts the drive in its safe state (both valves closed: the trapped air holds the torque and the
 stiffness of that moment; venting would drop the arm), publishes the reason on
 ``/exo/<joint>/drive_state``, and it resumes bumplessly once the inputs are good again.
+A :class:`~exo_pneumatic.fault_monitor.FaultMonitor` checks every cycle (leaks, stuck valves,
+lost supply or vacuum, sensor faults: hold, degrade or compensate, latched until
+``/exo/<joint>/reset_faults``), and ``/diagnostics`` carries the status about once a second
+(docs/reliability.md).
 
 Run: ``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=right_j5
 --params-file install/exo_pneumatic/share/exo_pneumatic/config/exo_pneumatic.yaml``.
 """
 
+import dataclasses
 import math
 import sys
+import time
 
+from diagnostic_msgs.msg import DiagnosticArray
+from exo_pneumatic import diagnostics
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
 from exo_pneumatic import valves
@@ -22,6 +30,9 @@ from exo_pneumatic.drive_control import DriveController
 from exo_pneumatic.drive_control import DriveSettings
 from exo_pneumatic.drive_control import MODES
 from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.fault_monitor import FaultConfig
+from exo_pneumatic.fault_monitor import FaultMonitor
+from exo_pneumatic.fault_monitor import supervised_step
 from exo_pneumatic.joints import validate_joint_name
 from exo_pneumatic.params import declare
 from exo_pneumatic.params import declare_geometry
@@ -33,6 +44,7 @@ from exo_pneumatic.qos import STATE_QOS
 from exo_pneumatic.rejections import RejectionLog
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
@@ -41,6 +53,7 @@ from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
 from std_msgs.msg import UInt8MultiArray
+from std_srvs.srv import Trigger
 
 SENSOR_MAX_PA = 2e6
 """Highest pressure a line sensor may plausibly report, Pa absolute."""
@@ -65,10 +78,13 @@ TUNING = {
                              'patient_in_charge re-traps beyond this deviation, rad', 0.005, 1.0),
     'max_torque_step_nm': ('max_torque_step_nm', 0.5,
                            'bound on the reference torque change per cycle, N m', 0.01, 5.0),
-    'ramp_rate_pa_s': ('ramp_rate_pa_s', 300e3, 'rate of a line reference change, Pa/s',
+    'ramp_rate_pa_s': ('ramp_rate_pa_s', 100e3, 'rate of a line reference change, Pa/s',
                        1e3, 5e6),
     'robot_max_velocity_rad_s': ('robot_max_velocity_rad_s', 0.6,
                                  'speed of the robot_in_charge set position, rad/s', 0.01, 5.0),
+    'robot_max_acceleration_rad_s2': ('robot_max_acceleration_rad_s2', 2.0,
+                                      'the robot set position decelerates into its goal at '
+                                      'this rate, rad/s^2 (0 = no ramp)', 0.0, 100.0),
     'slow_zone_rad': ('slow_zone_rad', 0.15,
                       'robot_in_charge slows within this distance of the range ends, rad',
                       0.0, 1.0),
@@ -116,6 +132,17 @@ class JointDrive(Node):
         self.settings = DriveSettings(geometry=geometry,
                                       control_period_s=1.0 / self.control_rate_hz, **tuning)
         self.controller = DriveController(self.spec, self.settings, mode=initial_mode)
+        defaults = FaultConfig()
+        self.monitor = FaultMonitor(self.spec, self.settings, FaultConfig(**{
+            field.name: declare(self, 'fault_monitor.' + field.name,
+                                getattr(defaults, field.name),
+                                'fault detection threshold (docs/reliability.md)',
+                                read_only=True)
+            for field in dataclasses.fields(FaultConfig)}))
+        self.mode_received = False
+        diagnostics_period_s = declare(self, 'diagnostics_period_s', 1.0,
+                                       'period of the /diagnostics status, s (node clock)',
+                                       0.05, 60.0, read_only=True)
         self.rejections = RejectionLog(self.get_logger().warning)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -134,6 +161,9 @@ class JointDrive(Node):
             Float64, topics.joint_topic(j, 'tracking_error'), STATE_QOS)
         self._pub_state = self.create_publisher(String, topics.joint_topic(j, 'drive_state'),
                                                 LATCHED_QOS)
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                      STATE_QOS)
+        self.create_service(Trigger, topics.joint_topic(j, 'reset_faults'), self._on_reset)
 
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
                                  SENSOR_QOS)
@@ -158,8 +188,12 @@ class JointDrive(Node):
         self.last_output = None
         self.cycles = 0
         self.joint_states_received = 0
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.last_valves = None
         self._publish_state('hold: waiting for /joint_states and pressures')
         self._watchdog = self.create_timer(self.stale_timeout_s / 2.0, self._on_watchdog)
+        self._diagnostics_timer = self.create_timer(diagnostics_period_s,
+                                                    self.publish_diagnostics)
         self._valves_msg = UInt8MultiArray()
         self._float = Float64()
 
@@ -180,6 +214,7 @@ class JointDrive(Node):
         self._tuning = tuning
         self.settings = settings
         self.controller.settings = settings
+        self.monitor.settings = settings
         for mode, field in (('patient_in_charge', 'patient_stiffness_nm_per_rad'),
                             ('robot_in_charge', 'robot_stiffness_nm_per_rad')):
             self.controller.stiffness_targets[mode] = tuning[field]
@@ -191,9 +226,11 @@ class JointDrive(Node):
     # -- inputs -------------------------------------------------------------------------------
 
     def _now_s(self):
-        # The node clock: wall time, or simulated time under use_sim_time (then a paused
-        # simulation does not look like a sensor dropout).
-        return self.get_clock().now().nanoseconds * 1e-9
+        # Monotonic wall time, or simulated time under use_sim_time (then a paused simulation
+        # does not look like a sensor dropout).  rclpy's clock costs ~7 % of a 200 Hz cycle.
+        if self._sim_time:
+            return self.get_clock().now().nanoseconds * 1e-9
+        return time.monotonic()
 
     def _on_pressure(self, line, msg):
         value = msg.fluid_pressure
@@ -253,7 +290,11 @@ class JointDrive(Node):
             self._enter_hold(problem)
             return
         pa, pb = self._pressure[0][0], self._pressure[1][0]
-        out = self.controller.step(stamp, position, velocity, pa, pb)
+        out, fault = supervised_step(self.controller, self.monitor, stamp, position, velocity,
+                                     pa, pb)
+        if out is None:
+            self._enter_hold('fault: ' + fault)
+            return
         self.last_output = out
         self.cycles += 1
         self._publish_valves(out.valve_a, out.valve_b)
@@ -267,7 +308,15 @@ class JointDrive(Node):
             self._pub_set_position.publish(Float64(data=out.set_position_rad))
             if not math.isnan(out.tracking_error_rad):
                 self._pub_tracking.publish(Float64(data=out.tracking_error_rad))
-        self._publish_state('ok: ' + self.controller.mode)
+        self._publish_state(self._running_state())
+
+    def _running_state(self):
+        if self.controller.lost_lines:
+            state = 'degraded: ' + self.controller.mode
+        else:
+            state = 'ok: ' + self.controller.mode
+        summary = self.monitor.summary()
+        return state + ' ({})'.format(summary) if summary else state
 
     def _input_problem(self, now):
         for line in (0, 1):
@@ -287,6 +336,7 @@ class JointDrive(Node):
         except ValueError as error:
             self.rejections.reject('mode: unknown mode', str(error))
             return
+        self.mode_received = True
         self.get_logger().info('mode: {}'.format(msg.data))
 
     def _on_stiffness_targets(self, mode, msg):
@@ -333,11 +383,32 @@ class JointDrive(Node):
     def _publish_valves(self, code_a, code_b):
         self._valves_msg.data = [valves.validate_code(code_a), valves.validate_code(code_b)]
         self._pub_valves.publish(self._valves_msg)
+        self.last_valves = (code_a, code_b)
 
     def _enter_hold(self, reason):
         self.controller.hold()
+        # The valves may have been open until now: the next sample starts a new comparison.
+        self.monitor.interrupt()
+        self.monitor.commanded(valves.CLOSED, valves.CLOSED)
         self._publish_valves(valves.CLOSED, valves.CLOSED)
         self._publish_state('hold: ' + reason)
+
+    def _on_reset(self, request, response):
+        summary = self.monitor.summary()
+        self.monitor.reset()
+        self.controller.set_lost_lines(())
+        self.controller.hold()
+        response.success = True
+        response.message = 'cleared: {}'.format(summary) if summary else 'no faults'
+        self.get_logger().info('faults reset ({})'.format(response.message))
+        return response
+
+    def publish_diagnostics(self):
+        """Publish this joint's ``DiagnosticStatus`` on ``/diagnostics``."""
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [diagnostics.drive_status(self)]
+        self._pub_diagnostics.publish(msg)
 
     def _publish_state(self, state):
         if state != self._state:
@@ -350,14 +421,25 @@ class JointDrive(Node):
 
     @property
     def state(self):
-        """Return the drive state last published: ``ok: <mode>`` or ``hold: <reason>``."""
+        """
+        Return the drive state last published on ``drive_state``.
+
+        ``ok: <mode>``, ``degraded: <mode>`` (a line lost), either followed by `` (<faults>)``
+        while a fault is active, or ``hold: <reason>`` (``hold: fault: ...`` for a fault).
+        """
         return self._state
 
-    def safe_stop(self):
-        """Command both valves closed (the safe state) before the node goes away."""
+    def safe_stop(self, ack_timeout_s=0.5):
+        """
+        Command both valves closed (the safe state) before the node goes away.
+
+        :param ack_timeout_s: wait at most this long for reliable subscribers (the plant) to
+            acknowledge the command, so that a process exiting next does not lose it, s.
+        """
         self.controller.hold()
         self._publish_valves(valves.CLOSED, valves.CLOSED)
         self._publish_state('hold: drive stopped')
+        self._pub_valves.wait_for_all_acked(Duration(seconds=ack_timeout_s))
 
 
 def main(args=None):

@@ -53,7 +53,7 @@ class ClosedLoop:
     """
 
     def __init__(self, joints, settings=None, rate_hz=200.0, mode=PATIENT_IN_CHARGE,
-                 plant_overrides=None, plant_kwargs=None, supply=None, startup_brake_s=2.0):
+                 plant_overrides=None, plant_kwargs=None, supply=None, startup_brake_s=3.0):
         self.specs = [default_spec(j) if isinstance(j, str) else j for j in joints]
         if settings is None:
             settings = DriveSettings(control_period_s=1.0 / rate_hz)

@@ -37,6 +37,7 @@ from exo_pneumatic.plant_model import ValveSupply
 from exo_pneumatic.qos import COMMAND_QOS
 from exo_pneumatic.qos import STATE_QOS
 from exo_pneumatic.rejections import RejectionLog
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -46,6 +47,46 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt8MultiArray
 
 MAX_HUMAN_TORQUE_NM = 100.0
+
+# fault.<joint>.<name> -> (default, description, low, high); see docs/reliability.md.
+FAULT_PARAMS = {
+    'leak_a_m3_s_pa': (0.0, 'leak of line a to atmosphere, ISO 6358 sonic conductance, '
+                       'm^3/(s Pa) (0 none)', 0.0, 1e-7),
+    'leak_b_m3_s_pa': (0.0, 'leak of line b to atmosphere, m^3/(s Pa) (0 none)', 0.0, 1e-7),
+    'stuck_valve_a': (-1, 'line a behaves as valve code 0-3 whatever is commanded (-1 none)',
+                      -1, 3),
+    'stuck_valve_b': (-1, 'line b behaves as valve code 0-3 (-1 none)', -1, 3),
+    'sensor_a': ('', "pressure sensor fault of line a: '', 'freeze', 'dropout', "
+                 "'offset:<Pa>', 'out_of_range:<Pa>'", None, None),
+    'sensor_b': ('', 'pressure sensor fault of line b (as sensor_a)', None, None),
+}
+
+FAULT_LINES = {'leak_a_m3_s_pa': 'a', 'leak_b_m3_s_pa': 'b', 'stuck_valve_a': 'a',
+               'stuck_valve_b': 'b', 'sensor_a': 'a', 'sensor_b': 'b'}
+
+
+def parse_sensor_fault(text):
+    """
+    Parse a sensor fault parameter: ``''`` (none), ``freeze``, ``dropout``, ``offset:<Pa>``.
+
+    :returns: ``(kind, value)``, ``(None, None)`` for none.
+    :raises ValueError: naming the parameter text otherwise.
+    """
+    text = text.strip()
+    if not text:
+        return None, None
+    kind, _, number = text.partition(':')
+    if kind in ('freeze', 'dropout') and not number:
+        return kind, None
+    if kind in ('offset', 'out_of_range') and number:
+        try:
+            value = float(number)
+        except ValueError:
+            value = math.nan
+        if math.isfinite(value):
+            return kind, value
+    raise ValueError("sensor fault must be '', 'freeze', 'dropout', 'offset:<Pa>' or "
+                     "'out_of_range:<Pa>', got {!r}".format(text))
 
 
 def sim_time_msg(time_s):
@@ -105,7 +146,7 @@ class SimPlant(Node):
                                          0.0, 1000.0)
         self.patient_damping = declare(self, 'human_damping_nms_per_rad', 2.0,
                                        'simulated patient: damping', 0.0, 100.0)
-        self.startup_brake_s = declare(self, 'startup_brake_s', 2.0,
+        self.startup_brake_s = declare(self, 'startup_brake_s', 3.0,
                                        'joints are braked (held) for this much simulated time '
                                        'at start, while the drives build their pressures, s',
                                        0.0, 60.0, read_only=True)
@@ -122,6 +163,12 @@ class SimPlant(Node):
                 self.plant.set_brake(i, True)
         self.rejections = RejectionLog(self.get_logger().warning)
         self._index = {name: i for i, name in enumerate(self.joint_names)}
+        for name in self.joint_names:
+            for leaf, (default, text, low, high) in FAULT_PARAMS.items():
+                value = declare(self, 'fault.{}.{}'.format(name, leaf), default, text, low, high)
+                if value != default:
+                    self._apply_fault('fault.{}.{}'.format(name, leaf), value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._pub_js = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self._pub_interaction = self.create_publisher(JointState, topics.INTERACTION_TORQUE,
@@ -157,6 +204,41 @@ class SimPlant(Node):
         else:
             self._timer = self.create_timer(min(self.lockstep_timeout_s, 0.05),
                                             self._on_lockstep_tick)
+
+    # -- faults and run-time parameters ---------------------------------------------------------
+
+    def _apply_fault(self, name, value):
+        """Apply one ``fault.*``, ``supply_pa`` or ``vacuum_pa`` parameter (ValueError if bad)."""
+        plant = self.plant
+        if name == 'supply_pa':
+            plant.set_supply_pressure_pa(value)
+        elif name == 'vacuum_pa':
+            plant.set_vacuum_pressure_pa(value)
+        else:
+            _, joint, leaf = name.split('.')
+            line = FAULT_LINES[leaf]
+            if leaf.startswith('leak'):
+                plant.set_leak(joint, line, value)
+            elif leaf.startswith('stuck'):
+                plant.set_stuck_valve(joint, line, None if value < 0 else value)
+            else:
+                kind, number = parse_sensor_fault(value)
+                plant.set_sensor_fault(joint, line, kind, number)
+        self.get_logger().warning('fault injection: {} = {!r}'.format(name, value))
+
+    def _on_set_parameters(self, params):
+        names = [p.name for p in params if p.name.startswith('fault.')
+                 or p.name in ('supply_pa', 'vacuum_pa')]
+        by_name = {p.name: p.value for p in params}
+        try:
+            for name in names:
+                if name.startswith('fault.') and name.endswith(('sensor_a', 'sensor_b')):
+                    parse_sensor_fault(by_name[name])
+            for name in names:
+                self._apply_fault(name, by_name[name])
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
 
     # -- inputs -------------------------------------------------------------------------------
 

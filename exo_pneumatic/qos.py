@@ -1,9 +1,11 @@
 """
 The QoS profiles of the package's topics, chosen per kind of data.
 
-* ``SENSOR_QOS`` (subscriptions to measurements): best effort, keep last 10.  A lost sample is
-  superseded by the next one, and a best-effort subscription matches both reliable and
-  best-effort publishers, so the drives work with any hardware driver.
+* ``SENSOR_QOS`` (subscriptions to measurements): best effort, keep last 1.  A control loop
+  acts on the newest sample only: a backlog of old samples would put the drive cycles behind
+  the plant (commands applied late), and a lost sample is superseded by the next one.  A
+  best-effort subscription matches both reliable and best-effort publishers, so the drives
+  work with any hardware driver.
 * ``STATE_QOS`` (what the plant, the drives and the tools publish every cycle): reliable, keep
   last 10, volatile, so in-process consumers and recorders see every message.
 * ``COMMAND_QOS`` (valve commands, joint commands, patient torques): reliable, keep last 10.
@@ -16,7 +18,7 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,

@@ -8,6 +8,7 @@ the executables therefore init with ``SignalHandlerOptions.NO`` and turn SIGINT 
 into ``KeyboardInterrupt`` themselves, with the context still valid in ``finally``.
 """
 
+import os
 import signal
 
 import rclpy
@@ -15,17 +16,36 @@ from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
 
+# A KeyboardInterrupt raised inside a callback that the EventsExecutor's C++ code is running
+# comes out of spin_once as a RuntimeError; inside spin() the signal is therefore only noted,
+# and raised as KeyboardInterrupt between two spin_once calls.
+_state = {'spinning': False, 'signal': None}
+
+
 def _raise_keyboard_interrupt(signum, frame):
+    if _state['spinning']:
+        _state['signal'] = signum
+        return
     raise KeyboardInterrupt('signal {}'.format(signum))
+
+
+def _check_signal():
+    signum, _state['signal'] = _state['signal'], None
+    if signum is not None:
+        raise KeyboardInterrupt('signal {}'.format(signum))
 
 
 def init(args=None, context=None):
     """
     ``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM raise KeyboardInterrupt.
 
+    Discovery stays on this machine unless configured otherwise: an unset
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` becomes ``LOCALHOST`` (a lab opts in with ``SUBNET``).
+
     :param args: command-line arguments (``--ros-args ...``); ``None`` for ``sys.argv``.
     :param context: the context to initialise (default: the global one).
     """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
@@ -49,6 +69,12 @@ def spin(executor, context=None, should_stop=None, timeout_sec=0.1):
     :param timeout_sec: longest wait of one ``spin_once``, s.
     """
     while rclpy.ok(context=context):
+        _check_signal()
         if should_stop is not None and should_stop():
             return
-        executor.spin_once(timeout_sec=timeout_sec)
+        _state['spinning'] = True
+        try:
+            executor.spin_once(timeout_sec=timeout_sec)
+        finally:
+            _state['spinning'] = False
+    _check_signal()

@@ -91,19 +91,27 @@ def test_settled_lines_stay_closed_and_report_the_target():
     assert out.stiffness_nm_per_rad == pytest.approx(target.stiffness_nm_per_rad, rel=1e-6)
 
 
-@pytest.mark.parametrize('mode, delta_pa, expected', [
-    # Above atmosphere a high line vents to atmosphere (no vacuum used) and fills from supply.
-    (ROBOT_IN_CHARGE, -5e3, valves.SUPPLY), (ROBOT_IN_CHARGE, +5e3, valves.ATMOSPHERE),
-    (ROBOT_IN_CHARGE, -1e3, valves.CLOSED), (ROBOT_IN_CHARGE, +1e3, valves.CLOSED),
-    # Below atmosphere a low line is pulled by vacuum and refilled from atmosphere.
-    (PATIENT_IN_CHARGE, +5e3, valves.VACUUM), (PATIENT_IN_CHARGE, -1e3, valves.CLOSED)])
-def test_closed_line_is_retrimmed_only_beyond_tolerance(mode, delta_pa, expected):
+@pytest.mark.parametrize('mode, line, delta_pa, expected', [
+    # The higher line a regulates the torque against the measured line b; line b alone
+    # follows its reference.  Above atmosphere a line vents to atmosphere, no vacuum used.
+    (ROBOT_IN_CHARGE, 'a', -5e3, (valves.SUPPLY, valves.CLOSED)),
+    (ROBOT_IN_CHARGE, 'a', +5e3, (valves.ATMOSPHERE, valves.CLOSED)),
+    (ROBOT_IN_CHARGE, 'a', -1e3, (valves.CLOSED, valves.CLOSED)),
+    (ROBOT_IN_CHARGE, 'a', +1e3, (valves.CLOSED, valves.CLOSED)),
+    # Line b drifts up: it is trimmed back, and line a follows it to keep the torque.
+    (ROBOT_IN_CHARGE, 'b', +5e3, (valves.SUPPLY, valves.ATMOSPHERE)),
+    # Below atmosphere a low line is pulled by vacuum and a line refilled from atmosphere.
+    (PATIENT_IN_CHARGE, 'b', +5e3, (valves.ATMOSPHERE, valves.VACUUM)),
+    (PATIENT_IN_CHARGE, 'a', +5e3, (valves.VACUUM, valves.CLOSED)),
+    (PATIENT_IN_CHARGE, 'b', -1e3, (valves.CLOSED, valves.CLOSED))])
+def test_closed_lines_are_retrimmed_only_beyond_tolerance(mode, line, delta_pa, expected):
     controller, _ = settled_controller(mode, joint='right_j5')
     target = controller_target(controller)
     assert not target.a_open and not target.b_open
-    out = controller.step(100.0, 0.0, 0.0, target.pa0_pa, target.pb0_pa + delta_pa)
-    assert out.valve_b == expected
-    assert out.valve_a == valves.CLOSED
+    pa = target.pa0_pa + (delta_pa if line == 'a' else 0.0)
+    pb = target.pb0_pa + (delta_pa if line == 'b' else 0.0)
+    out = controller.step(100.0, 0.0, 0.0, pa, pb)
+    assert (out.valve_a, out.valve_b) == expected
 
 
 def test_open_target_line_vents_to_atmosphere():

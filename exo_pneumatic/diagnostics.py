@@ -1,0 +1,102 @@
+"""
+``diagnostic_msgs/DiagnosticStatus`` of a drive, for ``/diagnostics``.
+
+One status per joint, named ``exo_pneumatic/<joint>`` with ``hardware_id`` the joint, so
+rqt_robot_monitor, Foxglove and PlotJuggler group them.  Level:
+
+* ERROR: a fault the drive holds or degrades for (stuck valve, lost supply or vacuum, frozen,
+  jumping or out-of-limits sensor), a leak it cannot keep up with, or a hold on invalid input
+  (a NaN pressure or position, mismatched arrays, ...);
+* WARN: a compensated leak, or a hold on stale input (nothing arrives: the watchdog);
+* OK otherwise, including the start-up wait for the first inputs.
+
+Values (strings, as the message requires): mode, mode source, drive state, watchdog, each
+line's state (open/closed) and valve command, pressures, targets, stiffness, effort, set
+position, faults and the fault count.
+"""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import KeyValue
+from exo_pneumatic import fault_monitor
+
+VALVE_NAMES = ('closed', 'supply', 'vacuum', 'atmosphere')
+LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
+INVALID = ('not finite', 'out of range', 'malformed', 'invalid')
+"""Words of a hold reason that mean invalid input (ERROR), not merely stale input (WARN)."""
+QUIET_HOLDS = ('hold: waiting', 'hold: drive stopped')
+"""Holds that are part of normal operation (start-up, stop): OK."""
+
+
+def _number(value, unit):
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return 'n/a'
+    return '{:.6g} {}'.format(value, unit)
+
+
+def status_level(state, monitor_level):
+    """
+    Return the diagnostic level (0 OK, 1 WARN, 2 ERROR) of a drive.
+
+    :param state: the drive state (``ok: ...``, ``degraded: ...``, ``hold: <reason>``).
+    :param monitor_level: the fault monitor's level (0, 1, 2).
+    """
+    if state.startswith('degraded') or state.startswith('hold: fault') or (
+            state.startswith('hold') and any(word in state for word in INVALID)):
+        return fault_monitor.ERROR
+    if state.startswith('hold') and not state.startswith(QUIET_HOLDS):
+        return max(monitor_level, fault_monitor.WARN)
+    return monitor_level
+
+
+def drive_status(drive):
+    """
+    Return the ``DiagnosticStatus`` of a :class:`exo_pneumatic.drive_node.JointDrive`.
+
+    :param drive: the drive node (read only).
+    """
+    state = drive.state or ''
+    monitor = drive.monitor
+    level = status_level(state, monitor.level)
+    out = drive.last_output
+    lost = drive.controller.lost_lines
+    values = [
+        ('mode', drive.controller.mode),
+        ('mode_source', '/exo/mode' if drive.mode_received
+         else 'initial_mode parameter (no /exo/mode received)'),
+        ('drive_state', state),
+        ('watchdog', 'hold' if state.startswith('hold') else 'ok'),
+        ('stale_timeout_s', '{:g}'.format(drive.stale_timeout_s)),
+    ]
+    valves = drive.last_valves
+    for k, line in enumerate('ab'):
+        pressure = drive._pressure[k][0]
+        target = getattr(out, 'target_{}_pa'.format('pa' if k == 0 else 'pb')) if out else None
+        if k in lost:
+            chamber = 'lost'
+        elif target is not None and math.isnan(target):
+            chamber = 'open'
+        else:
+            chamber = 'closed'
+        values += [
+            ('line_{}_chamber'.format(line), chamber),
+            ('line_{}_valve'.format(line), VALVE_NAMES[valves[k]] if valves else 'n/a'),
+            ('line_{}_pressure'.format(line), _number(pressure, 'Pa')),
+            ('line_{}_target'.format(line), _number(target, 'Pa')),
+        ]
+    values += [
+        ('stiffness', _number(out.stiffness_nm_per_rad if out else None, 'N m/rad')),
+        ('effort', _number(out.effort_nm if out else None, 'N m')),
+        ('set_position', _number(out.set_position_rad if out else None, 'rad')),
+        ('faults', monitor.summary() or 'none'),
+        ('fault_count', str(len(monitor.events))),
+    ]
+    if level == fault_monitor.OK:
+        message = state or 'starting'
+    else:
+        message = monitor.summary() or state
+    return DiagnosticStatus(
+        level=LEVELS[level], name='exo_pneumatic/{}'.format(drive.joint),
+        hardware_id=drive.joint, message=message,
+        values=[KeyValue(key=key, value=value) for key, value in values])

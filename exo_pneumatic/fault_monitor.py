@@ -1,0 +1,476 @@
+"""
+Per-drive fault detection from what a drive sees each cycle (no ROS).
+
+Every cycle the drive gives the monitor the joint angle and the two measured line pressures,
+and tells it the valve codes it commanded after that sample.  Between two samples the monitor
+knows what the physics allows for each line:
+
+* a line commanded closed (this cycle and the one before, so a late command does not count)
+  is a closed chamber: ``p V^n`` is constant (eq. 6, 9 generalised), so the model predicts
+  ``p_now = p_prev (V_prev / V_now)^n`` from the measured motion alone.  The *residual*
+  ``p_now - p_pred`` is zero for a tight chamber;
+* a line with a valve open must move towards that valve's reservoir (supply up, vacuum down,
+  atmosphere towards ``p_atm``), net of the gas-law change.
+
+Faults (``Fault.kind``), what they look like, their level and what the drive does
+(``Fault.action``):
+
+* ``leak`` (WARN, compensate): a closed segment drifts at least ``drift_pa`` towards p_atm,
+  slower than ``vent_rate_pa_s``, in ``leak_confirm`` segments within ``leak_window_s``.
+  ERROR, still compensating, when the line then stays more than ``keep_up_pa`` off its target
+  for ``keep_up_s`` (the supply cannot keep up).
+* ``vent`` (ERROR, degrade): the same drift at ``vent_rate_pa_s`` or faster (a valve stuck
+  open to atmosphere, or a gross leak).
+* ``stuck_open`` (ERROR, degrade): a closed segment drifts *away* from p_atm (only a supply or
+  vacuum valve can do that).
+* ``no_response`` (ERROR, degrade): a valve open for ``response_time_s`` moved its line less
+  than ``response_min_pa`` (valve stuck closed, or its reservoir at the line pressure).
+* ``supply_lost`` / ``vacuum_lost`` (ERROR, degrade): with that valve open the line moved the
+  wrong way, or slower than a working supply (vacuum) moves it.
+* ``frozen`` (ERROR, hold): the reading is exactly unchanged for ``freeze_samples`` samples
+  while the gas law predicts ``freeze_min_pa`` of change (the joint moves), or over a whole
+  response window with a valve open.
+* ``jump`` (ERROR, hold): one sample's residual exceeds ``jump_pa`` (4 x that with a valve
+  open): no valve moves a line that fast.
+* ``out_of_limits`` (ERROR, hold): a reading outside [floor - margin, ceiling + margin].
+
+``compensate``: the drive goes on re-trimming the line (a hold would let the leak drain the
+trapped air and the arm would sag).  ``degrade``: the line is *lost* (its pressure follows a
+reservoir whatever the drive commands); the drive closes its valve and carries the gravity
+torque with the other line alone (:meth:`DriveController.set_lost_lines`).  ``hold``: both
+valves closed; the trapped air keeps the torque and stiffness of that moment, which is safe
+exactly because these faults do not let air out of the chambers.  ``degrade`` and ``hold``
+faults latch until :meth:`FaultMonitor.reset`; a leak warning clears itself after
+``leak_clear_s`` without a new drift.
+"""
+
+import collections
+import dataclasses
+import math
+
+from exo_pneumatic import valves
+
+LINES = ('a', 'b')
+OK, WARN, ERROR = 0, 1, 2
+LEVEL_NAMES = ('OK', 'WARN', 'ERROR')
+COMPENSATE, DEGRADE, HOLD = 'compensate', 'degrade', 'hold'
+
+_RESERVOIR = {valves.SUPPLY: 'supply', valves.VACUUM: 'vacuum', valves.ATMOSPHERE: 'atmosphere'}
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultConfig:
+    """
+    Thresholds of the fault monitor; SI units (see the module table).
+
+    :param drift_pa: a closed segment's residual that counts as a drift, Pa.
+    :param vent_rate_pa_s: drift rate above which a drift is a vent, not a leak, Pa/s.
+    :param leak_confirm: drifting segments needed to report a leak.
+    :param leak_window_s: the segments must fall within this time, s.
+    :param leak_clear_s: a leak warning clears after this long without a drift, s.
+    :param keep_up_pa: a leaking line further than this from its target ...
+    :param keep_up_s: ... for this long: the supply cannot keep up (ERROR), s.
+    :param response_time_s: window over which an open valve must move its line, s.
+    :param response_min_pa: least movement of an open valve over the window, Pa.
+    :param supply_min_rate_pa_s: an open supply valve raises its line at least this fast below
+        the slow band, Pa/s (choked flow into the paper's chamber: about 630 kPa/s).
+    :param vacuum_min_rate_per_s: an open vacuum valve lowers its line at least this fraction
+        of its pressure per second, 1/s (the paper's chamber: 1 / 0.48 s).
+    :param slow_band_pa: no response is expected of vacuum (supply) this near the floor
+        (ceiling), Pa.
+    :param atmosphere_band_pa: a vent within this of p_atm is not expected to move, Pa.
+    :param freeze_samples: identical readings in a row that can make a frozen sensor ...
+    :param freeze_min_pa: ... when the gas law predicts at least this change over them, Pa.
+    :param jump_pa: largest plausible residual of one sample, Pa.
+    :param limit_margin_pa: tolerance of the [floor, ceiling] check of readings, Pa.
+    :param max_gap_s: two samples further apart are not compared (a gap in the input), s.
+    """
+
+    drift_pa: float = 1000.0
+    vent_rate_pa_s: float = 100e3
+    leak_confirm: int = 2
+    leak_window_s: float = 3.0
+    leak_clear_s: float = 5.0
+    keep_up_pa: float = 5e3
+    keep_up_s: float = 0.5
+    response_time_s: float = 0.05
+    response_min_pa: float = 100.0
+    supply_min_rate_pa_s: float = 50e3
+    vacuum_min_rate_per_s: float = 0.5
+    slow_band_pa: float = 10e3
+    atmosphere_band_pa: float = 3e3
+    freeze_samples: int = 3
+    freeze_min_pa: float = 300.0
+    jump_pa: float = 15e3
+    limit_margin_pa: float = 10e3
+    max_gap_s: float = 0.1
+
+    def __post_init__(self):
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not math.isfinite(value) or value <= 0):
+                raise ValueError('{} must be a finite number > 0, got {!r}'.format(
+                    field.name, value))
+
+
+@dataclasses.dataclass(frozen=True)
+class Fault:
+    """
+    One suspected fault.
+
+    :param kind: see the module table (``leak``, ``vent``, ...).
+    :param line: ``'a'`` or ``'b'``.
+    :param level: :data:`WARN` or :data:`ERROR`.
+    :param action: :data:`COMPENSATE`, :data:`DEGRADE` or :data:`HOLD`.
+    :param message: what was seen, for people.
+    :param time_s: when it was detected (the sample's time), s.
+    :param rate_pa_s: drift rate for leaks and vents, Pa/s (NaN otherwise).
+    """
+
+    kind: str
+    line: str
+    level: int
+    action: str
+    message: str
+    time_s: float
+    rate_pa_s: float = math.nan
+
+    @property
+    def key(self):
+        """Return ``<kind>_<line>``, the fault's identity."""
+        return '{}_{}'.format(self.kind, self.line)
+
+
+class _Line:
+    """What the monitor tracks of one line."""
+
+    def __init__(self):
+        self.command = valves.CLOSED
+        self.command_before = valves.CLOSED
+        self.seg_drift = 0.0
+        self.seg_time = 0.0
+        self.beyond = 0
+        self.recent = collections.deque(maxlen=2)
+        self.same = 0
+        self.same_predicted = 0.0
+        self.open_same = True
+        self.open_time = 0.0
+        self.open_moved = 0.0
+        self.frozen = 0
+        self.leak_hits = []
+        self.off_target_s = 0.0
+
+
+class FaultMonitor:
+    """
+    Detect the faults of one drive's lines; call :meth:`observe` with every valid sample.
+
+    :param spec: the joint (:class:`exo_pneumatic.joints.JointSpec`): its stroke centre.
+    :param settings: the drive's :class:`exo_pneumatic.drive_control.DriveSettings`
+        (geometry, pressure floor and ceiling).
+    :param config: the thresholds (:class:`FaultConfig`).
+    """
+
+    def __init__(self, spec, settings, config=FaultConfig()):
+        self.spec = spec
+        self.settings = settings
+        self.config = config
+        self.faults = {}
+        self.events = []
+        self._lines = [_Line(), _Line()]
+        self._prev = None
+        self._targets = (math.nan, math.nan)
+
+    # -- inputs -------------------------------------------------------------------------------
+
+    def commanded(self, code_a, code_b, targets_pa=(math.nan, math.nan)):
+        """
+        Record the valve codes commanded after the last observed sample.
+
+        :param targets_pa: the pressures the drive regulates the lines to (NaN: open or none).
+        """
+        self._targets = tuple(targets_pa)
+        for line, code in zip(self._lines, (code_a, code_b)):
+            line.command_before = line.command
+            line.command = code
+
+    def interrupt(self):
+        """Forget the last sample (the inputs were invalid or stale): no interval spans a gap."""
+        self._prev = None
+
+    def reset(self):
+        """Clear every fault (an operator's reset) and start over."""
+        self.faults = {}
+        self._lines = [_Line(), _Line()]
+        self._prev = None
+
+    # -- results ------------------------------------------------------------------------------
+
+    @property
+    def level(self):
+        """Return the highest level of the active faults (:data:`OK` when none)."""
+        return max((f.level for f in self.faults.values()), default=OK)
+
+    @property
+    def lost_lines(self):
+        """Return the indices (0 a, 1 b) of the lines lost to a ``degrade`` fault."""
+        return frozenset(LINES.index(f.line) for f in self.faults.values()
+                         if f.action == DEGRADE)
+
+    @property
+    def hold_reason(self):
+        """Return why the drive must hold (a ``hold`` fault, or both lines lost), or None."""
+        holds = [f for f in self.faults.values() if f.action == HOLD]
+        if holds:
+            return '; '.join(f.message for f in holds)
+        if len(self.lost_lines) == 2:
+            return 'both lines lost'
+        return None
+
+    def summary(self):
+        """Return the active faults as one short text ('' when none)."""
+        return '; '.join(f.message for f in sorted(self.faults.values(), key=lambda f: f.key))
+
+    # -- the cycle ----------------------------------------------------------------------------
+
+    def observe(self, time_s, position_rad, pa_pa, pb_pa):
+        """
+        Check one valid sample against the previous one and the commanded valves.
+
+        :param time_s: the sample's time, s.
+        :param position_rad: joint angle, rad.
+        :param pa_pa: measured pressure of line a, Pa absolute (finite).
+        :param pb_pa: measured pressure of line b, Pa absolute (finite).
+        :returns: the faults newly detected in this sample (a list).
+        """
+        volumes = self._volumes(position_rad)
+        pressures = (pa_pa, pb_pa)
+        new = []
+        lost = self.lost_lines
+        for k in (0, 1):
+            if k in lost:
+                continue
+            new.extend(self._check_limits(k, pressures[k], time_s))
+        prev = self._prev
+        self._prev = (time_s, volumes, pressures)
+        if prev is not None and 0.0 < time_s - prev[0] <= self.config.max_gap_s:
+            dt = time_s - prev[0]
+            n = self.settings.geometry.polytropic_n
+            for k in (0, 1):
+                if k in lost:
+                    continue
+                predicted = prev[2][k] * (prev[1][k] / volumes[k]) ** n
+                new.extend(self._check_line(k, time_s, dt, prev[2][k], predicted, pressures[k],
+                                            self._targets[k]))
+        self._expire_leaks(time_s)
+        for fault in new:
+            self.faults[fault.key] = fault
+            self.events.append(fault)
+        return new
+
+    # -- internals ----------------------------------------------------------------------------
+
+    def _volumes(self, position_rad):
+        g = self.settings.geometry
+        x = (position_rad - self.spec.stroke_centre_rad) * g.reel_radius_m
+        area = g.area_m2
+        return (area * (g.x0_m - x) + g.dead_volume_a_m3,
+                area * (g.length_m - g.x0_m + x) + g.dead_volume_b_m3)
+
+    def _fault(self, kind, k, level, action, message, time_s, rate=math.nan):
+        key = '{}_{}'.format(kind, LINES[k])
+        if key in self.faults and self.faults[key].level >= level:
+            return []
+        return [Fault(kind, LINES[k], level, action, 'line {}: {}'.format(LINES[k], message),
+                      time_s, rate)]
+
+    def _check_limits(self, k, p, time_s):
+        s, c = self.settings, self.config
+        low, high = s.p_floor_pa - c.limit_margin_pa, s.p_ceil_pa + c.limit_margin_pa
+        if low <= p <= high:
+            return []
+        return self._fault('out_of_limits', k, ERROR, HOLD,
+                           'reads {:.0f} Pa, outside [{:.0f}, {:.0f}] Pa'.format(p, low, high),
+                           time_s)
+
+    def _check_line(self, k, time_s, dt, p_prev, predicted, p, target):
+        c = self.config
+        line = self._lines[k]
+        residual = p - predicted
+        steady = line.command == line.command_before
+        closed = line.command == valves.CLOSED and steady
+        # A closed chamber cannot change faster than a vent; an open one than a valve fills.
+        if abs(residual) > (c.jump_pa if closed else 4.0 * c.jump_pa):
+            return self._fault('jump', k, ERROR, HOLD,
+                               'reading jumped by {:.0f} Pa in one sample'.format(residual),
+                               time_s)
+        new = []
+        if p == p_prev:
+            line.same += 1
+            line.same_predicted += abs(predicted - p_prev)
+        else:
+            line.same = 0
+            line.same_predicted = 0.0
+        if line.same >= c.freeze_samples and line.same_predicted >= c.freeze_min_pa:
+            new.extend(self._fault(
+                'frozen', k, ERROR, HOLD,
+                'sensor frozen at {:.0f} Pa while the gas law predicts {:.0f} Pa of '
+                'change'.format(p, line.same_predicted), time_s))
+        if closed:
+            new.extend(self._closed_interval(k, line, time_s, dt, p_prev, p, residual))
+        else:
+            self._end_segment(line)
+        if line.command != valves.CLOSED and steady:
+            new.extend(self._open_interval(k, line, time_s, dt, p_prev, p, residual))
+        else:
+            line.open_time = line.open_moved = 0.0
+        new.extend(self._check_keep_up(k, line, time_s, dt, p, target))
+        return new
+
+    @staticmethod
+    def _end_segment(line):
+        line.seg_drift = line.seg_time = 0.0
+        line.beyond = 0
+        line.recent.clear()
+
+    def _closed_interval(self, k, line, time_s, dt, p_prev, p, residual):
+        c = self.config
+        p_atm = self.settings.geometry.p_atm_pa
+        line.seg_drift += residual
+        line.seg_time += dt
+        line.recent.append((dt, residual))
+        if abs(line.seg_drift) < c.drift_pa:
+            line.beyond = 0
+            return []
+        line.beyond += 1
+        # A drift must persist (two samples) or be large: sensor noise does neither.  An
+        # unchanged reading is never a drift: a frozen sensor is caught above.
+        if p == p_prev or (line.beyond < 2 and abs(line.seg_drift) < 1.5 * c.drift_pa):
+            return []
+        # The rate of the last two samples (a segment may have been tight for minutes).
+        rate = sum(r for _, r in line.recent) / sum(t for t, _ in line.recent)
+        towards_atm = (line.seg_drift > 0.0) == (p_prev < p_atm)
+        self._end_segment(line)
+        if not towards_atm:
+            return self._fault(
+                'stuck_open', k, ERROR, DEGRADE,
+                'moves away from p_atm at {:.0f} Pa/s while closed (valve stuck open to '
+                '{})'.format(abs(rate), 'supply' if rate > 0.0 else 'vacuum'), time_s, rate)
+        if abs(rate) >= c.vent_rate_pa_s:
+            return self._fault(
+                'vent', k, ERROR, DEGRADE,
+                'vents at {:.0f} Pa/s while closed (valve stuck open to atmosphere, or a gross '
+                'leak)'.format(abs(rate)), time_s, rate)
+        line.leak_hits = [t for t in line.leak_hits if time_s - t <= c.leak_window_s]
+        line.leak_hits.append(time_s)
+        if len(line.leak_hits) < c.leak_confirm:
+            return []
+        return self._fault(
+            'leak', k, WARN, COMPENSATE,
+            'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
+                abs(rate)), time_s, rate)
+
+    def _open_interval(self, k, line, time_s, dt, p_prev, p, residual):
+        c, s = self.config, self.settings
+        p_atm = s.geometry.p_atm_pa
+        code = line.command
+        # Near the floor (ceiling) vacuum (supply) is slow by nature: no expectation there.
+        if code == valves.SUPPLY and p_prev < s.p_ceil_pa - c.slow_band_pa:
+            direction = 1.0
+        elif code == valves.VACUUM and p_prev > s.p_floor_pa + c.slow_band_pa:
+            direction = -1.0
+        elif code == valves.ATMOSPHERE and abs(p_prev - p_atm) > c.atmosphere_band_pa:
+            direction = 1.0 if p_prev < p_atm else -1.0
+        else:
+            line.open_time = line.open_moved = 0.0
+            return []
+        if line.open_time == 0.0:
+            line.open_same = True
+        line.open_same = line.open_same and p == p_prev
+        line.open_time += dt
+        line.open_moved += direction * residual
+        if line.open_time < c.response_time_s - 1e-9:
+            return []
+        moved, window, same = line.open_moved, line.open_time, line.open_same
+        line.open_time = line.open_moved = 0.0
+        # What a working valve gives at least: supply fills at a rate, vacuum empties
+        # exponentially (a rate proportional to the pressure), the vent only has to move.
+        required = c.response_min_pa
+        if code == valves.SUPPLY:
+            required = max(required, c.supply_min_rate_pa_s * window)
+        elif code == valves.VACUUM:
+            required = max(required, c.vacuum_min_rate_per_s * p_prev * window)
+        if moved >= required:
+            return []
+        reservoir = _RESERVOIR[code]
+        if moved >= c.response_min_pa:
+            return self._fault(
+                '{}_lost'.format(reservoir), k, ERROR, DEGRADE,
+                'moved only {:.0f} Pa in {:.2f} s with the {} valve open, a working {} moves '
+                'it {:.0f} Pa or more ({} lost or weak)'.format(
+                    moved, window, reservoir, reservoir, required, reservoir), time_s)
+        if same:
+            return self._fault(
+                'frozen', k, ERROR, HOLD,
+                'sensor frozen at {:.0f} Pa for {:.2f} s with the {} valve open'.format(
+                    p, window, reservoir), time_s)
+        if moved <= -c.response_min_pa and code in (valves.SUPPLY, valves.VACUUM):
+            return self._fault(
+                '{}_lost'.format(reservoir), k, ERROR, DEGRADE,
+                'moved {:.0f} Pa the wrong way in {:.2f} s with the {} valve open ({} '
+                'lost)'.format(-moved, window, reservoir, reservoir), time_s)
+        return self._fault(
+            'no_response', k, ERROR, DEGRADE,
+            'moved {:.0f} Pa in {:.2f} s with the {} valve open (valve stuck closed, or {} '
+            'lost)'.format(moved, window, reservoir, reservoir), time_s)
+
+    def _check_keep_up(self, k, line, time_s, dt, p, target):
+        c = self.config
+        leak = self.faults.get('leak_' + LINES[k])
+        if leak is None or math.isnan(target) or abs(p - target) <= c.keep_up_pa:
+            line.off_target_s = 0.0
+            return []
+        line.off_target_s += dt
+        if line.off_target_s < c.keep_up_s or leak.level >= ERROR:
+            return []
+        return self._fault('leak', k, ERROR, COMPENSATE,
+                           'leaks faster than the drive can re-trim: {:.0f} Pa off target '
+                           'for {:.1f} s'.format(p - target, line.off_target_s), time_s,
+                           leak.rate_pa_s)
+
+    def _expire_leaks(self, time_s):
+        c = self.config
+        for k, line in enumerate(self._lines):
+            key = 'leak_' + LINES[k]
+            fault = self.faults.get(key)
+            if fault is None or fault.level >= ERROR:
+                continue
+            last = line.leak_hits[-1] if line.leak_hits else fault.time_s
+            if time_s - last > c.leak_clear_s:
+                del self.faults[key]
+
+
+def supervised_step(controller, monitor, time_s, position_rad, velocity_rad_s, pa_pa, pb_pa):
+    """
+    One control cycle of a drive under its fault monitor (the policy of the module table).
+
+    The monitor checks the sample; a ``hold`` fault (or both lines lost) puts the drive in its
+    safe state, a lost line degrades it, otherwise the controller runs as usual.  The valve
+    codes returned are recorded in the monitor as the command of this cycle.
+
+    :param controller: the :class:`exo_pneumatic.drive_control.DriveController`.
+    :param monitor: its :class:`FaultMonitor`.
+    :returns: ``(output, hold_reason)``: the controller's :class:`DriveOutput` (None when
+        holding) and the reason of a fault hold (None when running).
+    """
+    monitor.observe(time_s, position_rad, pa_pa, pb_pa)
+    reason = monitor.hold_reason
+    if reason is not None:
+        controller.hold()
+        monitor.commanded(valves.CLOSED, valves.CLOSED)
+        return None, reason
+    controller.set_lost_lines(monitor.lost_lines)
+    out = controller.step(time_s, position_rad, velocity_rad_s, pa_pa, pb_pa)
+    monitor.commanded(out.valve_a, out.valve_b, (out.target_pa_pa, out.target_pb_pa))
+    return out, None

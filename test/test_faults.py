@@ -1,0 +1,444 @@
+"""
+Faults injected in the closed loop: detection time, the state reached, how far the arm moved.
+
+Most cases run the pure closed loop (:mod:`exo_pneumatic.loop`: the same DriveController and
+plant as the nodes) under the same :func:`supervised_step` the drive node calls, so the ROS
+layer adds nothing; the last tests inject through the plant's ``fault.*`` parameters in the
+in-process ROS stack and read ``drive_state`` and ``/diagnostics``.  Detection times are in
+simulated time from the injection; the bounds are the ones documented in docs/reliability.md.
+"""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from exo_pneumatic import topics
+from exo_pneumatic.bringup import Stack
+from exo_pneumatic.diagnostics import status_level
+from exo_pneumatic.drive_control import DriveSettings
+from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.fault_monitor import COMPENSATE
+from exo_pneumatic.fault_monitor import DEGRADE
+from exo_pneumatic.fault_monitor import ERROR
+from exo_pneumatic.fault_monitor import FaultConfig
+from exo_pneumatic.fault_monitor import FaultMonitor
+from exo_pneumatic.fault_monitor import HOLD
+from exo_pneumatic.fault_monitor import supervised_step
+from exo_pneumatic.fault_monitor import WARN
+from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.joints import default_spec
+from exo_pneumatic.loop import ClosedLoop
+from exo_pneumatic.plant_node import parse_sensor_fault
+from exo_pneumatic.plant_node import SimPlant
+from probe import Probe
+import pytest
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+JOINT = 'right_j5'
+
+
+class SupervisedLoop(ClosedLoop):
+    """The pure closed loop with a fault monitor per drive, as the drive node runs it."""
+
+    def __init__(self, joints, **kwargs):
+        super().__init__(joints, **kwargs)
+        self.monitors = [FaultMonitor(c.spec, c.settings) for c in self.controllers]
+        self.holds = [None] * len(self.specs)
+
+    def cycle(self):
+        plant = self.plant
+        pa, pb = plant.measured_pressures_pa()
+        q = plant.measured_positions_rad()
+        qd = plant.velocities_rad_s
+        for i, controller in enumerate(self.controllers):
+            out, reason = supervised_step(controller, self.monitors[i], plant.time_s,
+                                          float(q[i]), float(qd[i]), float(pa[i]),
+                                          float(pb[i]))
+            self.outputs[i], self.holds[i] = out, reason
+            codes = (0, 0) if out is None else (out.valve_a, out.valve_b)
+            plant.set_valves(i, *codes)
+        plant.advance(1.0 / self.rate_hz)
+        if plant.time_s >= self.startup_brake_s - 1e-9 and plant.braked.any():
+            for i in range(len(self.specs)):
+                plant.set_brake(i, False)
+
+
+def settled(mode):
+    loop = SupervisedLoop([JOINT], mode=mode)
+    loop.run(4.0)
+    assert not loop.monitors[0].events, loop.monitors[0].events
+    return loop
+
+
+def inject_and_run(loop, inject, then=None, seconds=3.0):
+    """Inject, run; return (first fault, its detection delay s, largest |q - q0| rad)."""
+    plant = loop.plant
+    q0, t0 = float(plant.positions_rad[0]), plant.time_s
+    inject(plant)
+    if then is not None:
+        then(loop)
+    motion = [0.0]
+    loop.run(seconds, lambda lp: motion.append(abs(float(lp.plant.positions_rad[0]) - q0)))
+    events = loop.monitors[0].events
+    assert events, 'fault not detected'
+    return events[0], events[0].time_s - t0, max(motion)
+
+
+def robot(loop):
+    loop.set_mode(ROBOT_IN_CHARGE)
+
+
+def patient(loop):
+    loop.set_mode(PATIENT_IN_CHARGE)
+
+
+def push(loop):
+    loop.plant.set_human_torque(0, 1.0)
+
+
+# name -> (mode, inject, then, kind, line, level, action, detection bound s, motion bound rad)
+CASES = {
+    'leak in the vacuum line (patient)': (
+        PATIENT_IN_CHARGE, lambda p: p.set_leak(JOINT, 'b', 1e-10), None,
+        'leak', 'b', WARN, COMPENSATE, 1.5, 0.03),
+    'leak in the pressurised line (robot)': (
+        ROBOT_IN_CHARGE, lambda p: p.set_leak(JOINT, 'a', 1e-10), None,
+        'leak', 'a', WARN, COMPENSATE, 0.3, 0.01),
+    'gross leak (robot)': (
+        ROBOT_IN_CHARGE, lambda p: p.set_leak(JOINT, 'a', 5e-10), None,
+        'vent', 'a', ERROR, DEGRADE, 0.05, 0.03),
+    'valve stuck open to atmosphere (patient)': (
+        PATIENT_IN_CHARGE, lambda p: p.set_stuck_valve(JOINT, 'a', 3), None,
+        'vent', 'a', ERROR, DEGRADE, 0.02, 0.03),
+    'valve stuck open to atmosphere (robot)': (
+        ROBOT_IN_CHARGE, lambda p: p.set_stuck_valve(JOINT, 'a', 3), None,
+        'vent', 'a', ERROR, DEGRADE, 0.02, 0.7),
+    'valve stuck open to supply (robot)': (
+        ROBOT_IN_CHARGE, lambda p: p.set_stuck_valve(JOINT, 'a', 1), None,
+        'stuck_open', 'a', ERROR, DEGRADE, 0.02, 0.1),
+    'valve stuck open to vacuum (patient)': (
+        PATIENT_IN_CHARGE, lambda p: p.set_stuck_valve(JOINT, 'b', 2), None,
+        'stuck_open', 'b', ERROR, DEGRADE, 0.2, 0.05),
+    'valve stuck closed, then a mode switch': (
+        PATIENT_IN_CHARGE, lambda p: p.set_stuck_valve(JOINT, 'b', 0), robot,
+        'no_response', 'b', ERROR, DEGRADE, 0.1, 0.1),
+    'supply lost, then a mode switch': (
+        PATIENT_IN_CHARGE, lambda p: p.set_supply_pressure_pa(100e3), robot,
+        'supply_lost', 'a', ERROR, DEGRADE, 0.6, 0.4),
+    'vacuum lost, then a mode switch': (
+        ROBOT_IN_CHARGE, lambda p: p.set_vacuum_pressure_pa(100e3), patient,
+        # The vacuum is first needed ~1.7 s after the switch (line b ramps down at
+        # ramp_rate_pa_s to p_atm + 10 kPa first, through the atmosphere valve).
+        'vacuum_lost', 'b', ERROR, DEGRADE, 2.5, 0.45),
+    'sensor jumps (offset 30 kPa)': (
+        PATIENT_IN_CHARGE, lambda p: p.set_sensor_fault(JOINT, 'a', 'offset', 30e3), None,
+        'jump', 'a', ERROR, HOLD, 0.01, 0.01),
+    'sensor out of limits (700 kPa)': (
+        PATIENT_IN_CHARGE, lambda p: p.set_sensor_fault(JOINT, 'a', 'out_of_range', 700e3),
+        None, 'out_of_limits', 'a', ERROR, HOLD, 0.01, 0.01),
+    'sensor freezes, then a push (robot)': (
+        ROBOT_IN_CHARGE, lambda p: p.set_sensor_fault(JOINT, 'a', 'freeze'), push,
+        'frozen', 'a', ERROR, HOLD, 0.05, 0.15),
+}
+
+
+@pytest.mark.parametrize('name', sorted(CASES))
+def test_fault_detected_in_time_state_reached_arm_bounded(name):
+    mode, inject, then, kind, line, level, action, detect_s, motion_rad = CASES[name]
+    loop = settled(mode)
+    fault, delay, motion = inject_and_run(loop, inject, then)
+    print('{}: {} after {:.3f} s, arm moved {:.3f} rad'.format(name, fault.key, delay, motion))
+    assert (fault.kind, fault.line, fault.level, fault.action) == (kind, line, level, action), (
+        fault)
+    assert delay <= detect_s
+    assert motion <= motion_rad
+    monitor = loop.monitors[0]
+    if action == HOLD:
+        assert loop.holds[0] is not None and loop.outputs[0] is None
+        assert tuple(loop.plant.valves[0]) == (0, 0)
+    else:
+        assert loop.holds[0] is None
+    if action == DEGRADE:
+        assert loop.controllers[0].lost_lines == {'ab'.index(line)}
+        # The lost line is commanded closed; the other one carries the gravity torque.
+        assert loop.plant.valves[0]['ab'.index(line)] == 0
+    if action == COMPENSATE:
+        assert not loop.controllers[0].lost_lines
+    assert monitor.level >= level
+
+
+def test_leak_detected_through_sensor_noise():
+    loop = SupervisedLoop([JOINT], mode=ROBOT_IN_CHARGE,
+                          plant_kwargs={'noise_std_pa': 100.0, 'seed': 5})
+    loop.run(4.0)
+    assert not loop.monitors[0].events
+    loop.plant.set_leak(JOINT, 'a', 1e-10)
+    loop.run(1.0)
+    kinds = [(e.kind, e.line) for e in loop.monitors[0].events]
+    assert kinds and kinds[0] == ('leak', 'a'), kinds
+
+
+def test_leak_compensated_keeps_the_torque():
+    loop = settled(ROBOT_IN_CHARGE)
+    torque = float(loop.plant.pneumatic_torque_nm[0])
+    loop.plant.set_leak(JOINT, 'a', 1e-10)
+    loop.run(5.0)
+    assert loop.monitors[0].faults['leak_a'].level == WARN
+    assert float(loop.plant.pneumatic_torque_nm[0]) == pytest.approx(torque, abs=0.15)
+    # The leak gone, the warning clears by itself after leak_clear_s.
+    loop.plant.set_leak(JOINT, 'a', 0.0)
+    loop.run(FaultConfig().leak_clear_s + 1.0)
+    assert 'leak_a' not in loop.monitors[0].faults
+
+
+@pytest.mark.parametrize('noise_pa', [0.0, 100.0])
+def test_no_false_alarm_over_a_session(noise_pa):
+    loop = SupervisedLoop(['right_j5', 'left_j3', 'right_j1'],
+                          plant_kwargs={'noise_std_pa': noise_pa, 'seed': 3})
+    loop.run(3.0)
+    for i in range(3):
+        loop.plant.set_human_torque(i, 1.0)
+    loop.run(2.0)
+    loop.set_mode(ROBOT_IN_CHARGE)
+    loop.run(2.0)
+    for i in range(3):
+        loop.plant.set_human_torque(i, -1.5)
+    loop.run(2.0)
+    loop.set_mode(PATIENT_IN_CHARGE)
+    loop.run(2.0)
+    assert all(not m.events for m in loop.monitors), [m.events for m in loop.monitors]
+
+
+@pytest.mark.parametrize('joint', ['right_j5', 'right_j1', 'left_j3', 'right_j6'])
+def test_robot_mode_never_drives_the_arm_past_its_range(joint):
+    # The plant's hard stops widened to the piston stroke: only the drive keeps the range.
+    loop = ClosedLoop([joint], mode=ROBOT_IN_CHARGE,
+                      plant_overrides={'lower_rad': -1.9, 'upper_rad': 1.9})
+    loop.run(3.0)
+    spec = loop.specs[0]
+    for end, beyond in ((spec.upper_rad, spec.upper_rad + 1.0),
+                        (spec.lower_rad, spec.lower_rad - 1.0)):
+        loop.controllers[0].set_command(beyond)
+        trace = loop.trace(6.0, fields=('positions_rad', 'velocities_rad_s'))
+        q, v = trace['positions_rad'][:, 0], abs(trace['velocities_rad_s'][:, 0])
+        past = (q - end).max() if end > 0 else (end - q).max()
+        near_end = abs(q - end) < 0.05
+        print('{} to {:+.3f}: {:.4f} rad past the end, {:.2f} rad/s near it, {:.2f} '
+              'rad/s at most'.format(joint, end, past, v[near_end].max(), v.max()))
+        assert loop.outputs[0].set_position_rad == pytest.approx(end)
+        assert past < 0.01
+        assert v[near_end].max() < 0.4 and v[near_end].max() < 0.5 * v.max()
+
+
+def test_fault_config_is_validated():
+    with pytest.raises(ValueError, match='drift_pa must be a finite number > 0'):
+        FaultConfig(drift_pa=-1.0)
+
+
+# -- the monitor alone, on synthetic samples -----------------------------------------------------
+
+
+def fed_monitor(samples, codes=(0, 0), config=FaultConfig()):
+    """Feed ``(t, q, pa, pb)`` samples, commanding ``codes`` after each; return the monitor."""
+    spec = default_spec(JOINT)
+    monitor = FaultMonitor(spec, DriveSettings(), config)
+    monitor.commanded(*codes)
+    monitor.commanded(*codes)
+    for t, q, pa, pb in samples:
+        monitor.observe(t, q, pa, pb)
+        monitor.commanded(*codes)
+    return monitor
+
+
+def closed_chamber(p0_a, p0_b, q_of_t, seconds=1.0, n=1.0):
+    """Return samples of a tight closed chamber (eq. 6, 9) while the joint moves as q(t)."""
+    g = PAPER_GEOMETRY
+    r = g.reel_radius_m
+    out = []
+    for k in range(int(seconds * 200)):
+        t = k * 0.005
+        x = q_of_t(t) * r
+        out.append((t, q_of_t(t), p0_a * (g.x0_m / (g.x0_m - x)) ** n,
+                    p0_b * ((g.length_m - g.x0_m) / (g.length_m - g.x0_m + x)) ** n))
+    return out
+
+
+def test_a_tight_chamber_moved_by_the_patient_raises_nothing():
+    samples = closed_chamber(300e3, 200e3, lambda t: 0.8 * math.sin(6.0 * t), seconds=2.0)
+    assert not fed_monitor(samples).events
+
+
+@pytest.mark.parametrize('drift_pa_s, kind, level', [
+    (-20e3, 'leak', WARN), (-300e3, 'vent', ERROR), (20e3, 'stuck_open', ERROR)])
+def test_drift_of_a_closed_line_is_classified(drift_pa_s, kind, level):
+    samples = [(t, q, pa + drift_pa_s * t, pb) for t, q, pa, pb in
+               closed_chamber(300e3, 200e3, lambda t: 0.0)]
+    # Re-trimming restarts the segments: emulate it by opening a valve every 40 cycles.
+    spec = default_spec(JOINT)
+    monitor = FaultMonitor(spec, DriveSettings())
+    for k, (t, q, pa, pb) in enumerate(samples):
+        monitor.observe(t, q, pa, pb)
+        monitor.commanded(1 if k % 40 == 39 else 0, 0)
+    first = monitor.events[0]
+    assert (first.kind, first.line, first.level) == (kind, 'a', level)
+    assert first.rate_pa_s == pytest.approx(drift_pa_s, rel=0.01)
+
+
+def test_a_frozen_reading_while_the_joint_moves_is_frozen_not_a_leak():
+    samples = [(t, q, 300e3, pb) for t, q, _, pb in
+               closed_chamber(300e3, 200e3, lambda t: 0.5 * t)]
+    monitor = fed_monitor(samples)
+    assert [e.key for e in monitor.events] == ['frozen_a']
+    assert monitor.hold_reason.startswith('line a: sensor frozen')
+
+
+def test_jump_limits_and_reset():
+    samples = closed_chamber(300e3, 200e3, lambda t: 0.0, seconds=0.1)
+    t, q, pa, pb = samples[-1]
+    monitor = fed_monitor(samples + [(t + 0.005, q, pa + 20e3, pb)])
+    assert [e.key for e in monitor.events] == ['jump_a']
+    monitor = fed_monitor(samples + [(t + 0.005, q, pa, 620e3)])
+    assert 'out_of_limits_b' in monitor.faults and monitor.level == ERROR
+    monitor.reset()
+    assert not monitor.faults and monitor.hold_reason is None and monitor.level == 0
+
+
+def test_a_gap_in_the_input_is_not_compared_across():
+    samples = closed_chamber(300e3, 200e3, lambda t: 0.0, seconds=0.1)
+    t, q, pa, pb = samples[-1]
+    # 0.5 s without samples (a dropout), then a different pressure: no jump, no drift.
+    assert not fed_monitor(samples + [(t + 0.5, q, pa - 30e3, pb)]).events
+    monitor = fed_monitor(samples)
+    monitor.interrupt()
+    monitor.observe(t + 0.005, q, pa - 30e3, pb)
+    assert not monitor.events
+
+
+@pytest.mark.parametrize('state, monitor_level, level', [
+    ('ok: patient_in_charge', 0, 0), ('ok: robot_in_charge (line a: leaks ...)', 1, 1),
+    ('degraded: robot_in_charge (line a: vents ...)', 2, 2),
+    ('hold: fault: line a: reading jumped', 2, 2), ('hold: pressure_b not finite', 0, 2),
+    ('hold: joint_states malformed', 0, 2), ('hold: joint_states stale', 0, 1),
+    ('hold: waiting for /joint_states and pressures', 0, 0), ('hold: drive stopped', 0, 0)])
+def test_diagnostic_levels(state, monitor_level, level):
+    assert status_level(state, monitor_level) == level
+
+
+# -- over ROS: the plant's fault parameters, drive_state and /diagnostics ---------------------
+
+
+def ros_stack(context):
+    stack = Stack(context=context, joints=[JOINT], realtime=False,
+                  drive_params={'diagnostics_period_s': 0.5})
+    probe = Probe(context, {topics.joint_topic(JOINT, 'drive_state'): String,
+                            topics.DIAGNOSTICS: DiagnosticArray})
+    stack.add_node(probe)
+    return stack, probe
+
+
+def last_status(probe):
+    msg = probe.last(topics.DIAGNOSTICS)
+    assert msg is not None, 'no /diagnostics'
+    status, = [s for s in msg.status if s.hardware_id == JOINT]
+    return status, {kv.key: kv.value for kv in status.values}
+
+
+def test_ros_leak_then_stuck_valve_injected_by_parameter(ros_context):
+    stack, probe = ros_stack(ros_context)
+    try:
+        assert stack.run_for(3.0)
+        status, values = last_status(probe)
+        assert status.name == 'exo_pneumatic/right_j5' and status.level == b'\x00', status
+        assert values['mode_source'].startswith('initial_mode')
+        assert values['faults'] == 'none' and values['watchdog'] == 'ok'
+        for key in ('line_a_chamber', 'line_b_valve', 'line_a_pressure', 'line_b_target',
+                    'stiffness', 'effort', 'mode'):
+            assert key in values
+        probe.publish_mode(ROBOT_IN_CHARGE)
+        assert stack.run_for(4.0)  # the stiffness ramp (about 3 s) has ended
+        drive = stack.drives[JOINT]
+        result, = stack.plant.set_parameters(
+            [Parameter('fault.right_j5.leak_a_m3_s_pa', value=1e-10)])
+        assert result.successful
+        t0 = stack.plant.plant.time_s
+        assert stack.spin_until(lambda: 'leak_a' in drive.monitor.faults, 30.0)
+        assert drive.monitor.faults['leak_a'].time_s - t0 <= 0.3
+        assert stack.run_for(1.0)
+        status, values = last_status(probe)
+        assert status.level == b'\x01' and 'leak' in status.message, status
+        assert drive.state.startswith('ok: robot_in_charge (line a: leaks')
+        assert values['mode_source'] == '/exo/mode'
+        # A stuck vent on the other line: ERROR, degraded, latched until reset.
+        result, = stack.plant.set_parameters(
+            [Parameter('fault.right_j5.stuck_valve_b', value=3)])
+        assert result.successful
+        assert stack.run_for(1.0)
+        assert drive.state.startswith('degraded: robot_in_charge'), drive.state
+        status, _ = last_status(probe)
+        assert status.level == b'\x02'
+        assert 'degraded' in probe.last(topics.joint_topic(JOINT, 'drive_state')).data
+        bad, = stack.plant.set_parameters([Parameter('fault.right_j5.sensor_a', value='x')])
+        assert not bad.successful and 'sensor fault' in bad.reason
+        stack.plant.set_parameters([Parameter('fault.right_j5.stuck_valve_b', value=-1),
+                                    Parameter('fault.right_j5.leak_a_m3_s_pa', value=0.0)])
+        client = probe.create_client(Trigger, topics.joint_topic(JOINT, 'reset_faults'))
+        assert stack.spin_until(lambda: client.service_is_ready(), 10.0)
+        future = client.call_async(Trigger.Request())
+        assert stack.spin_until(future.done, 10.0)
+        assert future.result().success and 'cleared' in future.result().message
+        assert stack.run_for(2.0)
+        assert drive.state == 'ok: robot_in_charge', drive.state
+    finally:
+        stack.shutdown()
+
+
+def test_ros_sensor_dropout_holds_and_reports_error(ros_context):
+    stack, probe = ros_stack(ros_context)
+    try:
+        assert stack.run_for(3.0)
+        stack.plant.set_parameters([Parameter('fault.right_j5.sensor_b', value='dropout')])
+        assert stack.run_for(1.0)
+        drive = stack.drives[JOINT]
+        assert drive.state == 'hold: pressure_b not finite', drive.state
+        assert drive.last_valves == (0, 0)
+        status, values = last_status(probe)
+        assert status.level == b'\x02' and values['watchdog'] == 'hold'
+        q = probe.joint_position(JOINT)
+        assert stack.run_for(1.0)
+        assert abs(probe.joint_position(JOINT) - q) < 0.01
+        stack.plant.set_parameters([Parameter('fault.right_j5.sensor_b', value='')])
+        assert stack.run_for(0.5)
+        assert drive.state == 'ok: patient_in_charge'
+        assert not math.isnan(drive.last_output.effort_nm)
+    finally:
+        stack.shutdown()
+
+
+@pytest.mark.parametrize('leaf, value, check', [
+    ('leak_a_m3_s_pa', 1e-10, lambda p: p._leak_c[0, 0] == 1e-10 and p._leak_c[0, 1] == 0),
+    ('leak_b_m3_s_pa', 2e-10, lambda p: p._leak_c[0, 1] == 2e-10 and p._leak_c[0, 0] == 0),
+    ('stuck_valve_a', 3, lambda p: tuple(p.effective_valves[0]) == (3, 0)),
+    ('stuck_valve_b', 1, lambda p: tuple(p.effective_valves[0]) == (0, 1)),
+    ('sensor_a', 'freeze', lambda p: p.sensor_faults[(JOINT, 'a')][0] == 'freeze'),
+    ('sensor_b', 'offset:-2500', lambda p: p.sensor_faults == {(JOINT, 'b'): ('offset', -2500)}),
+    ('sensor_b', 'out_of_range:2e6', lambda p: p.sensor_faults[(JOINT, 'b')][1] == 2e6),
+    ('sensor_a', 'dropout', lambda p: math.isnan(p.measured_pressures_pa()[0][0])),
+])
+def test_plant_fault_parameters_reach_the_model(ros_context, leaf, value, check):
+    plant = SimPlant(context=ros_context,
+                     parameter_overrides=[Parameter('joint_names', value=[JOINT])])
+    try:
+        result, = plant.set_parameters([Parameter('fault.{}.{}'.format(JOINT, leaf),
+                                                  value=value)])
+        assert result.successful, result.reason
+        assert check(plant.plant)
+    finally:
+        plant.destroy_node()
+
+
+@pytest.mark.parametrize('text', ['bogus', 'offset', 'offset:abc', 'freeze:1', 'offset:nan'])
+def test_bad_sensor_fault_parameter_is_refused(text):
+    with pytest.raises(ValueError, match='sensor fault must be'):
+        parse_sensor_fault(text)
