@@ -47,15 +47,20 @@ def default_params_file():
     return path if os.path.isfile(path) else None
 
 
-def with_default_params_file(args):
-    """Return ROS ``args`` with the default parameter file unless one is given."""
-    args = list(args)
-    if '--params-file' in args:
-        return args
-    path = default_params_file()
+def with_default_params_file(argv):
+    """
+    Return rclpy init arguments: the package parameter file first, then ``argv[1:]``.
+
+    The file comes first so that ``--ros-args -p name:=value`` given by the user overrides it
+    (rcl lets the later value win); nothing is added when ``argv`` has ``--params-file``.
+
+    :param argv: the program name followed by its arguments.
+    """
+    argv = list(argv)
+    path = None if '--params-file' in argv else default_params_file()
     if path is None:
-        return args
-    return args + ['--ros-args', '--params-file', path]
+        return argv
+    return argv[:1] + ['--ros-args', '--params-file', path, '--'] + argv[1:]
 
 
 def _overrides(values):

@@ -1,0 +1,435 @@
+"""
+The mode manager and the two modes, in closed loop over ROS 2 topics (in-process, lockstep).
+
+Everything is requested the way a lab user would (``/exo/mode_request``,
+``/exo/joint_command``, ``/exo/patient_target``) and measured in the plant (``/joint_states``:
+position, and effort = the pneumatic torque acting; ``/exo/interaction_torque``).  The bounds
+asserted are the ones documented in docs/session.md.
+"""
+
+import math
+
+from exo_pneumatic import topics
+from exo_pneumatic.bringup import Stack
+from exo_pneumatic.joints import default_spec
+from exo_pneumatic.mode_manager_node import ModeManager
+from exo_pneumatic.qos import LATCHED_QOS
+import numpy as np
+from probe import Probe
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import String
+
+PATIENT = 'patient_in_charge'
+ROBOT = 'robot_in_charge'
+RATE_HZ = 200.0
+
+MAX_TORQUE_STEP_NM = 0.6
+"""
+Bound on the per-cycle change of the plant's pneumatic torque through a switch, N m.
+
+The drives bound their reference to ``max_torque_step_nm`` = 0.5 N m per cycle; the plant's
+torque also moves with the valve flows within the cycle (measured up to 0.50 N m).
+"""
+MAX_SWITCH_EXCURSION_RAD = 0.05
+"""Bound on the joint's excursion within SWITCH_WINDOW_S of a switch, rad."""
+SWITCH_WINDOW_S = 4.0
+REACH_TOLERANCE_RAD = 0.05
+REACH_TIME_S = 3.0
+"""A 0.5 rad step in robot_in_charge is within REACH_TOLERANCE_RAD after REACH_TIME_S."""
+TRANSPARENCY_RATIO = 3.0
+"""Interaction torque RMS, robot_in_charge over patient_in_charge, same patient motion."""
+
+
+def make_stack(context, joints, mode=PATIENT, subscriptions=None):
+    """Return (stack, probe): plant, drives and mode manager starting in ``mode``."""
+    stack = Stack(context=context, joints=joints, realtime=False,
+                  drive_params={'initial_mode': mode}, manager_params={'initial_mode': mode})
+    subs = {topics.MODE: String, topics.INTERACTION_TORQUE: JointState}
+    subs.update(subscriptions or {})
+    probe = Probe(context, subs)
+    stack.add_node(probe)
+    for topic, msg_type in ((topics.MODE_REQUEST, String), (topics.JOINT_COMMAND, JointState),
+                            (topics.PATIENT_TARGET, JointState)):
+        pub = probe.publisher(msg_type, topic)
+        assert stack.spin_until(lambda: pub.get_subscription_count() > 0, 5.0), topic
+    return stack, probe
+
+
+def request(probe, mode):
+    probe.publisher(String, topics.MODE_REQUEST).publish(String(data=mode))
+
+
+def command(probe, positions):
+    probe.publisher(JointState, topics.JOINT_COMMAND).publish(
+        JointState(name=list(positions), position=[float(v) for v in positions.values()]))
+
+
+def patient_target(probe, targets):
+    probe.publisher(JointState, topics.PATIENT_TARGET).publish(
+        JointState(name=list(targets), position=[float(v) for v in targets.values()]))
+
+
+def latched_mode(probe):
+    msg = probe.last(topics.MODE)
+    return None if msg is None else msg.data
+
+
+def series(probe, joint, field='position', topic=topics.JOINT_STATES, since_s=0.0):
+    """Return (times, values) of ``field`` of ``joint`` per cycle since ``since_s``."""
+    times = []
+    values = []
+    for t, msg in probe.messages.get(topic, []):
+        if t < since_s:
+            continue
+        name = list(msg.name)
+        if joint in name:
+            times.append(t)
+            values.append(getattr(msg, field)[name.index(joint)])
+    return np.array(times), np.array(values)
+
+
+def run_with_patient(stack, probe, duration_s, targets_of_time):
+    """Run ``duration_s``, publishing ``targets_of_time(t)`` (from 0) every cycle."""
+    plant = stack.plant.plant
+    start = plant.time_s
+    end = start + duration_s
+    last = [None]
+
+    def step():
+        t = plant.time_s
+        if t != last[0]:
+            last[0] = t
+            patient_target(probe, targets_of_time(t - start))
+        return t >= end - 1e-9
+
+    assert stack.spin_until(step, 30.0 + 20.0 * duration_s)
+
+
+# -- the mode manager --------------------------------------------------------------------------
+
+
+def test_valid_and_invalid_mode_requests(ros_context, capfd):
+    stack, probe = make_stack(ros_context, ['right_j5'])
+    manager = stack.mode_manager
+    drive = stack.drives['right_j5']
+    try:
+        assert stack.run_for(0.5)
+        assert latched_mode(probe) == PATIENT
+        assert drive.state == 'ok: ' + PATIENT
+
+        request(probe, ROBOT)
+        assert stack.spin_until(lambda: latched_mode(probe) == ROBOT, 5.0)
+        assert stack.run_for(0.2)
+        assert manager.mode == ROBOT and manager.switches == 1
+        assert drive.state == 'ok: ' + ROBOT
+
+        capfd.readouterr()
+        for bad in ('robot', 'PATIENT_IN_CHARGE', '', 'robot_in_charge '):
+            request(probe, bad)
+        cause = 'mode_request: unknown mode'
+        assert stack.spin_until(lambda: manager.rejections.counts.get(cause, 0) == 4, 5.0)
+        assert stack.run_for(0.2)
+        err = capfd.readouterr().err
+        assert "'robot'" in err and 'allowed values: patient_in_charge, robot_in_charge' in err
+        assert latched_mode(probe) == ROBOT
+        assert [m.data for _, m in probe.messages[topics.MODE]] == [PATIENT, ROBOT]
+        assert manager.mode == ROBOT and manager.switches == 1
+        assert drive.state == 'ok: ' + ROBOT
+
+        request(probe, ROBOT)  # the active mode again: nothing happens
+        request(probe, PATIENT)
+        assert stack.spin_until(lambda: latched_mode(probe) == PATIENT, 5.0)
+        assert manager.switches == 2
+    finally:
+        stack.shutdown()
+
+
+def test_late_joiner_receives_the_latched_mode(ros_context):
+    stack, probe = make_stack(ros_context, ['right_j5'])
+    late = None
+    try:
+        request(probe, ROBOT)
+        assert stack.spin_until(lambda: latched_mode(probe) == ROBOT, 5.0)
+        assert stack.run_for(0.5)
+        late = Node('late_joiner', context=ros_context)
+        received = []
+        late.create_subscription(String, topics.MODE, lambda msg: received.append(msg.data),
+                                 LATCHED_QOS)
+        stack.add_node(late)
+        assert stack.spin_until(lambda: received, 5.0)
+        assert received == [ROBOT]
+    finally:
+        stack.shutdown()
+
+
+def test_restarted_mode_manager_republishes_its_mode_and_drives_follow(ros_context):
+    joints = ['right_j3', 'right_j5']
+    stack, probe = make_stack(ros_context, joints)
+    try:
+        assert stack.run_for(0.5)
+        assert all(d.state == 'ok: ' + PATIENT for d in stack.drives.values())
+        old = stack.mode_manager
+        stack.executor.remove_node(old)
+        stack.nodes.remove(old)
+        old.destroy_node()
+        stack.mode_manager = None
+        assert stack.run_for(0.5)  # the drives keep their mode without a manager
+        assert all(d.controller.mode == PATIENT for d in stack.drives.values())
+
+        new = ModeManager(context=ros_context, parameter_overrides=[
+            Parameter('initial_mode', value=ROBOT), Parameter('joint_names', value=joints)])
+        stack.add_node(new)
+        stack.mode_manager = new
+        assert stack.spin_until(
+            lambda: all(d.state == 'ok: ' + ROBOT for d in stack.drives.values()), 10.0)
+        assert new.mode == ROBOT and new.switches == 0
+        # a late joiner hears the new manager's latched mode
+        late = Probe(ros_context, {topics.MODE: String}, name='late_probe')
+        stack.add_node(late)
+        assert stack.spin_until(lambda: latched_mode(late) == ROBOT, 5.0)
+        # and the drives are in robot_in_charge for real: the robot's stiffness
+        assert stack.run_for(3.0)
+        for joint in joints:
+            assert stack.drives[joint].last_output.stiffness_nm_per_rad == pytest.approx(
+                15.0, rel=0.1), joint
+    finally:
+        stack.shutdown()
+
+
+@pytest.mark.parametrize('sequence', [(ROBOT, PATIENT), (ROBOT, PATIENT, ROBOT),
+                                      (ROBOT, PATIENT, ROBOT, PATIENT)])
+def test_requests_during_a_transition_end_in_the_last_requested_mode(ros_context, sequence):
+    stack, probe = make_stack(ros_context, ['right_j5'])
+    drive = stack.drives['right_j5']
+    try:
+        assert stack.run_for(3.0)
+        for mode in sequence:  # a few cycles apart: well inside the ramp of the previous one
+            request(probe, mode)
+            assert stack.run_for(3.0 / RATE_HZ)
+        last = sequence[-1]
+        assert stack.spin_until(lambda: latched_mode(probe) == last, 5.0)
+        assert stack.run_for(4.0)
+        assert stack.mode_manager.mode == last
+        assert stack.mode_manager.switches == len(sequence)
+        assert [m.data for _, m in probe.messages[topics.MODE]] == [PATIENT] + list(sequence)
+        assert drive.controller.mode == last and drive.state == 'ok: ' + last
+        # the drive's reference arrived at the last mode's target: its stiffness
+        k = drive.last_output.stiffness_nm_per_rad
+        if last == ROBOT:
+            assert k == pytest.approx(15.0, rel=0.1)
+        else:
+            assert k < 3.0
+    finally:
+        stack.shutdown()
+
+
+# -- bumpless switching, measured in the plant ---------------------------------------------------
+
+SWITCH_JOINTS = ['right_j3', 'right_j4', 'right_j5']
+SWITCHES = [('robot->patient', PATIENT), ('patient->robot', ROBOT), ('robot->patient 2', PATIENT)]
+
+
+@pytest.fixture(scope='module')
+def switch_run():
+    """Settle in robot_in_charge, then switch patient, robot, patient; record every cycle."""
+    # The stack is shut down before the tests run: its latched /exo/mode must not reach
+    # the stacks of later tests (same domain).
+    context = Context()
+    rclpy.init(context=context)
+    stack = None
+    result = {}
+    try:
+        stack, probe = make_stack(context, SWITCH_JOINTS, mode=ROBOT)
+        assert stack.run_for(3.0)
+        times = []
+        for _, mode in SWITCHES:
+            times.append(stack.plant.plant.time_s)
+            request(probe, mode)
+            assert stack.run_for(SWITCH_WINDOW_S)
+        for (name, _), t0 in zip(SWITCHES, times):
+            for joint in SWITCH_JOINTS:
+                t, q = series(probe, joint, 'position', since_s=t0)
+                _, effort = series(probe, joint, 'effort', since_s=t0)
+                window = t < t0 + SWITCH_WINDOW_S
+                result[name, joint] = (t[window], q[window], effort[window])
+    finally:
+        if stack is not None:
+            stack.shutdown()
+        rclpy.try_shutdown(context=context)
+    return result
+
+
+@pytest.mark.parametrize('switch', [name for name, _ in SWITCHES])
+def test_switch_torque_step_per_cycle_is_bounded(switch_run, switch):
+    for joint in SWITCH_JOINTS:
+        t, _, effort = switch_run[switch, joint]
+        assert t.size >= SWITCH_WINDOW_S * RATE_HZ - 2
+        assert np.all(np.diff(t) > 0.0) and np.max(np.diff(t)) < 1.5 / RATE_HZ
+        step = np.max(np.abs(np.diff(effort)))
+        assert step <= MAX_TORQUE_STEP_NM, '{} {}: {:.3f} N m in one cycle'.format(
+            switch, joint, step)
+
+
+@pytest.mark.parametrize('switch', [name for name, _ in SWITCHES])
+def test_switch_position_excursion_is_bounded(switch_run, switch):
+    worst = {}
+    for joint in SWITCH_JOINTS:
+        _, q, _ = switch_run[switch, joint]
+        worst[joint] = float(np.max(np.abs(q - q[0])))
+    assert max(worst.values()) <= MAX_SWITCH_EXCURSION_RAD, (
+        '{}: excursion within {} s of the switch, rad: {}'.format(
+            switch, SWITCH_WINDOW_S, {j: round(v, 3) for j, v in worst.items()}))
+
+
+# -- robot in charge -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('joint, step_rad', [('right_j5', 0.5), ('right_j5', -0.5),
+                                             ('left_j3', 0.5)])
+def test_robot_reaches_the_commanded_position(ros_context, joint, step_rad):
+    stack, probe = make_stack(ros_context, [joint], mode=ROBOT)
+    try:
+        assert stack.run_for(5.0)  # brake released, robot stiffness reached
+        q0 = probe.joint_position(joint)
+        assert abs(q0) < 0.02
+        t0 = stack.plant.plant.time_s
+        command(probe, {joint: step_rad})
+        assert stack.run_for(REACH_TIME_S + 1.0)
+        t, q = series(probe, joint, since_s=t0)
+        error = np.abs(step_rad - q)
+        late = t >= t0 + REACH_TIME_S
+        assert late.any()
+        assert np.max(error[late]) < REACH_TOLERANCE_RAD, (
+            'error {:.3f} rad {:.1f} s after the command'.format(
+                np.max(error[late]), REACH_TIME_S))
+        # no overshoot beyond the tolerance on the way
+        assert np.max(np.sign(step_rad) * (q - step_rad)) < REACH_TOLERANCE_RAD
+        assert stack.drives[joint].rejections.counts == {}
+    finally:
+        stack.shutdown()
+
+
+def test_out_of_range_command_is_clamped_and_never_passed(ros_context):
+    joint = 'right_j5'
+    upper = default_spec(joint).upper_rad
+    stack, probe = make_stack(ros_context, [joint], mode=ROBOT,
+                              subscriptions={topics.joint_topic(joint, 'set_position'): Float64})
+    drive = stack.drives[joint]
+    try:
+        assert stack.run_for(2.0)
+        t0 = stack.plant.plant.time_s
+        command(probe, {joint: 2.0})
+        assert stack.run_for(4.5)
+        assert drive.controller.command_rad == pytest.approx(upper)
+        assert drive.rejections.counts.get('joint_command: clamped to the range of motion') == 1
+        _, q = series(probe, joint, since_s=t0)
+        assert abs(q[-1] - upper) < REACH_TOLERANCE_RAD
+        assert np.max(q) <= upper + 1e-9
+        set_positions = [m.data for m in probe.since(topics.joint_topic(joint, 'set_position'),
+                                                     t0)]
+        assert set_positions and max(set_positions) <= upper + 1e-12
+        assert set_positions[-1] == pytest.approx(upper)
+    finally:
+        stack.shutdown()
+
+
+def test_patient_in_charge_ignores_commands(ros_context):
+    joint = 'right_j5'
+    stack, probe = make_stack(ros_context, [joint],
+                              subscriptions={topics.joint_topic(joint, 'set_position'): Float64})
+    drive = stack.drives[joint]
+    try:
+        assert stack.run_for(4.0)  # settled where the arm rests
+        t0 = stack.plant.plant.time_s
+        q0 = probe.joint_position(joint)
+        sp0 = probe.last(topics.joint_topic(joint, 'set_position')).data
+        for _ in range(3):
+            command(probe, {joint: q0 - 0.5})
+            assert stack.run_for(0.5)
+        assert stack.run_for(1.0)
+        assert drive.rejections.counts.get('joint_command: ignored in patient_in_charge') == 3
+        assert drive.controller.command_rad is None
+        _, q = series(probe, joint, since_s=t0)
+        assert np.max(np.abs(q - q0)) < 0.01
+        assert probe.last(topics.joint_topic(joint, 'set_position')).data == sp0
+    finally:
+        stack.shutdown()
+
+
+# -- patient in charge over a moving patient ---------------------------------------------------
+
+MOTION_JOINTS = ['right_j3', 'right_j5']
+MOTION_SWING_RAD = 0.6
+MOTION_PERIOD_S = 4.0
+MOTION_S = 6.0
+
+
+def swing(t):
+    """Patient motion relative to the rest position: smooth swing down by 0.6 rad and back."""
+    return -0.5 * MOTION_SWING_RAD * (1.0 - math.cos(2.0 * math.pi * t / MOTION_PERIOD_S))
+
+
+@pytest.fixture(scope='module')
+def motion_runs():
+    """Run the same patient motion (relative to where the arm rests) in both modes."""
+    runs = {}
+    for mode in (PATIENT, ROBOT):
+        context = Context()
+        rclpy.init(context=context)
+        stack = None
+        try:
+            stack, probe = make_stack(context, MOTION_JOINTS, mode=mode, subscriptions={
+                topics.joint_topic(j, 'set_position'): Float64 for j in MOTION_JOINTS})
+            assert stack.run_for(4.0)
+            rest = {j: probe.joint_position(j) for j in MOTION_JOINTS}
+            t0 = stack.plant.plant.time_s
+            run_with_patient(stack, probe, MOTION_S,
+                             lambda t: {j: rest[j] + swing(t) for j in MOTION_JOINTS})
+            run = {'rest': rest, 't0': t0}
+            for joint in MOTION_JOINTS:
+                t, tau = series(probe, joint, 'effort', topics.INTERACTION_TORQUE, since_s=t0)
+                _, q = series(probe, joint, since_s=t0)
+                sp = [m.data for m in probe.since(topics.joint_topic(joint, 'set_position'),
+                                                  t0)]
+                run[joint] = {'t': t, 'tau': tau, 'q': q, 'set_position': np.array(sp)}
+            runs[mode] = run
+        finally:
+            if stack is not None:
+                stack.shutdown()
+            rclpy.try_shutdown(context=context)
+    return runs
+
+
+@pytest.mark.parametrize('joint', MOTION_JOINTS)
+def test_patient_in_charge_is_at_least_3x_more_transparent(motion_runs, joint):
+    rms = {}
+    for mode in (PATIENT, ROBOT):
+        tau = motion_runs[mode][joint]['tau']
+        assert tau.size >= MOTION_S * RATE_HZ - 2
+        rms[mode] = float(np.sqrt(np.mean(tau ** 2)))
+    assert rms[ROBOT] > 1.0  # the patient really fought the stiff robot
+    assert rms[ROBOT] >= TRANSPARENCY_RATIO * rms[PATIENT], (
+        '{}: interaction torque RMS {:.3f} N m (patient) vs {:.3f} N m (robot), ratio '
+        '{:.2f}'.format(joint, rms[PATIENT], rms[ROBOT], rms[ROBOT] / rms[PATIENT]))
+
+
+@pytest.mark.parametrize('joint', MOTION_JOINTS)
+def test_set_position_follows_the_patient_over_a_large_motion(motion_runs, joint):
+    run = motion_runs[PATIENT]
+    q = run[joint]['q']
+    sp = run[joint]['set_position']
+    rest = run['rest'][joint]
+    # the patient took the joint 0.6 rad down and back, and it went
+    assert np.min(q) < rest - 0.8 * MOTION_SWING_RAD
+    # the set position went with him (re-trapped on the way), within the follow threshold
+    assert np.min(sp) < rest - 0.8 * MOTION_SWING_RAD + 0.1
+    robot = motion_runs[ROBOT]
+    assert np.ptp(robot[joint]['set_position']) == 0.0  # the robot's set position stays
+    # against the stiff robot the patient gets only part of the way: K_h / (K_h + K_robot)
+    assert np.min(robot[joint]['q']) > robot['rest'][joint] - 0.75 * MOTION_SWING_RAD

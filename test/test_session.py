@@ -1,0 +1,268 @@
+"""
+The main job, ``session``: its timeline, its metrics, and the command end to end.
+
+The end-to-end run is the real command in a subprocess (``python -m exo_pneumatic session
+--duration 20 --arms right``, about 20-30 s on two cores); its bag is read back with rosbags.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+from exo_pneumatic import session
+from exo_pneumatic import session_report
+from exo_pneumatic.joints import arm_joints
+import numpy as np
+import pytest
+
+PATIENT = 'patient_in_charge'
+ROBOT = 'robot_in_charge'
+DURATION_S = 20.0
+PLOTS = ('positions', 'pressures', 'effort', 'stiffness', 'interaction_torque')
+
+
+# -- the timeline and the metrics (no ROS) ------------------------------------------------------
+
+
+@pytest.mark.parametrize('duration_s, brake_s, settle_s', [
+    (6.0, 2.0, 3.0), (16.0, 2.0, 3.0), (30.0, 2.0, 3.0), (120.0, 2.0, 12.0), (6.0, 0.0, 1.0)])
+def test_scenario_phases_tile_the_duration_and_scale(duration_s, brake_s, settle_s):
+    scenario = session.Scenario(duration_s, arm_joints(['left', 'right']), brake_s=brake_s)
+    names = [p[0] for p in scenario.phases]
+    assert names == ['settle', 'patient_1', 'robot', 'patient_2']
+    assert [p[1] for p in scenario.phases] == [PATIENT, PATIENT, ROBOT, PATIENT]
+    assert scenario.phases[0][2] == 0.0 and scenario.phases[-1][3] == duration_s
+    assert scenario.phases[0][3] == pytest.approx(settle_s)
+    for before, after in zip(scenario.phases[:-1], scenario.phases[1:]):
+        assert before[3] == pytest.approx(after[2])
+    lengths = [p[3] - p[2] for p in scenario.phases[1:]]
+    assert lengths[0] == pytest.approx(lengths[2]) and lengths[1] == pytest.approx(
+        1.6 * lengths[0])
+    assert scenario.mode_requests == [(scenario.phases[2][2], ROBOT),
+                                      (scenario.phases[3][2], PATIENT)]
+    robot = scenario.phases[2]
+    assert robot[2] < scenario.reach_start_s < scenario.commands[1][0] < scenario.reach_end_s
+    assert scenario.reach_end_s <= robot[3]
+    assert scenario.moved == ('left_j3', 'left_j5', 'right_j3', 'right_j5')
+    # the patient is relaxed around every switch and during the reach
+    for t, _ in scenario.mode_requests:
+        for dt in (0.0, 0.5 * scenario.switch_window_s, scenario.switch_window_s - 1e-3):
+            assert scenario.patient_targets(t + dt) is None
+    assert scenario.patient_targets(0.5 * (scenario.reach_start_s + scenario.reach_end_s)) \
+        is None
+
+
+def test_scenario_patient_motion_starts_smoothly_and_stays_small():
+    scenario = session.Scenario(30.0, arm_joints(['right']), seed=3)
+    for start, end, _ in scenario.motion:
+        assert scenario.patient_targets(start) == {'right_j3': 0.0, 'right_j5': 0.0}
+        t = np.arange(start, end, 0.005)
+        values = np.array([list(scenario.patient_targets(x).values()) for x in t])
+        assert np.max(np.abs(values)) <= 0.45
+        assert np.max(np.abs(np.diff(values, axis=0))) < 0.005  # smooth: < 1 rad/s
+    other = session.Scenario(30.0, arm_joints(['right']), seed=4)
+    assert other.amplitude_rad != scenario.amplitude_rad
+    assert session.Scenario(30.0, arm_joints(['right']), seed=3).to_dict() == scenario.to_dict()
+
+
+@pytest.mark.parametrize('duration_s', [5.9, 0.0, -1.0, math.nan, math.inf])
+def test_scenario_rejects_a_too_short_duration(duration_s):
+    with pytest.raises(ValueError, match='duration must be >= 6'):
+        session.Scenario(duration_s, ['right_j5'])
+
+
+def test_scenario_rejects_a_brake_longer_than_the_session_allows():
+    with pytest.raises(ValueError, match='at least twice the settle time 11 s'):
+        session.Scenario(20.0, ['right_j5'], brake_s=10.0)
+
+
+def test_bad_options_exit_with_status_2(capsys):
+    with pytest.raises(SystemExit) as info:
+        session.main(['--duration', '1'])
+    assert info.value.code == 2
+    assert '--duration must be >= 6' in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        session.main(['--arms', 'middle'])
+    assert info.value.code == 2
+
+
+@pytest.mark.parametrize('stiffness', [0.5, 2.5, 15.0])
+def test_stiffness_from_motion_recovers_the_slope_despite_re_traps(stiffness):
+    rng = np.random.default_rng(1)
+    t = np.arange(0.0, 6.0, 0.005)
+    q = 0.4 * np.sin(2.0 * np.pi * 0.3 * t)
+    set_position = np.round(q / 0.1) * 0.1  # re-trapped every 0.1 rad
+    offset = rng.uniform(-1.0, 1.0, size=21)[np.round(set_position / 0.1).astype(int) + 10]
+    effort = 2.0 + offset + stiffness * (q - set_position)
+    assert session_report.stiffness_from_motion(q, set_position, effort, 2.0) == \
+        pytest.approx(stiffness, rel=1e-9)
+    assert session_report.stiffness_from_motion(
+        np.full(t.size, 0.3), np.full(t.size, 0.3), effort, 0.0) is None
+
+
+def test_user_parameters_override_the_package_parameter_file():
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    args = session.ros_args(['--duration', '6', '--ros-args', '-p', 'ramp_rate_pa_s:=50000.0'])
+    assert args[:3] == ['session', '--ros-args', '--params-file']
+    assert session.build_parser().parse_args(
+        rclpy.utilities.remove_ros_args(args)[1:]).duration == 6.0
+    assert session.ros_args(['--ros-args', '--params-file', 'x.yaml']) == [
+        'session', '--ros-args', '--params-file', 'x.yaml']
+    context = Context()
+    rclpy.init(args=args, context=context)
+    node = None
+    try:
+        node = Node('left_j5_drive', context=context)
+        # the file sets both; the user's -p wins, the file's other values stay
+        assert node.declare_parameter('ramp_rate_pa_s', 1.0).value == 50000.0
+        assert node.declare_parameter('vacuum_floor_pa', 1.0).value == 5000.0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize('frame_id', ['', 'a', 'abc', 'abcdefg', 'right_j5/pressure_a'])
+@pytest.mark.parametrize('stamp_s, pressure_pa', [(0.0, 0.0), (12.345, 123456.789),
+                                                  (2000.005, 5e3)])
+def test_raw_readers_decode_what_rclpy_serialises(frame_id, stamp_s, pressure_pa):
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import FluidPressure
+    from std_msgs.msg import Float64
+    msg = FluidPressure(fluid_pressure=pressure_pa, variance=4.0)
+    sec = int(stamp_s)
+    msg.header.stamp = Time(sec=sec, nanosec=int(round((stamp_s - sec) * 1e9)))
+    msg.header.frame_id = frame_id
+    stamp, value = session._cdr_fluid_pressure(serialize_message(msg))
+    assert stamp == pytest.approx(stamp_s, abs=1e-9) and value == pressure_pa
+    assert session._cdr_float64(serialize_message(Float64(data=-pressure_pa))) == -pressure_pa
+
+
+def test_realtime_session_without_bag_writes_csv_in_process(ros_context, tmp_path):
+    import csv
+    out = tmp_path / 'rt'
+    options = session.build_parser().parse_args(
+        ['--duration', '8', '--arms', 'right', '--realtime', '--no-bag', '--out', str(out)])
+    lines = []
+    summary = session.run_session(ros_context, options, out=lines.append)
+    assert summary['realtime'] is True and summary['bag'] is None
+    assert 8.0 <= summary['wall_time_s'] < 40.0  # the plant ran on the wall clock
+    assert json.loads((out / 'summary.json').read_text())['csv'] == str(out / 'session.csv')
+    with open(out / 'session.csv') as handle:
+        rows = list(csv.reader(handle))
+    assert rows[0][:3] == ['time_s', 'mode', 'right_j1.position_rad']
+    assert len(rows[0]) == 2 + 6 * len(session.SessionData.FIELDS)
+    assert len(rows) - 1 == summary['cycles'] >= 0.9 * 8 * 200
+    modes = [row[1] for row in rows[1:]]
+    assert set(modes) <= {'', PATIENT, ROBOT} and PATIENT in modes and ROBOT in modes
+    assert modes.count('') < 20  # before /exo/mode is first heard
+    assert float(rows[-1][0]) == pytest.approx(8.0, abs=0.01)
+    assert any(line.startswith('session summary') for line in lines)
+
+
+# -- the command end to end ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope='module')
+def session_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('session') / 'out'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'exo_pneumatic', 'session', '--duration', str(DURATION_S),
+         '--arms', 'right', '--out', str(out)],
+        capture_output=True, text=True, timeout=300)
+    summary = None
+    if (out / 'summary.json').is_file():
+        summary = json.loads((out / 'summary.json').read_text())
+    return proc, out, summary
+
+
+def test_session_command_succeeds_and_prints_progress_and_summary(session_run):
+    proc, out, summary = session_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.splitlines()
+    progress = [line for line in lines if line.startswith('session: t =')]
+    assert len(progress) >= 5
+    assert any('patient_in_charge' in line for line in progress)
+    assert any('robot_in_charge' in line for line in progress)
+    assert 'session summary' in proc.stdout
+    for mode in (PATIENT, ROBOT):
+        for joint in arm_joints(['right']):
+            assert any(line.startswith(mode) and joint in line for line in lines), (mode, joint)
+    assert 'switch to robot_in_charge' in proc.stdout
+    assert summary is not None
+
+
+def test_session_writes_summary_plots_and_bag(session_run):
+    _, out, summary = session_run
+    assert summary['joints'] == list(arm_joints(['right']))
+    assert summary['cycles'] == int(DURATION_S * 200) + 1
+    assert summary['bag'] == str(out / 'bag')
+    assert (out / 'bag' / 'metadata.yaml').is_file()
+    assert sorted(os.path.basename(p) for p in summary['plots']) == sorted(
+        name + '.png' for name in PLOTS)
+    for name in PLOTS:
+        data = (out / (name + '.png')).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10000, name
+
+
+def test_session_summary_numbers_are_sane(session_run):
+    _, _, summary = session_run
+    patient = summary['modes'][PATIENT]['joints']
+    robot = summary['modes'][ROBOT]['joints']
+    for joint in ('right_j3', 'right_j5'):
+        # transparency: the same patient motion costs him less in patient_in_charge
+        assert 0.0 < patient[joint]['interaction_rms_nm'] < robot[joint]['interaction_rms_nm']
+        assert robot[joint]['stiffness_measured_nm_per_rad'] == pytest.approx(15.0, rel=0.2)
+        assert patient[joint]['stiffness_measured_nm_per_rad'] is not None
+        assert summary['transparency_ratio'][joint] > 1.0
+    for joint in summary['joints']:
+        assert robot[joint]['stiffness_drive_nm_per_rad'] == pytest.approx(15.0, rel=0.1)
+        assert patient[joint]['stiffness_drive_nm_per_rad'] < 3.0
+        # robot_in_charge reached the reach pose and came back home
+        assert robot[joint]['tracking_final_rad'] < 0.05, joint
+        assert robot[joint]['reach_time_s'] < 3.0, joint
+        for mode in (PATIENT, ROBOT):
+            m = summary['modes'][mode]['joints'][joint]
+            assert 5e3 <= m['peak_pressure_a_pa'] <= 600e3
+            assert 5e3 <= m['peak_pressure_b_pa'] <= 600e3
+        if joint not in ('right_j3', 'right_j5'):
+            assert patient[joint]['interaction_max_nm'] == 0.0
+    assert summary['modes'][ROBOT]['air_used_kg'] > 0.0
+    assert sum(summary['air_used_kg'].values()) == pytest.approx(
+        sum(summary['air_used_by_phase_kg'].values()))
+    assert [s['to'] for s in summary['switches']] == [ROBOT, PATIENT]
+    for switch in summary['switches']:
+        assert switch['max_torque_step_nm'] <= 0.6
+    assert [m['mode'] for m in summary['mode_changes']] == [PATIENT, ROBOT, PATIENT]
+
+
+def test_session_bag_holds_the_session(session_run):
+    highlevel = pytest.importorskip('rosbags.highlevel')
+    typesys = pytest.importorskip('rosbags.typesys')
+    from pathlib import Path
+    _, out, summary = session_run
+    typestore = typesys.get_typestore(typesys.Stores.ROS2_JAZZY)
+    counts = {}
+    requests = []
+    stamps = []
+    with highlevel.AnyReader([Path(out / 'bag')], default_typestore=typestore) as reader:
+        for connection, _, raw in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            if connection.topic == '/exo/mode_request':
+                requests.append(reader.deserialize(raw, connection.msgtype).data)
+            elif connection.topic == '/joint_states':
+                msg = reader.deserialize(raw, connection.msgtype)
+                stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+    assert counts['/joint_states'] >= 0.95 * summary['cycles']
+    assert max(stamps) == pytest.approx(DURATION_S, abs=0.01)
+    assert requests == [ROBOT, PATIENT]
+    assert counts['/exo/joint_command'] == 2
+    assert counts['/exo/patient_target'] > 100
+    assert counts['/exo/interaction_torque'] >= 0.95 * summary['cycles']
+    for leaf in ('pressure_a', 'pressure_b', 'valves', 'effort', 'stiffness'):
+        assert counts['/exo/right_j5/' + leaf] >= 0.95 * summary['cycles'], leaf
