@@ -1,0 +1,169 @@
+"""
+Part b: the bare rclpy floor: a JointState source and twelve relays on one EventsExecutor.
+
+Run as a child of ``bench/run.py``::
+
+    python bench/floor_bench.py --case realtime --rate 200 --duration 5
+    python bench/floor_bench.py --case pingpong --duration 5
+
+The source publishes a ``/joint_states``-sized JointState (12 names, positions, velocities,
+efforts) on ``/bench/joint_states`` at ``rate`` from a wall timer (``realtime``), or, in
+``pingpong``, as soon as all twelve relays have answered the previous one.  Each relay node
+subscribes to it with the drives' QoS (best effort) and republishes the message it received on
+its own ``/bench/relay_<i>`` topic (the drives' reliable state QoS).  Latency and CPU are
+measured exactly as for the stack (:mod:`stack_bench`): ``perf_counter`` stamps around the
+publications, ``process_time`` over the window.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+import common
+
+SOURCE_TOPIC = '/bench/joint_states'
+RELAYS = 12
+STALL_S = 0.02
+"""Ping-pong: publish the next message anyway after this long without all answers, s."""
+
+
+def _key(stamp):
+    return stamp.sec * 1000000000 + stamp.nanosec
+
+
+def build_floor(context, rate_hz, pingpong):
+    """
+    Return ``(nodes, executor, tracker, source)`` of the floor.
+
+    :param context: initialised rclpy context.
+    :param rate_hz: source rate (realtime), Hz.
+    :param pingpong: publish on the relays' answers instead of a timer.
+    """
+    from exo_pneumatic import spinning
+    from exo_pneumatic.qos import SENSOR_QOS
+    from exo_pneumatic.qos import STATE_QOS
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    names = ['relay_{}'.format(i) for i in range(RELAYS)]
+    tracker = common.CycleTracker(names)
+
+    class Source(Node):
+        """The JointState source (timer or ping-pong)."""
+
+        def __init__(self):
+            super().__init__('floor_source', context=context)
+            self.msg = JointState(name=['joint_{}'.format(i) for i in range(12)])
+            self.pub = common.PublishProxy(
+                self.create_publisher(JointState, SOURCE_TOPIC, STATE_QOS),
+                before=lambda msg: tracker.source(_key(msg.header.stamp)))
+            self.count = 0
+            self.stalls = 0
+            self.cycles = 0
+            self.answered = set()
+            self.last_publish = time.monotonic()
+            if pingpong:
+                for name in names:
+                    self.create_subscription(
+                        JointState, '/bench/' + name,
+                        lambda msg, name=name: self.on_answer(name, msg), STATE_QOS)
+                self.create_timer(STALL_S / 2.0, self.on_stall)
+            else:
+                self.create_timer(1.0 / rate_hz, self.publish_next)
+
+        def publish_next(self):
+            self.count += 1
+            msg = self.msg
+            msg.header.stamp.sec = self.count // 1000000000
+            msg.header.stamp.nanosec = self.count % 1000000000
+            value = float(self.count)
+            msg.position = [value] * 12
+            msg.velocity = [value] * 12
+            msg.effort = [value] * 12
+            self.answered = set()
+            self.last_publish = time.monotonic()
+            self.pub.publish(msg)
+            self.cycles += 1
+
+        def on_answer(self, name, msg):
+            if _key(msg.header.stamp) == self.count:
+                self.answered.add(name)
+                if len(self.answered) == RELAYS:
+                    self.publish_next()
+
+        def on_stall(self):
+            if time.monotonic() - self.last_publish > STALL_S:
+                self.stalls += 1
+                self.publish_next()
+
+    class Relay(Node):
+        """A bare relay: republish what arrives on its own topic."""
+
+        def __init__(self, name):
+            super().__init__(name, context=context)
+            real = self.create_publisher(JointState, '/bench/' + name, STATE_QOS)
+            self.pub = common.PublishProxy(
+                real, after=lambda msg: tracker.sink(_key(msg.header.stamp), name))
+            self.create_subscription(JointState, SOURCE_TOPIC, self.pub.publish, SENSOR_QOS)
+
+    source = Source()
+    nodes = [source] + [Relay(name) for name in names]
+    executor = spinning.make_executor(nodes, context=context)
+    return nodes, executor, tracker, source
+
+
+def run_case(args):
+    """Run one measurement and return its result dict."""
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context)
+    nodes = []
+    executor = None
+    try:
+        pingpong = args.case == 'pingpong'
+        nodes, executor, tracker, source = build_floor(context, args.rate, pingpong)
+        # Discovery: spin until the relays answer (ping-pong starts on the stall timer).
+        common.spin_for(executor, args.warmup)
+        cpu = common.CpuWindow()
+        cycles0 = source.cycles
+        stalls0 = source.stalls
+        tracker.start()
+        cpu.start()
+        common.spin_for(executor, args.duration)
+        cpu.stop()
+        tracker.stop()
+        cycles = source.cycles - cycles0
+        out = tracker.results(None if pingpong else args.rate)
+        out.update({'case': args.case, 'rate_hz': args.rate, 'cpu_percent': cpu.percent,
+                    'cpu_ms_per_cycle': 1e3 * cpu.cpu_s / max(cycles, 1),
+                    'loadavg_1min': os.getloadavg()[0]})
+        if pingpong:
+            out['max_cycle_rate_hz'] = cycles / cpu.wall_s
+            out['stalls'] = source.stalls - stalls0
+        return out
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def main(argv=None):
+    """Parse the arguments, run one case, print its JSON result line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--case', choices=('realtime', 'pingpong'), required=True)
+    parser.add_argument('--rate', type=float, default=200.0, help='source rate, Hz')
+    parser.add_argument('--duration', type=float, default=5.0, help='window, wall s')
+    parser.add_argument('--warmup', type=float, default=1.0, help='discovery, wall s')
+    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
+    args = parser.parse_args(argv)
+    common.setup_environment(args.domain)
+    common.emit(run_case(args))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

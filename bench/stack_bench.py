@@ -1,0 +1,296 @@
+"""
+Part a: the twelve-joint stack (plant + 12 drives + mode manager) on one EventsExecutor.
+
+Run as a child of ``bench/run.py``::
+
+    python bench/stack_bench.py --case realtime --rate 200 --duration 5
+    python bench/stack_bench.py --case lockstep --duration 5
+
+Method: the plant's ``/joint_states`` publisher and every drive's effort publisher are wrapped
+(:class:`common.PublishProxy`) so that each publication is stamped with
+``time.perf_counter()`` in the process: ``/joint_states`` just before its ``publish``, an
+effort just after its ``publish`` returns, keyed by the cycle's header stamp (the drive's
+``_last_cycle_stamp``).  Latency of a cycle = last drive's effort - ``/joint_states``.  CPU =
+``time.process_time()`` (all threads of the process, DDS included) over the window.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+import common
+
+
+def _stamp_key(stamp):
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+VARIANTS = {
+    'no_clock': 'plant publish_clock:=false (nothing uses /clock in real time)',
+    'fast_now': 'drives read time.monotonic() instead of Node.get_clock().now()',
+    'fanout_js': 'one /joint_states subscription for all drives, calling each drive',
+    'interaction_on_change': '/exo/interaction_torque published only when it changes',
+    'no_watchdog': "drives' 12.5 ms watchdog timers cancelled (cost of 12 timers)",
+    'aggregate_pressures': 'the 24 pressures in one message per cycle (plant: 1 publish '
+                           'instead of 24; one subscription feeding the drives)',
+    'valves_on_change': 'valve commands published on change and every 40 ms (the plant '
+                        'times a command out after 100 ms)',
+    'stiffness_aux': 'stiffness published every 10th cycle, like the aux topics',
+}
+"""Local experiments for the optimisation proposals (none edits the package)."""
+
+AGGREGATE_TOPIC = '/bench/line_pressures'
+
+
+class _Pressure:
+    """What a drive reads of a FluidPressure message."""
+
+    __slots__ = ('fluid_pressure',)
+
+    def __init__(self, value):
+        self.fluid_pressure = value
+
+
+def apply_variants(stack, variants):
+    """
+    Apply the experiments named in ``variants`` to a built stack (monkeypatching only).
+
+    :param stack: the :class:`exo_pneumatic.bringup.Stack` (executor not spun yet).
+    :param variants: iterable of :data:`VARIANTS` keys ('no_clock' is applied at build).
+    """
+    from exo_pneumatic import topics
+    from exo_pneumatic.qos import SENSOR_QOS
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    drives = list(stack.drives.values())
+    if 'fast_now' in variants:
+        for drive in drives:
+            drive._now_s = time.monotonic
+    if 'no_watchdog' in variants:
+        for drive in drives:
+            drive._watchdog.cancel()
+    if 'interaction_on_change' in variants:
+        last = [None]
+        real = stack.plant._pub_interaction
+
+        def publish_on_change(msg):
+            effort = list(msg.effort)
+            if effort != last[0]:
+                last[0] = effort
+                real.publish(msg)
+        stack.plant._pub_interaction = common.PublishProxy(real)
+        stack.plant._pub_interaction.publish = publish_on_change
+    if 'stiffness_aux' in variants:
+        for drive in drives:
+            drive._pub_stiffness = _EveryNth(drive._pub_stiffness, 10)
+    if 'valves_on_change' in variants:
+        for drive in drives:
+            drive._pub_valves = _OnChange(drive._pub_valves, 0.04)
+    if 'aggregate_pressures' in variants:
+        _aggregate_pressures(stack, drives)
+    if 'fanout_js' in variants:
+        for drive in drives:
+            for sub in list(drive.subscriptions):
+                if sub.topic_name == topics.JOINT_STATES:
+                    drive.destroy_subscription(sub)
+        fanout = Node('js_fanout', context=stack.context)
+        callbacks = [drive._on_joint_states for drive in drives]
+
+        def on_js(msg):
+            for callback in callbacks:
+                callback(msg)
+        fanout.create_subscription(JointState, topics.JOINT_STATES, on_js, SENSOR_QOS)
+        stack.add_node(fanout)
+
+
+class _EveryNth(common.PublishProxy):
+    """A publisher stand-in that publishes every ``n``-th message only."""
+
+    def __init__(self, publisher, n):
+        super().__init__(publisher)
+        self.n, self.count = n, 0
+
+    def publish(self, msg):
+        """Publish every ``n``-th ``msg``."""
+        self.count += 1
+        if self.count % self.n == 0:
+            self.publisher.publish(msg)
+
+
+class _OnChange(common.PublishProxy):
+    """A publisher stand-in that publishes a changed message, or a repeat after a period."""
+
+    def __init__(self, publisher, period_s):
+        super().__init__(publisher)
+        self.period_s = period_s
+        self.last, self.sent = None, -1e9
+
+    def publish(self, msg):
+        """Publish ``msg`` if its data changed or ``period_s`` passed since the last."""
+        data = bytes(msg.data)
+        now = time.monotonic()
+        if data != self.last or now - self.sent >= self.period_s:
+            self.last, self.sent = data, now
+            self.publisher.publish(msg)
+
+
+def _aggregate_pressures(stack, drives):
+    """Replace the 24 pressure topics by one JointState (position = p_a, velocity = p_b)."""
+    from exo_pneumatic.qos import SENSOR_QOS
+    from exo_pneumatic.qos import STATE_QOS
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    plant = stack.plant
+    names = list(plant.joint_names)
+    values = [[0.0] * len(names), [0.0] * len(names)]
+
+    class _Store:
+        """Keeps what the plant would publish on one pressure topic."""
+
+        def __init__(self, line, i):
+            self.line, self.i = line, i
+
+        def publish(self, msg):
+            values[self.line][self.i] = msg.fluid_pressure
+
+    plant._pub_pressure = [(_Store(0, i), _Store(1, i)) for i in range(len(names))]
+    pub = plant.create_publisher(JointState, AGGREGATE_TOPIC, STATE_QOS)
+    msg = JointState(name=names)
+    real_js = plant._pub_js
+
+    def publish_js(js):
+        msg.header = js.header
+        msg.position = values[0]
+        msg.velocity = values[1]
+        pub.publish(msg)
+        real_js.publish(js)
+    plant._pub_js = common.PublishProxy(real_js)
+    plant._pub_js.publish = publish_js
+    for drive in drives:
+        for sub in list(drive.subscriptions):
+            if sub.topic_name.endswith(('/pressure_a', '/pressure_b')):
+                drive.destroy_subscription(sub)
+    index = {drive.joint: names.index(drive.joint) for drive in drives}
+    node = Node('pressure_fanout', context=stack.context)
+
+    def on_pressures(agg):
+        pa, pb = agg.position, agg.velocity
+        for drive in drives:
+            i = index[drive.joint]
+            drive._on_pressure(0, _Pressure(pa[i]))
+            drive._on_pressure(1, _Pressure(pb[i]))
+    node.create_subscription(JointState, AGGREGATE_TOPIC, on_pressures, SENSOR_QOS)
+    stack.add_node(node)
+
+
+def build_stack(context, rate_hz, realtime, brake_s, manager=True, variants=()):
+    """
+    Return the stack and a :class:`common.CycleTracker` wired into its publishers.
+
+    :param context: initialised rclpy context.
+    :param rate_hz: plant rate_hz and drive control_rate_hz.
+    :param realtime: wall timer (True) or lockstep (False).
+    :param brake_s: the plant's startup_brake_s (simulated s).
+    :param manager: also run the mode manager.
+    :param variants: optimisation experiments (:data:`VARIANTS` keys).
+    """
+    from exo_pneumatic.bringup import Stack
+    from exo_pneumatic.joints import JOINT_NAMES
+    step_s = min(1e-3, 1.0 / rate_hz)
+    plant_params = {'rate_hz': float(rate_hz), 'step_s': step_s,
+                    'startup_brake_s': float(brake_s)}
+    if 'no_clock' in variants:
+        plant_params['publish_clock'] = False
+    stack = Stack(context=context, joints=JOINT_NAMES, realtime=realtime,
+                  plant_params=plant_params,
+                  drive_params={'control_rate_hz': float(rate_hz)},
+                  manager_params={} if manager else None)
+    apply_variants(stack, variants)
+    tracker = common.CycleTracker(stack.joints)
+    plant = stack.plant
+    plant._pub_js = common.PublishProxy(
+        plant._pub_js, before=lambda msg: tracker.source(_stamp_key(msg.header.stamp)))
+    for joint, drive in stack.drives.items():
+        drive._pub_effort = common.PublishProxy(
+            drive._pub_effort,
+            after=lambda msg, drive=drive, joint=joint: tracker.sink(
+                drive._last_cycle_stamp, joint))
+    return stack, tracker
+
+
+def warm_up(stack, brake_s, timeout_s=20.0):
+    """
+    Spin until the brakes are released and every drive is ``ok``.
+
+    :returns: True if reached within ``timeout_s``.
+    """
+    return stack.spin_until(
+        lambda: (stack.plant.plant.time_s >= brake_s + 0.3
+                 and all(d.state.startswith('ok') for d in stack.drives.values())),
+        timeout_s)
+
+
+def run_case(args):
+    """Run one measurement and return its result dict."""
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context)
+    stack = None
+    try:
+        realtime = args.case == 'realtime'
+        variants = [v for v in args.variants.split(',') if v]
+        stack, tracker = build_stack(context, args.rate, realtime, args.brake,
+                                     variants=variants)
+        t_start = time.perf_counter()
+        ready = warm_up(stack, args.brake)
+        warm_s = time.perf_counter() - t_start
+        cpu = common.CpuWindow()
+        sim0 = stack.plant.plant.time_s
+        cycles0 = stack.plant.cycles
+        drive0 = {j: d.cycles for j, d in stack.drives.items()}
+        tracker.start()
+        cpu.start()
+        common.spin_for(stack.executor, args.duration)
+        cpu.stop()
+        tracker.stop()
+        # Let the in-flight cycle finish so its efforts are recorded for the grace window.
+        out = tracker.results(args.rate if realtime else None)
+        cycles = stack.plant.cycles - cycles0
+        out.update({
+            'case': args.case, 'rate_hz': args.rate, 'variants': args.variants,
+            'ready': ready, 'warmup_s': warm_s,
+            'cpu_percent': cpu.percent, 'cpu_ms_per_cycle': 1e3 * cpu.cpu_s / max(cycles, 1),
+            'plant_cycles': cycles, 'loadavg_1min': os.getloadavg()[0],
+            'sim_per_wall': (stack.plant.plant.time_s - sim0) / cpu.wall_s,
+            'drive_cycles_min': min(d.cycles - drive0[j] for j, d in stack.drives.items()),
+            'drives_ok': sum(d.state.startswith('ok') for d in stack.drives.values()),
+        })
+        if not realtime:
+            out['max_cycle_rate_hz'] = cycles / cpu.wall_s
+        return out
+    finally:
+        if stack is not None:
+            stack.shutdown()
+        rclpy.try_shutdown(context=context)
+
+
+def main(argv=None):
+    """Parse the arguments, run one case, print its JSON result line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--case', choices=('realtime', 'lockstep'), required=True)
+    parser.add_argument('--rate', type=float, default=200.0, help='cycle rate, Hz')
+    parser.add_argument('--duration', type=float, default=5.0, help='window, wall s')
+    parser.add_argument('--brake', type=float, default=1.0, help='startup brake, sim s')
+    parser.add_argument('--variants', default='',
+                        help='comma-separated experiments: ' + ', '.join(VARIANTS))
+    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
+    args = parser.parse_args(argv)
+    common.setup_environment(args.domain)
+    common.emit(run_case(args))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
