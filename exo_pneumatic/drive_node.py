@@ -18,7 +18,6 @@ Run: ``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=right_j5
 
 import dataclasses
 import math
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -43,9 +42,7 @@ from exo_pneumatic.qos import SENSOR_QOS
 from exo_pneumatic.qos import STATE_QOS
 from exo_pneumatic.rejections import RejectionLog
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
@@ -444,20 +441,4 @@ class JointDrive(Node):
 
 def main(args=None):
     """Run one joint drive (``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=...``)."""
-    spinning.init(args=args)
-    node = None
-    try:
-        node = JointDrive()
-        spinning.spin(spinning.make_executor([node]))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as error:
-        print('joint_drive: {}'.format(error), file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            if rclpy.ok():
-                node.safe_stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spinning.run_node('joint_drive', JointDrive, args=args, on_stop=JointDrive.safe_stop)

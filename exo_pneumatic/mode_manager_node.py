@@ -19,7 +19,6 @@ at a bounded torque change per cycle, and a request during a transition retarget
 from wherever it is (the last request wins, deterministically).
 """
 
-import sys
 
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
@@ -34,8 +33,6 @@ from exo_pneumatic.qos import COMMAND_QOS
 from exo_pneumatic.qos import LATCHED_QOS
 from exo_pneumatic.rejections import RejectionLog
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -120,18 +117,4 @@ class ModeManager(Node):
 
 def main(args=None):
     """Run the mode manager (``ros2 run exo_pneumatic mode_manager``)."""
-    spinning.init(args=args)
-    node = None
-    try:
-        node = ModeManager()
-        spinning.spin(spinning.make_executor([node]))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as error:
-        print('mode_manager: {}'.format(error), file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spinning.run_node('mode_manager', ModeManager, args=args)

@@ -38,8 +38,6 @@ from exo_pneumatic.qos import COMMAND_QOS
 from exo_pneumatic.qos import STATE_QOS
 from exo_pneumatic.rejections import RejectionLog
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure
@@ -353,18 +351,4 @@ class SimPlant(Node):
 
 def main(args=None):
     """Run the simulated plant (``ros2 run exo_pneumatic sim_plant``)."""
-    spinning.init(args=args)
-    node = None
-    try:
-        node = SimPlant()
-        spinning.spin(spinning.make_executor([node]))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as error:
-        print('sim_plant: {}'.format(error))
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spinning.run_node('sim_plant', SimPlant, args=args)

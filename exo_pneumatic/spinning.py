@@ -10,8 +10,10 @@ into ``KeyboardInterrupt`` themselves, with the context still valid in ``finally
 
 import os
 import signal
+import sys
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -78,3 +80,36 @@ def spin(executor, context=None, should_stop=None, timeout_sec=0.1):
         finally:
             _state['spinning'] = False
     _check_signal()
+
+
+def run_node(name, factory, args=None, on_stop=None):
+    """
+    Run one node the Jazzy way until SIGINT / SIGTERM and return the exit status.
+
+    ``init``; build the node; spin it on an EventsExecutor; on ``KeyboardInterrupt`` or
+    ``ExternalShutdownException`` fall through; finally ``on_stop(node)`` while the context
+    is still valid (a drive closes its valves), destroy the node, ``rclpy.try_shutdown()``.
+
+    :param name: the executable's name, for error messages.
+    :param factory: a callable returning the node (it may raise ValueError for bad
+        parameters: printed on stderr, exit status 2).
+    :param args: command-line arguments (``None`` for ``sys.argv``).
+    :param on_stop: optional callable taking the node, run before it is destroyed.
+    """
+    init(args=args)
+    node = None
+    try:
+        node = factory()
+        spin(make_executor([node]))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        print('{}: {}'.format(name, error), file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            if on_stop is not None and rclpy.ok():
+                on_stop(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

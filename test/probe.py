@@ -7,6 +7,8 @@ asks for and keeps every message with the plant's simulated time of the last
 """
 
 import collections
+import threading
+import time
 
 from exo_pneumatic import topics
 from exo_pneumatic.qos import LATCHED_QOS
@@ -36,6 +38,7 @@ class Probe(Node):
             self.create_subscription(
                 msg_type, topic, lambda msg, topic=topic: self._record(topic, msg), qos)
         self._test_publishers = {}
+        self._discovery = threading.Event()
 
     def _on_js(self, msg):
         self.sim_time_s = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -53,10 +56,20 @@ class Probe(Node):
         """Return the messages on ``topic`` recorded at or after simulated ``time_s``."""
         return [msg for t, msg in self.messages.get(topic, []) if t >= time_s]
 
-    def publisher(self, msg_type, topic, qos=None):
-        """Return (creating once) a publisher of ``msg_type`` on ``topic``."""
+    def publisher(self, msg_type, topic, qos=None, discovery_timeout_s=2.0):
+        """
+        Return (creating once) a publisher of ``msg_type`` on ``topic``.
+
+        A new publisher waits (bounded) until DDS has matched at least one subscription, so
+        a first volatile message is not published into the void; discovery runs in the
+        middleware's threads, no spinning is needed.
+        """
         if topic not in self._test_publishers:
-            self._test_publishers[topic] = self.create_publisher(msg_type, topic, qos or DEEP)
+            pub = self.create_publisher(msg_type, topic, qos or DEEP)
+            deadline = time.monotonic() + discovery_timeout_s
+            while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                self._discovery.wait(0.002)
+            self._test_publishers[topic] = pub
         return self._test_publishers[topic]
 
     def publish_mode(self, mode):

@@ -126,9 +126,14 @@ def test_arbitrary_messages_kill_no_node_and_break_no_limit(ros_context):
         assert stack.run_for(0.5)
         assert all(d.cycles > cycles[j] for j, d in stack.drives.items()), {
             j: d.state for j, d in stack.drives.items()}
+        request = probe.publisher(String, topics.MODE_REQUEST)
         for mode in ('robot_in_charge', 'patient_in_charge'):
-            probe.publisher(String, topics.MODE_REQUEST).publish(String(data=mode))
-            assert stack.spin_until(lambda: stack.mode_manager.mode == mode, 10.0)
+            # A new publisher: re-publish until discovery has matched it (bounded).
+            for _ in range(100):
+                request.publish(String(data=mode))
+                if stack.spin_until(lambda: stack.mode_manager.mode == mode, 0.1):
+                    break
+            assert stack.mode_manager.mode == mode
             assert stack.spin_until(
                 lambda: all(d.controller.mode == mode for d in stack.drives.values()), 10.0)
     finally:
