@@ -99,6 +99,9 @@ class ModeManager(Node):
                                    '{!r}; allowed values: {}'.format(msg.data, ', '.join(MODES)))
             return
         if mode == self.mode:
+            # A repeated request re-asserts the active mode (no switch): the manager is the
+            # authority, so drives that another publisher of /exo/mode misled converge again.
+            self._pub_mode.publish(String(data=mode))
             return
         self.request(mode)
 
