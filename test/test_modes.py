@@ -142,10 +142,30 @@ def test_valid_and_invalid_mode_requests(ros_context, capfd):
         assert manager.mode == ROBOT and manager.switches == 1
         assert drive.state == 'ok: ' + ROBOT
 
-        request(probe, ROBOT)  # the active mode again: nothing happens
+        request(probe, ROBOT)  # the active mode again: re-asserted, no switch
         request(probe, PATIENT)
         assert stack.spin_until(lambda: latched_mode(probe) == PATIENT, 5.0)
         assert manager.switches == 2
+    finally:
+        stack.shutdown()
+
+
+def test_a_repeated_request_reasserts_the_mode_over_a_rogue_publisher(ros_context):
+    stack, probe = make_stack(ros_context, ['right_j5'])
+    manager = stack.mode_manager
+    drive = stack.drives['right_j5']
+    try:
+        request(probe, ROBOT)
+        assert stack.spin_until(lambda: drive.controller.mode == ROBOT, 5.0)
+        # Another node publishes /exo/mode: the drive follows it, the manager does not.
+        rogue = probe.publisher(String, topics.MODE, LATCHED_QOS)
+        rogue.publish(String(data=PATIENT))
+        assert stack.spin_until(lambda: drive.controller.mode == PATIENT, 5.0)
+        assert manager.mode == ROBOT
+        # Asking the manager for the mode it already has brings the drive back.
+        request(probe, ROBOT)
+        assert stack.spin_until(lambda: drive.controller.mode == ROBOT, 5.0)
+        assert manager.mode == ROBOT and manager.switches == 1
     finally:
         stack.shutdown()
 
