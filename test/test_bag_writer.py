@@ -6,22 +6,30 @@ Messages are serialized with rosbags' CDR serializer (not ours), read back with 
 installed ``.msg`` files and type hashes with rosbags' own REP-2011 implementation.
 """
 
+import io
 import os
+import random
 import shutil
 
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag import msgdefs
 from exo_pneumatic.bag.writer import BagWriter
 from exo_pneumatic.bag.writer import has_summary
+from exo_pneumatic.bag.writer import LIBRARY
 from exo_pneumatic.bag.writer import recover
 import numpy as np
 import pytest
+from test_mcap_records import check_file_indexes
 import yaml
 
 rosbags_typesys = pytest.importorskip('rosbags.typesys')
 rosbags_highlevel = pytest.importorskip('rosbags.highlevel')
 mcap_reader = pytest.importorskip('mcap.reader')
 mcap_ros2_decoder = pytest.importorskip('mcap_ros2.decoder')
+mcap_writer = pytest.importorskip('mcap.writer')
+mcap_stream_reader = pytest.importorskip('mcap.stream_reader')
+mcap_records = pytest.importorskip('mcap.records')
+mcap_exceptions = pytest.importorskip('mcap.exceptions')
 
 TYPESTORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
 T0_NS = 1_700_000_000_000_000_000
@@ -369,3 +377,230 @@ def test_writer_rejects_bad_use(tmp_path):
         writer.write('/a', b'', T0_NS)
     with pytest.raises(FileNotFoundError):
         recover(str(tmp_path / 'nothing'))
+
+
+# -- the MCAP records, exactly ------------------------------------------------------------------
+def random_messages(rng, topics, n):
+    """Return n (topic, cdr bytes, log time, publish time): out-of-order log times, 0..2 KB."""
+    out = []
+    for i in range(n):
+        topic, type_name, _ = rng.choice(topics)
+        msg, _ = sample(type_name, i)
+        data = TYPESTORE.serialize_cdr(msg, type_name)
+        if type_name == 'std_msgs/msg/String':
+            msg = _ts(type_name, data='x' * rng.randint(0, 2000))
+            data = TYPESTORE.serialize_cdr(msg, type_name)
+        log_time = T0_NS + i * 1_000_000 + rng.randint(-3_000_000, 3_000_000)
+        out.append((topic, data, log_time, log_time - rng.randint(0, 500_000)))
+    return out
+
+
+def read_file_messages(path):
+    """Return [(topic, sequence, log time, publish time, data)] of an MCAP file, file order."""
+    with open(path, 'rb') as stream:
+        reader = mcap_reader.make_reader(stream, validate_crcs=True)
+        return [(c.topic, m.sequence, m.log_time, m.publish_time, m.data)
+                for _, c, m in reader.iter_messages(log_time_order=False)]
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'none'])
+def test_file_is_what_mcap_writer_writes_for_the_same_calls(tmp_path, compression):
+    # The file BagWriter wrote with mcap's own Writer (until 0.x): the same calls must give
+    # the same bytes, records, order and indexes included.
+    rng = random.Random(11)
+    early, late = TOPICS[:4], TOPICS[4:]
+    first = random_messages(rng, early, 300)
+    second = random_messages(rng, TOPICS, 300)
+    bag = tmp_path / 'same'
+    with BagWriter(str(bag), compression=compression, chunk_size_bytes=4096,
+                   chunk_max_age_s=0.0) as writer:
+        for topic, type_name, qos in early:
+            writer.add_topic(topic, type_name, bag_metadata.qos_yaml(qos))
+        for topic, data, log_time, publish_time in first:
+            writer.write(topic, data, log_time, publish_time)
+        for topic, type_name, qos in late:  # registered in the chunk being filled
+            writer.add_topic(topic, type_name, bag_metadata.qos_yaml(qos))
+        for topic, data, log_time, publish_time in second:
+            writer.write(topic, data, log_time, publish_time)
+    with open(bag / 'same_0.mcap', 'rb') as stream:
+        got = stream.read()
+    embedded = {m.name: m.metadata for m in mcap_reader.make_reader(io.BytesIO(got))
+                .iter_metadata()}['rosbag2']
+    with open(bag / 'metadata.yaml', encoding='utf-8') as stream:
+        assert yaml.safe_load(embedded['serialized_metadata']) == \
+            yaml.safe_load(stream)['rosbag2_bagfile_information']
+    assert embedded['ROS_DISTRO'] == 'jazzy'
+
+    expected = io.BytesIO()
+    kind = {'zstd': mcap_writer.CompressionType.ZSTD,
+            'none': mcap_writer.CompressionType.NONE}[compression]
+    reference = mcap_writer.Writer(expected, chunk_size=4096, compression=kind)
+    reference.start(profile='ros2', library=LIBRARY)
+    schemas, channels = {}, {}
+
+    def register(topics):
+        for topic, type_name, qos in topics:
+            if type_name not in schemas:
+                schemas[type_name] = reference.register_schema(
+                    type_name, 'ros2msg', msgdefs.full_definition(type_name).encode())
+            channels[topic] = reference.register_channel(
+                topic, 'cdr', schemas[type_name],
+                {'offered_qos_profiles': bag_metadata.qos_yaml(qos),
+                 'topic_type_hash': TYPESTORE.hash_rihs01(type_name)})
+
+    register(early)
+    for topic, data, log_time, publish_time in first:
+        reference.add_message(channels[topic], log_time, data, publish_time)
+    register(late)
+    for topic, data, log_time, publish_time in second:
+        reference.add_message(channels[topic], log_time, data, publish_time)
+    reference.add_metadata('rosbag2', embedded)
+    reference.finish()
+    assert got == expected.getvalue()
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_mcap_reader_reads_every_message_back_exactly(tmp_path, compression):
+    rng = random.Random(3)
+    messages = random_messages(rng, TOPICS, 1500)
+    bag = tmp_path / 'exact'
+    with BagWriter(str(bag), compression=compression, chunk_size_bytes=1024,
+                   chunk_max_age_s=0.0) as writer:
+        for topic, type_name, qos in TOPICS:
+            writer.add_topic(topic, type_name, bag_metadata.qos_yaml(qos))
+        for k, (topic, data, log_time, publish_time) in enumerate(messages):
+            # Any bytes-like payload and integer-like times are accepted.
+            payload = (data, bytearray(data), memoryview(data))[k % 3]
+            writer.write(topic, payload, np.int64(log_time) if k % 2 else log_time,
+                         publish_time)
+    path = str(bag / 'exact_0.mcap')
+    assert read_file_messages(path) == [
+        (topic, 0, log_time, publish_time, data)
+        for topic, data, log_time, publish_time in messages]
+    with open(path, 'rb') as stream:
+        summary = check_file_indexes(stream.read())
+    assert len(summary.chunk_indexes) > 50
+    assert {c.compression for c in summary.chunk_indexes} == {
+        '' if compression == 'none' else compression}
+    by_id = {c.id: c.topic for c in summary.channels.values()}
+    counts = {by_id[i]: n for i, n in summary.statistics.channel_message_counts.items()}
+    assert counts == writer.message_counts
+    assert summary.statistics.message_start_time == min(m[2] for m in messages)
+    assert summary.statistics.message_end_time == max(m[2] for m in messages)
+    assert sum(len(v) for v in read_rosbags(bag)[0].values()) == len(messages)
+
+
+@pytest.mark.parametrize('with_topics', [True, False])
+def test_empty_bag_is_read(tmp_path, with_topics):
+    bag = tmp_path / 'empty'
+    with BagWriter(str(bag)) as writer:
+        if with_topics:
+            for topic, type_name, qos in TOPICS:
+                writer.add_topic(topic, type_name, bag_metadata.qos_yaml(qos))
+    assert sorted(os.listdir(bag)) == ['empty_0.mcap', 'metadata.yaml']
+    found, connections = read_rosbags(bag)
+    assert found == {}
+    assert set(connections) == ({t for t, _, _ in TOPICS} if with_topics else set())
+    with open(bag / 'empty_0.mcap', 'rb') as stream:
+        summary = check_file_indexes(stream.read())
+    assert summary.chunk_indexes == []
+    assert summary.statistics.message_count == 0
+    assert len(summary.channels) == (len(TOPICS) if with_topics else 0)
+    meta = bag_metadata.read_metadata(str(bag))
+    assert meta['message_count'] == 0
+    assert meta['files'] == [{'path': 'empty_0.mcap',
+                              'starting_time': {'nanoseconds_since_epoch': 0},
+                              'duration': {'nanoseconds': 0}, 'message_count': 0}]
+    assert read_file_messages(str(bag / 'empty_0.mcap')) == []
+
+
+@pytest.mark.parametrize('options', [{'max_bag_size_bytes': 30_000},
+                                     {'max_bag_duration_s': 0.4}])
+def test_split_files_each_hold_complete_indexes(tmp_path, options):
+    rng = random.Random(5)
+    messages = random_messages(rng, TOPICS, 1200)
+    messages.sort(key=lambda m: m[2])  # duration splits go by log time
+    bag = tmp_path / 'split'
+    with BagWriter(str(bag), chunk_size_bytes=2048, chunk_max_age_s=0.0, **options) as writer:
+        for topic, type_name, qos in TOPICS:
+            writer.add_topic(topic, type_name, bag_metadata.qos_yaml(qos))
+        for topic, data, log_time, publish_time in messages:
+            writer.write(topic, data, log_time, publish_time)
+    meta = bag_metadata.read_metadata(str(bag))
+    assert len(meta['files']) >= 3
+    found = []
+    for info in meta['files']:
+        path = str(bag / info['path'])
+        with open(path, 'rb') as stream:
+            summary = check_file_indexes(stream.read())
+        assert {c.topic for c in summary.channels.values()} == {t for t, _, _ in TOPICS}
+        in_file = read_file_messages(path)
+        assert info['message_count'] == len(in_file) > 0
+        assert info['starting_time']['nanoseconds_since_epoch'] == min(m[2] for m in in_file)
+        assert info['duration']['nanoseconds'] == max(m[2] for m in in_file) - min(
+            m[2] for m in in_file)
+        if 'max_bag_duration_s' in options:
+            assert info['duration']['nanoseconds'] < 0.4e9
+        found.extend(in_file)
+    assert found == [(topic, 0, log_time, publish_time, data)
+                     for topic, data, log_time, publish_time in messages]
+
+
+def test_duration_split_counts_from_the_earliest_message_of_the_file(tmp_path):
+    bag = tmp_path / 'late'
+    with BagWriter(str(bag), max_bag_duration_s=1.0) as writer:
+        writer.add_topic('/exo/left_j5/effort', 'std_msgs/msg/Float64')
+        # 1.2 s is 1.2 s after the file's earliest message, but 0.7 s after its first.
+        for t_s in (0.5, 0.0, 1.2, 1.3):
+            writer.write('/exo/left_j5/effort', bytes(12), T0_NS + int(t_s * 1e9))
+    meta = bag_metadata.read_metadata(str(bag))
+    assert [(f['message_count'], f['starting_time']['nanoseconds_since_epoch'],
+             f['duration']['nanoseconds']) for f in meta['files']] == [
+        (2, T0_NS, 500_000_000), (2, T0_NS + 1_200_000_000, 100_000_000)]
+
+
+def on_disk(path):
+    """Return the messages a reader finds in a file being written (no summary yet)."""
+    found = []
+    with open(path, 'rb') as stream:
+        records = mcap_stream_reader.StreamReader(stream, validate_crcs=True).records
+        try:
+            for item in records:
+                if isinstance(item, mcap_records.Message):
+                    found.append((item.log_time, item.data))
+        except mcap_exceptions.EndOfFile:  # after the last finished chunk's message indexes
+            pass
+    return found
+
+
+def test_finished_chunks_reach_the_os_before_close(tmp_path):
+    bag = tmp_path / 'live'
+    writer = BagWriter(str(bag), chunk_size_bytes=2048, chunk_max_age_s=0.5)
+    writer.add_topic('/exo/left_j5/effort', 'std_msgs/msg/Float64')
+    path = str(bag / 'live_0.mcap')
+    sent = []
+    largest_pending = 0
+    for i in range(400):  # 10 ms apart: chunks close by size (2 KB, ~50 messages)
+        data = TYPESTORE.serialize_cdr(sample('std_msgs/msg/Float64', i)[0],
+                                       'std_msgs/msg/Float64')
+        writer.write('/exo/left_j5/effort', data, T0_NS + i * 10_000_000)
+        sent.append((T0_NS + i * 10_000_000, data))
+        if i % 25 == 0:
+            found = on_disk(path)
+            assert found == sent[:len(found)]
+            largest_pending = max(largest_pending, len(sent) - len(found))
+    assert 0 < largest_pending <= 2048 // 40
+    last = T0_NS + 399 * 10_000_000
+    writer.flush_stale(now_ns=last + 100_000_000)  # the pending chunk is not stale yet
+    assert len(on_disk(path)) < len(sent)
+    writer.flush_stale(now_ns=last + 10 ** 9)
+    assert on_disk(path) == sent
+    # A chunk also closes when a message comes chunk_max_age_s after the chunk's first one.
+    for i in range(10):
+        writer.write('/exo/left_j5/effort', b'\x00\x01\x00\x00' + bytes(8),
+                     last + 2 * 10 ** 9 + i * 200_000_000)
+    writer.close()
+    with open(path, 'rb') as stream:
+        summary = check_file_indexes(stream.read())
+    spans = [c.message_end_time - c.message_start_time for c in summary.chunk_indexes]
+    assert max(spans[-4:]) < 0.5e9 and len(spans) >= 400 // 50 + 1 + 10 // 3

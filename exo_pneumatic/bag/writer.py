@@ -20,6 +20,10 @@ metadata ``offered_qos_profiles`` and ``topic_type_hash``), chunks compressed wi
 lz4 or none, chunk and message indexes, statistics and a ``rosbag2`` metadata record, so
 ``ros2 bag info``, Foxglove, PlotJuggler, ``rosbags`` and ``mcap`` read it.
 
+The records are encoded by :class:`exo_pneumatic.bag.mcap_records.McapWriter`: the bytes
+``mcap.writer.Writer`` would write for the same calls, at a fraction of its cost per message
+(one ``struct`` pack and a few appends; indexes, statistics and compression once per chunk).
+
 Each finished chunk goes straight to the operating system (the stream is unbuffered), so a
 hard-killed writer (SIGKILL, power kept) loses at most the chunk it was filling: up to
 ``chunk_size_bytes`` of data or ``chunk_max_age_s`` seconds, whichever comes first.
@@ -32,16 +36,17 @@ import threading
 import time
 
 from exo_pneumatic import __version__
+from exo_pneumatic.bag import mcap_records
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag import msgdefs
 
-COMPRESSIONS = ('zstd', 'lz4', 'none')
+COMPRESSIONS = mcap_records.COMPRESSIONS
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
-LIBRARY = 'exo_pneumatic {} (mcap python)'.format(__version__)
+LIBRARY = 'exo_pneumatic {}'.format(__version__)
 
 
 class _UnbufferedFile:
-    """A write-through file for ``mcap.writer.Writer``: every record write reaches the OS."""
+    """A write-through file: every write reaches the OS before it returns."""
 
     def __init__(self, path):
         self._file = open(path, 'xb', buffering=0)
@@ -63,18 +68,6 @@ class _UnbufferedFile:
 
     def close(self):
         self._file.close()
-
-
-def _compression_type(compression):
-    from mcap import writer as mcap_writer
-    from mcap.writer import CompressionType
-    if compression not in COMPRESSIONS:
-        raise ValueError('compression must be one of {}, got {!r}'.format(
-            ', '.join(COMPRESSIONS), compression))
-    if compression == 'lz4' and getattr(mcap_writer, 'lz4', None) is None:
-        raise ValueError("compression 'lz4' needs the Python package lz4 (pip install lz4)")
-    return {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-            'none': CompressionType.NONE}[compression]
 
 
 class _Topic:
@@ -104,18 +97,19 @@ class _File:
     """One MCAP file of the bag being written."""
 
     def __init__(self, path, compression, chunk_size_bytes):
-        from mcap.writer import Writer
         self.path = path
         self.stream = _UnbufferedFile(path)
-        self.writer = Writer(self.stream, chunk_size=chunk_size_bytes,
-                             compression=_compression_type(compression))
-        self.writer.start(profile='ros2', library=LIBRARY)
+        try:
+            self.writer = mcap_records.McapWriter(self.stream, chunk_size=chunk_size_bytes,
+                                                  compression=compression)
+            self.writer.start(profile='ros2', library=LIBRARY)
+        except BaseException:
+            self.stream.close()
+            raise
         self.schema_ids = {}
         self.channel_ids = {}
-        self.count = 0
-        self.start_ns = None
-        self.end_ns = None
-        self.chunk_start_ns = None
+        self.start_ns = None  # earliest log time, kept only when the bag splits
+        self.chunk_start_ns = None  # log time of the first message of the chunk being filled
 
     def flush(self):
         """Write the chunk being filled, if it holds a message."""
@@ -129,17 +123,22 @@ class _File:
                 name=topic.type_name, encoding='ros2msg',
                 data=topic.definition.encode('utf-8'))
             self.schema_ids[topic.type_name] = schema_id
-        self.channel_ids[topic.name] = self.writer.register_channel(
+        channel_id = self.writer.register_channel(
             topic=topic.name, message_encoding='cdr', schema_id=schema_id,
             metadata={'offered_qos_profiles': topic.qos_profiles_yaml,
                       'topic_type_hash': topic.type_hash})
+        self.channel_ids[topic.name] = channel_id
+        topic.channel_id = channel_id  # every topic is registered in each new file
 
     def info(self):
+        writer = self.writer
+        count = writer.message_count
+        start = writer.message_start_time if count else 0
         return {
             'path': os.path.basename(self.path),
-            'starting_time': {'nanoseconds_since_epoch': self.start_ns or 0},
-            'duration': {'nanoseconds': (self.end_ns - self.start_ns) if self.count else 0},
-            'message_count': self.count,
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'duration': {'nanoseconds': (writer.message_end_time - start) if count else 0},
+            'message_count': count,
         }
 
 
@@ -188,7 +187,7 @@ class BagWriter:
     def __init__(self, bag_dir, compression='zstd', chunk_size_bytes=DEFAULT_CHUNK_SIZE_BYTES,
                  max_bag_size_bytes=0, max_bag_duration_s=0.0, chunk_max_age_s=1.0,
                  custom_data=None):
-        _compression_type(compression)
+        mcap_records.compressor(compression)
         if int(chunk_size_bytes) <= 0:
             raise ValueError('chunk_size_bytes must be > 0, got {}'.format(chunk_size_bytes))
         if max_bag_size_bytes < 0:
@@ -211,6 +210,7 @@ class BagWriter:
         self.max_bag_size_bytes = int(max_bag_size_bytes)
         self.max_bag_duration_ns = int(max_bag_duration_s * 1e9)
         self.chunk_max_age_ns = int(chunk_max_age_s * 1e9)
+        self._splits = bool(self.max_bag_size_bytes or self.max_bag_duration_ns)
         self.custom_data = dict(custom_data or {})
         self._name = os.path.basename(os.path.normpath(os.path.abspath(bag_dir)))
         self._lock = threading.Lock()
@@ -292,36 +292,39 @@ class BagWriter:
         :raises ValueError: when the writer is closed.
         """
         data = cdr_bytes if type(cdr_bytes) is bytes else bytes(cdr_bytes)
-        log_time_ns = int(log_time_ns)
-        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if type(log_time_ns) is not int:
+            log_time_ns = int(log_time_ns)
+        if publish_time_ns is None:
+            publish_time_ns = log_time_ns
+        elif type(publish_time_ns) is not int:
+            publish_time_ns = int(publish_time_ns)
         with self._lock:
-            self._check_open()
+            if self._closed:
+                self._check_open()
             entry = self._topics[topic]
             current = self._file
-            if current.count and (
-                    (self.max_bag_size_bytes
-                     and current.stream.tell() >= self.max_bag_size_bytes)
-                    or (self.max_bag_duration_ns
-                        and log_time_ns - current.start_ns >= self.max_bag_duration_ns)):
-                # Split before this message, so that the last file is never empty.
-                self._split()
-                current = self._file
-            if (self.chunk_max_age_ns and current.chunk_start_ns is not None
-                    and log_time_ns - current.chunk_start_ns >= self.chunk_max_age_ns):
+            if self._splits:
+                if current.start_ns is not None and (
+                        (self.max_bag_size_bytes
+                         and current.writer.position >= self.max_bag_size_bytes)
+                        or (self.max_bag_duration_ns
+                            and log_time_ns - current.start_ns >= self.max_bag_duration_ns)):
+                    # Split before this message, so that the last file is never empty.
+                    self._split()
+                    current = self._file
+            chunk_start = current.chunk_start_ns
+            if (chunk_start is not None and self.chunk_max_age_ns
+                    and log_time_ns - chunk_start >= self.chunk_max_age_ns):
                 current.flush()
-            before = current.stream.tell()
-            current.writer.add_message(current.channel_ids[topic], log_time_ns, data,
-                                       publish_time_ns)
-            if current.stream.tell() != before:
+                chunk_start = None
+            if current.writer.add_message(entry.channel_id, log_time_ns, data,
+                                          publish_time_ns):
                 current.chunk_start_ns = None  # the chunk holding this message was written
-            elif current.chunk_start_ns is None:
+            elif chunk_start is None:
                 current.chunk_start_ns = log_time_ns
             entry.count += 1
-            current.count += 1
-            if current.start_ns is None or log_time_ns < current.start_ns:
+            if self._splits and (current.start_ns is None or log_time_ns < current.start_ns):
                 current.start_ns = log_time_ns
-            if current.end_ns is None or log_time_ns > current.end_ns:
-                current.end_ns = log_time_ns
 
     def flush_stale(self, now_ns=None):
         """
@@ -429,7 +432,6 @@ def _salvage(path):
     from mcap.records import Schema
     from mcap.stream_reader import breakup_chunk
     from mcap.stream_reader import StreamReader
-    from mcap.writer import Writer
 
     temporary = path + '.recovering'
     kept = 0
@@ -448,7 +450,7 @@ def _salvage(path):
                 break
             for item in inner:
                 if isinstance(item, Header):
-                    writer = Writer(target, compression=_compression_type('zstd'))
+                    writer = mcap_records.McapWriter(target, compression='zstd')
                     writer.start(profile=item.profile or 'ros2', library=item.library)
                 elif writer is None:
                     continue
