@@ -13,6 +13,10 @@ subscribes to it with the drives' QoS (best effort) and republishes the message 
 its own ``/bench/relay_<i>`` topic (the drives' reliable state QoS).  Latency and CPU are
 measured exactly as for the stack (:mod:`stack_bench`): ``perf_counter`` stamps around the
 publications, ``process_time`` over the window.
+
+``--raw``: the same with serialised messages, as the stack sends its per-cycle topics: the
+source packs its JointState with :class:`exo_pneumatic.cdr.JointStateEncoder`, the relays take
+bytes (``raw=True``) and republish them unchanged: the lowest cost rclpy offers.
 """
 
 import argparse
@@ -32,14 +36,25 @@ def _key(stamp):
     return stamp.sec * 1000000000 + stamp.nanosec
 
 
-def build_floor(context, rate_hz, pingpong):
+def _key_of(msg):
+    """Return the stamp key of a JointState, or of its serialised bytes."""
+    if isinstance(msg, bytes):
+        from exo_pneumatic import cdr
+        sec, nanosec = cdr.Reader(msg).stamp()
+        return sec * 1000000000 + nanosec
+    return _key(msg.header.stamp)
+
+
+def build_floor(context, rate_hz, pingpong, raw=False):
     """
     Return ``(nodes, executor, tracker, source)`` of the floor.
 
     :param context: initialised rclpy context.
     :param rate_hz: source rate (realtime), Hz.
     :param pingpong: publish on the relays' answers instead of a timer.
+    :param raw: serialised messages instead of rclpy message objects.
     """
+    from exo_pneumatic import cdr
     from exo_pneumatic import spinning
     from exo_pneumatic.qos import SENSOR_QOS
     from exo_pneumatic.qos import STATE_QOS
@@ -55,9 +70,10 @@ def build_floor(context, rate_hz, pingpong):
         def __init__(self):
             super().__init__('floor_source', context=context)
             self.msg = JointState(name=['joint_{}'.format(i) for i in range(12)])
+            self.encoder = cdr.JointStateEncoder(self.msg.name)
             self.pub = common.PublishProxy(
                 self.create_publisher(JointState, SOURCE_TOPIC, STATE_QOS),
-                before=lambda msg: tracker.source(_key(msg.header.stamp)))
+                before=lambda msg: tracker.source(_key_of(msg)))
             self.count = 0
             self.stalls = 0
             self.cycles = 0
@@ -67,7 +83,7 @@ def build_floor(context, rate_hz, pingpong):
                 for name in names:
                     self.create_subscription(
                         JointState, '/bench/' + name,
-                        lambda msg, name=name: self.on_answer(name, msg), STATE_QOS)
+                        lambda msg, name=name: self.on_answer(name, msg), STATE_QOS, raw=raw)
                 self.create_timer(STALL_S / 2.0, self.on_stall)
             else:
                 self.create_timer(1.0 / rate_hz, self.publish_next)
@@ -78,16 +94,21 @@ def build_floor(context, rate_hz, pingpong):
             msg.header.stamp.sec = self.count // 1000000000
             msg.header.stamp.nanosec = self.count % 1000000000
             value = float(self.count)
-            msg.position = [value] * 12
-            msg.velocity = [value] * 12
-            msg.effort = [value] * 12
+            values = [value] * 12
+            if raw:
+                msg = self.encoder.pack(msg.header.stamp.sec, msg.header.stamp.nanosec, values,
+                                        values, values)
+            else:
+                msg.position = values
+                msg.velocity = values
+                msg.effort = values
             self.answered = set()
             self.last_publish = time.monotonic()
             self.pub.publish(msg)
             self.cycles += 1
 
         def on_answer(self, name, msg):
-            if _key(msg.header.stamp) == self.count:
+            if _key_of(msg) == self.count:
                 self.answered.add(name)
                 if len(self.answered) == RELAYS:
                     self.publish_next()
@@ -104,8 +125,9 @@ def build_floor(context, rate_hz, pingpong):
             super().__init__(name, context=context)
             real = self.create_publisher(JointState, '/bench/' + name, STATE_QOS)
             self.pub = common.PublishProxy(
-                real, after=lambda msg: tracker.sink(_key(msg.header.stamp), name))
-            self.create_subscription(JointState, SOURCE_TOPIC, self.pub.publish, SENSOR_QOS)
+                real, after=lambda msg: tracker.sink(_key_of(msg), name))
+            self.create_subscription(JointState, SOURCE_TOPIC, self.pub.publish, SENSOR_QOS,
+                                     raw=raw)
 
     source = Source()
     nodes = [source] + [Relay(name) for name in names]
@@ -123,7 +145,7 @@ def run_case(args):
     executor = None
     try:
         pingpong = args.case == 'pingpong'
-        nodes, executor, tracker, source = build_floor(context, args.rate, pingpong)
+        nodes, executor, tracker, source = build_floor(context, args.rate, pingpong, args.raw)
         # Discovery: spin until the relays answer (ping-pong starts on the stall timer).
         common.spin_for(executor, args.warmup)
         cpu = common.CpuWindow()
@@ -136,7 +158,8 @@ def run_case(args):
         tracker.stop()
         cycles = source.cycles - cycles0
         out = tracker.results(None if pingpong else args.rate)
-        out.update({'case': args.case, 'rate_hz': args.rate, 'cpu_percent': cpu.percent,
+        out.update({'case': args.case, 'rate_hz': args.rate, 'raw': args.raw,
+                    'cpu_percent': cpu.percent,
                     'cpu_ms_per_cycle': 1e3 * cpu.cpu_s / max(cycles, 1),
                     'loadavg_1min': os.getloadavg()[0]})
         if pingpong:
@@ -158,6 +181,8 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=200.0, help='source rate, Hz')
     parser.add_argument('--duration', type=float, default=5.0, help='window, wall s')
     parser.add_argument('--warmup', type=float, default=1.0, help='discovery, wall s')
+    parser.add_argument('--raw', action='store_true',
+                        help='serialised messages (raw=True subscriptions, bytes published)')
     parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
     args = parser.parse_args(argv)
     common.setup_environment(args.domain)

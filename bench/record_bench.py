@@ -130,14 +130,12 @@ def _pause_and_drain(stack, drain_s):
     # Nothing publishes while paused: the plant's timer and the drives' watchdogs (a stale
     # drive re-publishes its closed valves on every watchdog tick) are cancelled.
     stack.plant._timer.cancel()
-    for drive in stack.drives.values():
-        drive._watchdog.cancel()
+    stack.fanout.watchdog_timer.cancel()
     common.spin_for(stack.executor, drain_s, timeout_sec=0.02)
 
 
 def _resume(stack):
-    for drive in stack.drives.values():
-        drive._watchdog.reset()
+    stack.fanout.watchdog_timer.reset()
     stack.plant._timer.reset()
 
 

@@ -26,10 +26,8 @@ import time
 import common
 
 PARTS = ('a', 'b', 'c', 'd', 'e')
-WITHIN_CONTRACT = 'no_clock,fast_now,fanout_js,interaction_on_change,no_watchdog'
-VARIANT_SETS = ('', 'fast_now', 'fanout_js', 'no_watchdog', WITHIN_CONTRACT,
-                'aggregate_pressures', 'valves_on_change', 'stiffness_aux',
-                WITHIN_CONTRACT + ',aggregate_pressures,valves_on_change,stiffness_aux')
+VARIANT_SETS = ('', 'no_clock', 'aggregate_pressures', 'stiffness_aux',
+                'no_clock,aggregate_pressures,stiffness_aux')
 """Experiments of part a ('' = the baseline), run interleaved round by round."""
 SWEEP_RATES_HZ = (200.0, 300.0, 500.0, 700.0, 1000.0, 1400.0, 2000.0)
 
@@ -234,6 +232,9 @@ def part_b(runner):
             'floor_bench', ['--case', 'realtime', '--rate', rate, '--duration', plan.window_s])
     out['pingpong'] = runner.case('floor_bench', ['--case', 'pingpong',
                                                   '--duration', plan.window_s])
+    # The same floor with serialised messages, as the stack's per-cycle topics travel.
+    out['pingpong_raw'] = runner.case('floor_bench', ['--case', 'pingpong', '--raw',
+                                                      '--duration', plan.window_s])
     if plan.sweep:
         out['sweep'] = sweep(runner, 'floor_bench', [])
     return out
@@ -289,6 +290,12 @@ def ratios(parts):
         out['cpu_bound_rate_stack_hz'] = 1e3 / stack_cpu
         out['cpu_bound_rate_floor_hz'] = 1e3 / floor_cpu
         out['cpu_bound_rate_stack_over_floor'] = floor_cpu / stack_cpu
+    raw_max = median(b.get('pingpong_raw'), 'max_cycle_rate_hz')
+    raw_cpu = median(b.get('pingpong_raw'), 'cpu_ms_per_cycle')
+    if stack_max and raw_max:
+        out['max_cycle_rate_stack_over_raw_floor'] = stack_max / raw_max
+    if stack_cpu and raw_cpu:
+        out['cpu_bound_rate_stack_over_raw_floor'] = raw_cpu / stack_cpu
     for name in ('realtime_200', 'realtime_500', 'lockstep'):
         floor_name = 'pingpong' if name == 'lockstep' else name
         s = median(a.get(name), 'cpu_ms_per_cycle')
@@ -420,6 +427,11 @@ def table(results):
                        'Hz'),
                   _row('b. floor ping-pong: CPU per cycle', b['pingpong'], 'cpu_ms_per_cycle',
                        'ms')]
+        if 'pingpong_raw' in b:
+            lines += [_row('b. floor ping-pong, serialised: max cycle rate', b['pingpong_raw'],
+                           'max_cycle_rate_hz', 'Hz'),
+                      _row('b. floor ping-pong, serialised: CPU per cycle', b['pingpong_raw'],
+                           'cpu_ms_per_cycle', 'ms')]
         if 'sweep' in b:
             lines.append('| b. floor real time: highest rate, no missed cycles | {} | {} |'.format(
                 _fmt(b['sweep']['max_rate_no_missed_hz']),

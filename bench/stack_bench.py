@@ -8,7 +8,8 @@ Run as a child of ``bench/run.py``::
 
 Method: the plant's ``/joint_states`` publisher and every drive's effort publisher are wrapped
 (:class:`common.PublishProxy`) so that each publication is stamped with
-``time.perf_counter()`` in the process: ``/joint_states`` just before its ``publish``, an
+``time.perf_counter()`` in the process: ``/joint_states`` just before its ``publish`` (the
+wrapper decodes the message's stamp first, a few microseconds), an
 effort just after its ``publish`` returns, keyed by the cycle's header stamp (the drive's
 ``_last_cycle_stamp``).  Latency of a cycle = last drive's effort - ``/joint_states``.  CPU =
 ``time.process_time()`` (all threads of the process, DDS included) over the window.
@@ -22,34 +23,21 @@ import time
 import common
 
 
-def _stamp_key(stamp):
-    return stamp.sec + 1e-9 * stamp.nanosec
+def _stamp_key(data):
+    """Return the header stamp (s) of a serialised JointState, as the drives compute it."""
+    from exo_pneumatic import cdr
+    return cdr.JointStateDecoder().decode(data).stamp_s
 
 
 VARIANTS = {
     'no_clock': 'plant publish_clock:=false (nothing uses /clock in real time)',
-    'fast_now': 'drives read time.monotonic() instead of Node.get_clock().now()',
-    'fanout_js': 'one /joint_states subscription for all drives, calling each drive',
-    'interaction_on_change': '/exo/interaction_torque published only when it changes',
-    'no_watchdog': "drives' 12.5 ms watchdog timers cancelled (cost of 12 timers)",
     'aggregate_pressures': 'the 24 pressures in one message per cycle (plant: 1 publish '
                            'instead of 24; one subscription feeding the drives)',
-    'valves_on_change': 'valve commands published on change and every 40 ms (the plant '
-                        'times a command out after 100 ms)',
     'stiffness_aux': 'stiffness published every 10th cycle, like the aux topics',
 }
-"""Local experiments for the optimisation proposals (none edits the package)."""
+"""Local experiments beyond the topic contract (none edits the package)."""
 
 AGGREGATE_TOPIC = '/bench/line_pressures'
-
-
-class _Pressure:
-    """What a drive reads of a FluidPressure message."""
-
-    __slots__ = ('fluid_pressure',)
-
-    def __init__(self, value):
-        self.fluid_pressure = value
 
 
 def apply_variants(stack, variants):
@@ -59,49 +47,12 @@ def apply_variants(stack, variants):
     :param stack: the :class:`exo_pneumatic.bringup.Stack` (executor not spun yet).
     :param variants: iterable of :data:`VARIANTS` keys ('no_clock' is applied at build).
     """
-    from exo_pneumatic import topics
-    from exo_pneumatic.qos import SENSOR_QOS
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
     drives = list(stack.drives.values())
-    if 'fast_now' in variants:
-        for drive in drives:
-            drive._now_s = time.monotonic
-    if 'no_watchdog' in variants:
-        for drive in drives:
-            drive._watchdog.cancel()
-    if 'interaction_on_change' in variants:
-        last = [None]
-        real = stack.plant._pub_interaction
-
-        def publish_on_change(msg):
-            effort = list(msg.effort)
-            if effort != last[0]:
-                last[0] = effort
-                real.publish(msg)
-        stack.plant._pub_interaction = common.PublishProxy(real)
-        stack.plant._pub_interaction.publish = publish_on_change
     if 'stiffness_aux' in variants:
         for drive in drives:
             drive._pub_stiffness = _EveryNth(drive._pub_stiffness, 10)
-    if 'valves_on_change' in variants:
-        for drive in drives:
-            drive._pub_valves = _OnChange(drive._pub_valves, 0.04)
     if 'aggregate_pressures' in variants:
         _aggregate_pressures(stack, drives)
-    if 'fanout_js' in variants:
-        for drive in drives:
-            for sub in list(drive.subscriptions):
-                if sub.topic_name == topics.JOINT_STATES:
-                    drive.destroy_subscription(sub)
-        fanout = Node('js_fanout', context=stack.context)
-        callbacks = [drive._on_joint_states for drive in drives]
-
-        def on_js(msg):
-            for callback in callbacks:
-                callback(msg)
-        fanout.create_subscription(JointState, topics.JOINT_STATES, on_js, SENSOR_QOS)
-        stack.add_node(fanout)
 
 
 class _EveryNth(common.PublishProxy):
@@ -118,25 +69,9 @@ class _EveryNth(common.PublishProxy):
             self.publisher.publish(msg)
 
 
-class _OnChange(common.PublishProxy):
-    """A publisher stand-in that publishes a changed message, or a repeat after a period."""
-
-    def __init__(self, publisher, period_s):
-        super().__init__(publisher)
-        self.period_s = period_s
-        self.last, self.sent = None, -1e9
-
-    def publish(self, msg):
-        """Publish ``msg`` if its data changed or ``period_s`` passed since the last."""
-        data = bytes(msg.data)
-        now = time.monotonic()
-        if data != self.last or now - self.sent >= self.period_s:
-            self.last, self.sent = data, now
-            self.publisher.publish(msg)
-
-
 def _aggregate_pressures(stack, drives):
     """Replace the 24 pressure topics by one JointState (position = p_a, velocity = p_b)."""
+    from exo_pneumatic import cdr
     from exo_pneumatic.qos import SENSOR_QOS
     from exo_pneumatic.qos import STATE_QOS
     from rclpy.node import Node
@@ -151,20 +86,18 @@ def _aggregate_pressures(stack, drives):
         def __init__(self, line, i):
             self.line, self.i = line, i
 
-        def publish(self, msg):
-            values[self.line][self.i] = msg.fluid_pressure
+        def publish(self, data):
+            values[self.line][self.i] = cdr.unpack_fluid_pressure(data)[2]
 
     plant._pub_pressure = [(_Store(0, i), _Store(1, i)) for i in range(len(names))]
     pub = plant.create_publisher(JointState, AGGREGATE_TOPIC, STATE_QOS)
-    msg = JointState(name=names)
+    encoder = cdr.JointStateEncoder(names, fields=('position', 'velocity'))
     real_js = plant._pub_js
 
-    def publish_js(js):
-        msg.header = js.header
-        msg.position = values[0]
-        msg.velocity = values[1]
-        pub.publish(msg)
-        real_js.publish(js)
+    def publish_js(data):
+        sec, nanosec = cdr.Reader(data).stamp()
+        pub.publish(encoder.pack(sec, nanosec, values[0], values[1]))
+        real_js.publish(data)
     plant._pub_js = common.PublishProxy(real_js)
     plant._pub_js.publish = publish_js
     for drive in drives:
@@ -173,14 +106,16 @@ def _aggregate_pressures(stack, drives):
                 drive.destroy_subscription(sub)
     index = {drive.joint: names.index(drive.joint) for drive in drives}
     node = Node('pressure_fanout', context=stack.context)
+    decoder = cdr.JointStateDecoder()
 
-    def on_pressures(agg):
+    def on_pressures(data):
+        agg = decoder.decode(data)
         pa, pb = agg.position, agg.velocity
         for drive in drives:
             i = index[drive.joint]
-            drive._on_pressure(0, _Pressure(pa[i]))
-            drive._on_pressure(1, _Pressure(pb[i]))
-    node.create_subscription(JointState, AGGREGATE_TOPIC, on_pressures, SENSOR_QOS)
+            drive.on_pressure(0, pa[i])
+            drive.on_pressure(1, pb[i])
+    node.create_subscription(JointState, AGGREGATE_TOPIC, on_pressures, SENSOR_QOS, raw=True)
     stack.add_node(node)
 
 
@@ -210,7 +145,7 @@ def build_stack(context, rate_hz, realtime, brake_s, manager=True, variants=()):
     tracker = common.CycleTracker(stack.joints)
     plant = stack.plant
     plant._pub_js = common.PublishProxy(
-        plant._pub_js, before=lambda msg: tracker.source(_stamp_key(msg.header.stamp)))
+        plant._pub_js, before=lambda data: tracker.source(_stamp_key(data)))
     for joint, drive in stack.drives.items():
         drive._pub_effort = common.PublishProxy(
             drive._pub_effort,

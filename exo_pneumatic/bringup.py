@@ -2,8 +2,10 @@
 ``bringup``: the plant, the drives and the mode manager in one process, one EventsExecutor.
 
 Separate processes, or the multi-threaded executor, cost far more on a small machine (see
-the README's benchmarks), so the whole simulated exoskeleton is composed here.  Each node
-still runs on its own too (``ros2 run exo_pneumatic joint_drive ...``).
+the README's benchmarks), so the whole simulated exoskeleton is composed here.  The drives of
+the process share one ``/joint_states`` subscription, one watchdog and one diagnostics timer
+(:class:`DriveFanout`).  Each node still runs on its own too
+(``ros2 run exo_pneumatic joint_drive ...``).
 
 :class:`Stack` is the in-process API the session, the tests and the benchmarks use.
 """
@@ -15,16 +17,24 @@ import time
 
 from ament_index_python.packages import get_package_share_directory
 from ament_index_python.packages import PackageNotFoundError
+from exo_pneumatic import raw_topics
 from exo_pneumatic import spinning
+from exo_pneumatic import topics
 from exo_pneumatic.drive_node import JointDrive
 from exo_pneumatic.joints import arm_joints
 from exo_pneumatic.joints import JOINT_NAMES
 from exo_pneumatic.mode_manager_node import ModeManager
 from exo_pneumatic.plant_node import SimPlant
+from exo_pneumatic.qos import SENSOR_QOS
+from exo_pneumatic.rejections import RejectionLog
 import rclpy
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
 
 PARAMS_FILE_NAME = 'exo_pneumatic.yaml'
 
@@ -67,6 +77,72 @@ def _overrides(values):
     return [Parameter(name, value=value) for name, value in (values or {}).items()]
 
 
+class DriveFanout(Node):
+    """
+    One ``/joint_states`` subscription, one watchdog and one diagnostics timer for the drives.
+
+    Each message is decoded once and handed to every drive
+    (:meth:`~exo_pneumatic.drive_node.JointDrive.handle_joint_states`); the timer runs every
+    drive's :meth:`~exo_pneumatic.drive_node.JointDrive.check_watchdog` (steady clock: each
+    drive judges staleness on its own clock) and another its ``/diagnostics``.
+
+    Add the drives (constructed with ``composed=True``) with :meth:`add_drive`, then call
+    :meth:`start_timers`.  In a lockstep
+    stack the fanout runs with ``use_sim_time``, and its clock is the drives' clock: one
+    ``/clock`` subscription per process.
+
+    :param node_name: node name.
+    :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
+    """
+
+    def __init__(self, node_name='drive_fanout', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.drives = []
+        self.rejections = RejectionLog(self.get_logger().warning)
+        self._decode = raw_topics.joint_state_decoder()
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
+                                 SENSOR_QOS, raw=True)
+        self.watchdog_timer = None
+        self.diagnostics_timer = None
+
+    def add_drive(self, drive):
+        """Feed ``drive``; watch it once :meth:`start_watchdog` has been called."""
+        self.drives.append(drive)
+
+    def start_timers(self):
+        """
+        Start the watchdog and the diagnostics timers of the drives added.
+
+        The watchdog runs at half the shortest stale timeout (steady clock), the diagnostics
+        at the shortest ``diagnostics_period_s`` of the drives (the node clock: simulated time
+        in lockstep, as for a drive on its own with ``use_sim_time``).
+        """
+        if self.watchdog_timer is None and self.drives:
+            self.watchdog_timer = self.create_timer(
+                min(d.stale_timeout_s for d in self.drives) / 2.0, self._on_watchdog,
+                clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.diagnostics_timer = self.create_timer(
+                min(d.diagnostics_period_s for d in self.drives), self._on_diagnostics)
+
+    def remove_drive(self, drive):
+        """Stop feeding and watching ``drive``."""
+        self.drives.remove(drive)
+
+    def _on_joint_states(self, data):
+        msg = raw_topics.decode(self._decode, data, self.rejections, 'joint_states')
+        if msg is not None:
+            for drive in self.drives:
+                drive.handle_joint_states(msg)
+
+    def _on_watchdog(self):
+        for drive in self.drives:
+            drive.check_watchdog()
+
+    def _on_diagnostics(self):
+        for drive in self.drives:
+            drive.publish_diagnostics()
+
+
 class Stack:
     """
     The simulated exoskeleton in one process: plant, drives, mode manager on one executor.
@@ -89,19 +165,27 @@ class Stack:
         plant.setdefault('realtime', realtime)
         drive_overrides = dict(drive_params or {})
         if not realtime:
-            # Lockstep runs on the plant's /clock: wall-time gaps are not sensor dropouts.
-            drive_overrides.setdefault('use_sim_time', True)
+            # The lockstep plant steps once every drive has sent its valves for the cycle.
+            drive_overrides.setdefault('valve_keepalive_s', 0.0)
         self.nodes = []
         try:
             self.plant = SimPlant(context=context, parameter_overrides=_overrides(plant))
             self.nodes.append(self.plant)
+            # Lockstep drives judge staleness on the plant's /clock (wall-time gaps are not
+            # sensor dropouts), through the fanout's clock: one /clock subscription.
+            self.fanout = DriveFanout(
+                context=context, parameter_overrides=_overrides({'use_sim_time': not realtime}))
+            self.nodes.append(self.fanout)
+            clock = None if realtime else self.fanout.get_clock()
             self.drives = {}
             for joint in self.joints:
                 drive = JointDrive(node_name='{}_drive'.format(joint), joint=joint,
-                                   context=context,
+                                   context=context, composed=True, clock=clock,
                                    parameter_overrides=_overrides(drive_overrides))
                 self.drives[joint] = drive
                 self.nodes.append(drive)
+                self.fanout.add_drive(drive)
+            self.fanout.start_timers()
             self.mode_manager = None
             if manager_params is not None:
                 manager = dict(manager_params)
@@ -119,6 +203,23 @@ class Stack:
         """Add another node (a recorder, a test probe) to the stack's executor."""
         self.executor.add_node(node)
         self.nodes.append(node)
+
+    def remove_drive(self, joint):
+        """
+        Take the drive of ``joint`` out of the stack (as if its process had died).
+
+        Events already queued for it are flushed, so nothing calls it once this returns.
+
+        :returns: the drive node, not yet destroyed.
+        """
+        drive = self.drives.pop(joint)
+        self.fanout.remove_drive(drive)
+        self.executor.remove_node(drive)
+        self.nodes.remove(drive)
+        # The EventsExecutor still dispatches events queued before the removal.
+        for _ in range(20):
+            self.executor.spin_once(timeout_sec=0.005)
+        return drive
 
     def spin_until(self, predicate, timeout_s, spin_timeout_s=0.05):
         """

@@ -3,7 +3,10 @@
 
 A thin wrapper around :class:`exo_pneumatic.drive_control.DriveController`: it validates what
 arrives, runs one control cycle per ``/joint_states`` sample (at most ``control_rate_hz``), and
-publishes the valve command, effort and stiffness of every cycle.  Any stale or invalid input
+publishes the effort and stiffness of every cycle, and the valve command whenever it changes
+and at least every ``valve_keepalive_s``.  The per-cycle topics are published and taken as
+serialised bytes (:mod:`exo_pneumatic.cdr`): the same standard messages on the wire, at half
+the cost of rclpy message objects.  Any stale or invalid input
 puts the drive in its safe state (both valves closed: the trapped air holds the torque and the
 stiffness of that moment; venting would drop the arm), publishes the reason on
 ``/exo/<joint>/drive_state``, and it resumes bumplessly once the inputs are good again.
@@ -21,7 +24,9 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from exo_pneumatic import cdr
 from exo_pneumatic import diagnostics
+from exo_pneumatic import raw_topics
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
 from exo_pneumatic import valves
@@ -54,6 +59,9 @@ from std_srvs.srv import Trigger
 
 SENSOR_MAX_PA = 2e6
 """Highest pressure a line sensor may plausibly report, Pa absolute."""
+
+HOLD_LOG_PERIOD_S = 5.0
+"""A hold reason is logged at most this often (``drive_state`` carries every change), s."""
 
 # parameter -> (DriveSettings field, default, description, low, high)
 TUNING = {
@@ -88,8 +96,9 @@ TUNING = {
 }
 
 
-def _stamp_s(stamp):
-    return stamp.sec + 1e-9 * stamp.nanosec
+VALVE_MESSAGES = {(a, b): cdr.pack_uint8_array((a, b))
+                  for a in valves.VALVE_NAMES for b in valves.VALVE_NAMES}
+"""The serialised valve command of every pair of codes."""
 
 
 class JointDrive(Node):
@@ -98,11 +107,19 @@ class JointDrive(Node):
 
     :param node_name: node name (default ``joint_drive``; bringup uses ``<joint>_drive``).
     :param joint: joint name, overriding the ``joint`` parameter's default.
+    :param composed: True when an owner in the same process (:class:`exo_pneumatic.bringup.
+        Stack`) feeds it ``/joint_states`` (:meth:`handle_joint_states`) and runs its watchdog
+        (:meth:`check_watchdog`) and diagnostics (:meth:`publish_diagnostics`): one
+        subscription and two timers per process instead of one and two per drive.
+    :param clock: an :class:`rclpy.clock.Clock` to judge input staleness by (default: the
+        node's ROS clock under ``use_sim_time``, else the monotonic clock); a composed
+        lockstep stack passes one simulated clock for all its drives.
     :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
     :raises ValueError: when the joint or the parameters are invalid.
     """
 
-    def __init__(self, node_name='joint_drive', joint='', **kwargs):
+    def __init__(self, node_name='joint_drive', joint='', composed=False, clock=None,
+                 **kwargs):
         super().__init__(node_name, **kwargs)
         self.joint = declare(self, 'joint', joint,
                              'the joint this drive runs: left_j1 ... right_j6', read_only=True)
@@ -120,6 +137,11 @@ class JointDrive(Node):
         self.aux_divider = declare(self, 'aux_publish_divider', 10,
                                    'publish pressure targets, set position and tracking '
                                    'error every N cycles', 1, 1000)
+        self.valve_keepalive_s = declare(
+            self, 'valve_keepalive_s', 0.04,
+            'valve commands are published when they change and at least this often, s '
+            '(0 = every cycle, as a lockstep plant needs; keep it below the valve timeout of '
+            'the plant or driver, 0.1 s)', 0.0, 1.0)
         initial_mode = declare(self, 'initial_mode', PATIENT_IN_CHARGE,
                                'mode until /exo/mode says otherwise', read_only=True)
         tuning = {}
@@ -137,9 +159,9 @@ class JointDrive(Node):
                                 read_only=True)
             for field in dataclasses.fields(FaultConfig)}))
         self.mode_received = False
-        diagnostics_period_s = declare(self, 'diagnostics_period_s', 1.0,
-                                       'period of the /diagnostics status, s (node clock)',
-                                       0.05, 60.0, read_only=True)
+        self.diagnostics_period_s = declare(
+            self, 'diagnostics_period_s', 1.0, 'period of the /diagnostics status, s (node clock)',
+            0.05, 60.0, read_only=True)
         self.rejections = RejectionLog(self.get_logger().warning)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -162,12 +184,19 @@ class JointDrive(Node):
                                                       STATE_QOS)
         self.create_service(Trigger, topics.joint_topic(j, 'reset_faults'), self._on_reset)
 
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
-                                 SENSOR_QOS)
-        self.create_subscription(FluidPressure, topics.joint_topic(j, 'pressure_a'),
-                                 lambda msg: self._on_pressure(0, msg), SENSOR_QOS)
-        self.create_subscription(FluidPressure, topics.joint_topic(j, 'pressure_b'),
-                                 lambda msg: self._on_pressure(1, msg), SENSOR_QOS)
+        self.composed = composed
+        if not composed:
+            decode = raw_topics.joint_state_decoder()
+            self.create_subscription(
+                JointState, topics.JOINT_STATES,
+                lambda data: self.handle_joint_states(
+                    raw_topics.decode(decode, data, self.rejections, 'joint_states')),
+                SENSOR_QOS, raw=True)
+        for line in (0, 1):
+            self.create_subscription(
+                FluidPressure, topics.joint_topic(j, 'pressure_' + 'ab'[line]),
+                lambda data, line=line: self._on_pressure_data(line, data), SENSOR_QOS,
+                raw=True)
         self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS)
         for mode in MODES:
             self.create_subscription(
@@ -185,14 +214,20 @@ class JointDrive(Node):
         self.last_output = None
         self.cycles = 0
         self.joint_states_received = 0
-        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        if clock is None and self.get_parameter('use_sim_time').value:
+            clock = self.get_clock()
+        self._stale_clock = clock
         self.last_valves = None
+        self._valves_sent_s = -math.inf
+        self.valve_messages = 0
+        self._names_seen = None
+        self._hold_logged = {}
+        self._index_seen = None
         self._publish_state('hold: waiting for /joint_states and pressures')
-        self._watchdog = self.create_timer(self.stale_timeout_s / 2.0, self._on_watchdog)
-        self._diagnostics_timer = self.create_timer(diagnostics_period_s,
-                                                    self.publish_diagnostics)
-        self._valves_msg = UInt8MultiArray()
-        self._float = Float64()
+        self._watchdog = (None if composed else
+                          self.create_timer(self.stale_timeout_s / 2.0, self.check_watchdog))
+        self._diagnostics_timer = (None if composed else self.create_timer(
+            self.diagnostics_period_s, self.publish_diagnostics))
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -201,7 +236,7 @@ class JointDrive(Node):
         for param in params:
             if param.name in TUNING:
                 tuning[TUNING[param.name][0]] = param.value
-            elif param.name == 'stale_timeout_s':
+            elif param.name in ('stale_timeout_s', 'valve_keepalive_s'):
                 continue
         try:
             settings = DriveSettings(geometry=self.settings.geometry,
@@ -218,19 +253,35 @@ class JointDrive(Node):
         for param in params:
             if param.name == 'stale_timeout_s':
                 self.stale_timeout_s = param.value
+            elif param.name == 'valve_keepalive_s':
+                self.valve_keepalive_s = param.value
         return SetParametersResult(successful=True)
 
     # -- inputs -------------------------------------------------------------------------------
 
     def _now_s(self):
-        # Monotonic wall time, or simulated time under use_sim_time (then a paused simulation
-        # does not look like a sensor dropout).  rclpy's clock costs ~7 % of a 200 Hz cycle.
-        if self._sim_time:
-            return self.get_clock().now().nanoseconds * 1e-9
+        # Monotonic wall time, or simulated time (then a paused simulation does not look like
+        # a sensor dropout).  rclpy's clock costs ~7 % of a 200 Hz cycle: only when needed.
+        if self._stale_clock is not None:
+            return self._stale_clock.now().nanoseconds * 1e-9
         return time.monotonic()
 
-    def _on_pressure(self, line, msg):
-        value = msg.fluid_pressure
+    def _on_pressure_data(self, line, data):
+        name = 'pressure_' + 'ab'[line]
+        sample = raw_topics.decode(raw_topics.decode_fluid_pressure, data, self.rejections, name)
+        if sample is None:
+            self._pressure_problem[line] = '{} undecodable'.format(name)
+            self._pressure[line] = (None, self._now_s())
+            return
+        self.on_pressure(line, sample[2])
+
+    def on_pressure(self, line, value):
+        """
+        Take one line pressure sample (what a ``pressure_a`` / ``pressure_b`` message carries).
+
+        :param line: 0 for line a, 1 for line b.
+        :param value: the pressure, Pa absolute (validated here).
+        """
         name = 'pressure_' + 'ab'[line]
         if not math.isfinite(value):
             self._pressure_problem[line] = '{} not finite'.format(name)
@@ -256,11 +307,24 @@ class JointDrive(Node):
             return None
         return index
 
-    def _on_joint_states(self, msg):
-        self.joint_states_received += 1
-        index = self._joint_index(msg, 'joint_states')
-        if index is None:
+    def handle_joint_states(self, msg):
+        """
+        Run a control cycle for one ``/joint_states`` sample.
+
+        :param msg: a :class:`exo_pneumatic.cdr.JointStateView` (None: an undecodable
+            message, already rejected).
+        """
+        if msg is None:
             return
+        self.joint_states_received += 1
+        if msg.name is self._names_seen:
+            # The decoder hands back the same names tuple while the names do not change.
+            index = self._index_seen
+        else:
+            index = self._joint_index(msg, 'joint_states')
+            if index is None:
+                return
+            self._names_seen, self._index_seen = msg.name, index
         n = len(msg.name)
         if len(msg.position) != n or (msg.velocity and len(msg.velocity) != n):
             self.rejections.reject('joint_states: array lengths do not match names',
@@ -277,7 +341,7 @@ class JointDrive(Node):
             return
         now = self._now_s()
         self._last_js_time = now
-        stamp = _stamp_s(msg.header.stamp) or now
+        stamp = msg.stamp_s or now
         if (self._last_cycle_stamp is not None
                 and 0.0 <= stamp - self._last_cycle_stamp < 0.9 / self.control_rate_hz):
             return
@@ -294,11 +358,9 @@ class JointDrive(Node):
             return
         self.last_output = out
         self.cycles += 1
-        self._publish_valves(out.valve_a, out.valve_b)
-        self._float.data = out.effort_nm
-        self._pub_effort.publish(self._float)
-        self._float.data = out.stiffness_nm_per_rad
-        self._pub_stiffness.publish(self._float)
+        self._publish_valves(out.valve_a, out.valve_b, now)
+        self._pub_effort.publish(cdr.pack_float64(out.effort_nm))
+        self._pub_stiffness.publish(cdr.pack_float64(out.stiffness_nm_per_rad))
         self._cycle += 1
         if self._cycle % self.aux_divider == 0:
             self._pub_targets.publish(Float64MultiArray(data=[out.target_pa_pa, out.target_pb_pa]))
@@ -368,19 +430,27 @@ class JointDrive(Node):
             self.rejections.reject('joint_command: clamped to the range of motion',
                                    '{:.3f} rad -> {:.3f} rad'.format(requested, clamped))
 
-    def _on_watchdog(self):
-        now = self._now_s()
+    def check_watchdog(self):
+        """Put the drive in its safe state if ``/joint_states`` has gone stale."""
         if self._last_js_time is None:
             return
+        now = self._now_s()
         if now - self._last_js_time > self.stale_timeout_s:
             self._enter_hold('joint_states stale')
 
     # -- outputs ------------------------------------------------------------------------------
 
-    def _publish_valves(self, code_a, code_b):
-        self._valves_msg.data = [valves.validate_code(code_a), valves.validate_code(code_b)]
-        self._pub_valves.publish(self._valves_msg)
-        self.last_valves = (code_a, code_b)
+    def _publish_valves(self, code_a, code_b, now=None, force=False):
+        """Publish a valve command if it changed or the keep-alive period has passed."""
+        codes = (valves.validate_code(code_a), valves.validate_code(code_b))
+        if now is None:
+            now = self._now_s()
+        if (force or codes != self.last_valves
+                or not now - self._valves_sent_s < self.valve_keepalive_s):
+            self._pub_valves.publish(VALVE_MESSAGES[codes])
+            self._valves_sent_s = now
+            self.valve_messages += 1
+        self.last_valves = codes
 
     def _enter_hold(self, reason):
         self.controller.hold()
@@ -414,7 +484,12 @@ class JointDrive(Node):
             if state.startswith('hold: waiting') or state == 'hold: drive stopped':
                 self.get_logger().info('safe state (valves closed): ' + state[6:])
             elif state.startswith('hold'):
-                self.get_logger().warning('safe state (valves closed): ' + state[6:])
+                # Input flickering between two faults (a NaN sample, then the watchdog's
+                # stale) would log every few ms: each reason at most every 5 s.
+                now = time.monotonic()
+                if now - self._hold_logged.get(state, -math.inf) >= HOLD_LOG_PERIOD_S:
+                    self._hold_logged[state] = now
+                    self.get_logger().warning('safe state (valves closed): ' + state[6:])
 
     @property
     def state(self):
@@ -434,7 +509,7 @@ class JointDrive(Node):
             acknowledge the command, so that a process exiting next does not lose it, s.
         """
         self.controller.hold()
-        self._publish_valves(valves.CLOSED, valves.CLOSED)
+        self._publish_valves(valves.CLOSED, valves.CLOSED, force=True)
         self._publish_state('hold: drive stopped')
         self._pub_valves.wait_for_all_acked(Duration(seconds=ack_timeout_s))
 

@@ -4,7 +4,8 @@
 It stands in for the hardware driver and speaks the same topics: it publishes
 ``/joint_states`` (effort = the pneumatic torque acting) and every line pressure, and takes
 the drives' valve commands.  The physics is :class:`exo_pneumatic.plant_model.PneumaticPlant`,
-integrated with a fixed internal step, so results do not depend on callback timing.
+integrated with a fixed internal step, so results do not depend on callback timing.  The
+per-cycle topics are published and taken as serialised bytes (:mod:`exo_pneumatic.cdr`).
 
 Two clocks:
 
@@ -22,7 +23,8 @@ is older than ``valve_timeout_s`` of simulated time.
 import math
 import time
 
-from builtin_interfaces.msg import Time
+from exo_pneumatic import cdr
+from exo_pneumatic import raw_topics
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
 from exo_pneumatic import valves
@@ -85,12 +87,6 @@ def parse_sensor_fault(text):
             return kind, value
     raise ValueError("sensor fault must be '', 'freeze', 'dropout', 'offset:<Pa>' or "
                      "'out_of_range:<Pa>', got {!r}".format(text))
-
-
-def sim_time_msg(time_s):
-    """Return a ``builtin_interfaces/Time`` for ``time_s`` seconds."""
-    sec = int(math.floor(time_s))
-    return Time(sec=sec, nanosec=min(int(round((time_s - sec) * 1e9)), 999999999))
 
 
 class SimPlant(Node):
@@ -180,7 +176,8 @@ class SimPlant(Node):
                                       STATE_QOS)))
             self.create_subscription(
                 UInt8MultiArray, topics.joint_topic(name, 'valves'),
-                lambda msg, name=name: self._on_valves(name, msg), COMMAND_QOS)
+                lambda data, name=name: self._on_valves_data(name, data), COMMAND_QOS,
+                raw=True)
         self._pub_clock = (self.create_publisher(Clock, topics.CLOCK, STATE_QOS)
                            if self.publish_clock else None)
         self.create_subscription(JointState, topics.HUMAN_TORQUE, self._on_human_torque,
@@ -194,9 +191,9 @@ class SimPlant(Node):
         self._published_at = None
         self.cycles = 0
         self.started = False
-        self._js = JointState(name=list(self.joint_names))
-        self._fp = FluidPressure()
-        self._fp.variance = float(noise) ** 2
+        self._js = cdr.JointStateEncoder(self.joint_names)
+        self._interaction = cdr.JointStateEncoder(self.joint_names, fields=('effort',))
+        self._fp = cdr.FluidPressureEncoder(variance_pa2=float(noise) ** 2)
         if self.realtime:
             self._timer = self.create_timer(1.0 / self.rate_hz, self._on_realtime_tick)
         else:
@@ -240,9 +237,19 @@ class SimPlant(Node):
 
     # -- inputs -------------------------------------------------------------------------------
 
-    def _on_valves(self, name, msg):
+    def _on_valves_data(self, name, data):
+        codes = raw_topics.decode(raw_topics.decode_uint8_array, data, self.rejections,
+                                  '{} valves'.format(name))
+        self.on_valves(name, b'' if codes is None else codes)
+
+    def on_valves(self, name, data):
+        """
+        Take one joint's valve command (what its ``valves`` message carries).
+
+        :param name: the joint.
+        :param data: the codes ``[line_a, line_b]`` (bytes); anything else closes the joint.
+        """
         i = self._index[name]
-        data = bytes(msg.data)
         if len(data) != 2 or data[0] > 3 or data[1] > 3:
             self.rejections.reject('{} valves: need [line_a, line_b] codes 0-3'.format(name),
                                    list(data))
@@ -325,27 +332,22 @@ class SimPlant(Node):
     def publish_cycle(self):
         """Publish pressures, ``/joint_states``, the interaction torque and ``/clock``."""
         plant = self.plant
-        stamp = sim_time_msg(plant.time_s)
+        sec, nanosec = cdr.split_time(plant.time_s)
         pa, pb = plant.measured_pressures_pa()
-        fp = self._fp
-        fp.header.stamp = stamp
-        for i, (pub_a, pub_b) in enumerate(self._pub_pressure):
-            fp.fluid_pressure = float(pa[i])
-            pub_a.publish(fp)
-            fp.fluid_pressure = float(pb[i])
-            pub_b.publish(fp)
+        pack = self._fp.pack
+        for (pub_a, pub_b), value_a, value_b in zip(self._pub_pressure, pa.tolist(),
+                                                    pb.tolist()):
+            pub_a.publish(pack(sec, nanosec, value_a))
+            pub_b.publish(pack(sec, nanosec, value_b))
         self._awaiting = set(range(len(self.joint_names)))
         self._published_at = time.monotonic()
-        js = self._js
-        js.header.stamp = stamp
-        js.position = plant.measured_positions_rad().tolist()
-        js.velocity = plant.velocities_rad_s.tolist()
-        js.effort = plant.pneumatic_torque_nm.tolist()
-        self._pub_js.publish(js)
-        self._pub_interaction.publish(JointState(
-            header=js.header, name=js.name, effort=plant.human_torque_nm.tolist()))
+        self._pub_js.publish(self._js.pack(
+            sec, nanosec, plant.measured_positions_rad().tolist(),
+            plant.velocities_rad_s.tolist(), plant.pneumatic_torque_nm.tolist()))
+        self._pub_interaction.publish(self._interaction.pack(
+            sec, nanosec, plant.human_torque_nm.tolist()))
         if self._pub_clock is not None:
-            self._pub_clock.publish(Clock(clock=stamp))
+            self._pub_clock.publish(cdr.pack_clock(sec, nanosec))
         self.cycles += 1
 
 

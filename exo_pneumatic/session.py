@@ -25,10 +25,10 @@ import argparse
 import math
 import os
 import shutil
-import struct
 import sys
 import time
 
+from exo_pneumatic import cdr
 from exo_pneumatic import session_report
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
@@ -68,21 +68,6 @@ DEEP = QoSProfile(depth=1000)
 
 def _stamp_s(stamp):
     return stamp.sec + 1e-9 * stamp.nanosec
-
-
-def _cdr_float64(data):
-    """Return the value of a serialised ``std_msgs/Float64`` (little-endian CDR)."""
-    return struct.unpack_from('<d', data, 4)[0] if data[1] == 1 else \
-        struct.unpack_from('>d', data, 4)[0]
-
-
-def _cdr_fluid_pressure(data):
-    """Return (stamp s, fluid_pressure Pa) of a serialised ``sensor_msgs/FluidPressure``."""
-    end = '<' if data[1] == 1 else '>'
-    sec, nanosec, length = struct.unpack_from(end + 'iII', data, 4)
-    offset = 16 + length
-    offset += (-(offset - 4)) % 8  # float64 aligned to 8 from the start of the payload
-    return sec + 1e-9 * nanosec, struct.unpack_from(end + 'd', data, offset)[0]
 
 
 class Scenario:
@@ -324,16 +309,16 @@ class SessionScript(Node):
                 self.data.interaction_nm[k, i] = msg.effort[names.index(name)]
 
     def _on_pressure(self, i, field, data):
-        stamp, value = _cdr_fluid_pressure(data)
-        k = self.data.row(stamp)
+        sec, nanosec, value, _ = cdr.unpack_fluid_pressure(data)
+        k = self.data.row(sec + 1e-9 * nanosec)
         if k is not None:
             getattr(self.data, field)[k, i] = value
 
     def _on_stiffness(self, i, data):
-        self.data.stiffness_nm_per_rad[self._row, i] = _cdr_float64(data)
+        self.data.stiffness_nm_per_rad[self._row, i] = cdr.unpack_float64(data)
 
     def _on_set_position(self, i, data):
-        self.data.set_position_rad[self._row, i] = _cdr_float64(data)
+        self.data.set_position_rad[self._row, i] = cdr.unpack_float64(data)
         self.data.set_position_sampled[self._row, i] = True
 
     def _on_mode(self, msg):

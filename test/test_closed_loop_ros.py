@@ -186,3 +186,49 @@ def test_commands_stay_within_codes_and_pressure_limits(ros_context):
             assert targets and min(targets) >= FLOOR_PA and max(targets) <= CEIL_PA
     finally:
         stack.shutdown()
+
+
+@pytest.mark.parametrize('realtime', [False, True])
+def test_the_drives_of_a_process_share_one_subscription_and_one_clock(ros_context, realtime):
+    joints = ['left_j3', 'right_j5']
+    stack = Stack(context=ros_context, joints=joints, realtime=realtime,
+                  plant_params={'startup_brake_s': 0.0})
+    plant = stack.plant
+    try:
+        # Graph counts arrive by discovery: wait for them, bounded.
+        assert stack.spin_until(lambda: plant.count_subscribers(topics.JOINT_STATES) >= 1, 5.0)
+        stack.spin_until(lambda: False, 0.3)
+        assert plant.count_subscribers(topics.JOINT_STATES) == 1
+        for drive in stack.drives.values():
+            assert drive.composed and drive._watchdog is None
+        # Lockstep: the drives judge staleness on simulated time through one /clock reader.
+        assert plant.count_subscribers(topics.CLOCK) == (0 if realtime else 1)
+        assert stack.run_for(1.0)
+        assert all(d.state == 'ok: patient_in_charge' for d in stack.drives.values())
+        # Lockstep needs a valve command per cycle; real time sends changes and keep-alives.
+        cycles = {j: d.cycles for j, d in stack.drives.items()}
+        sent = {j: d.valve_messages for j, d in stack.drives.items()}
+        assert stack.run_for(1.0)
+        for joint, drive in stack.drives.items():
+            ran, valves = drive.cycles - cycles[joint], drive.valve_messages - sent[joint]
+            if realtime:
+                assert valves < ran, (joint, valves, ran)
+            else:
+                assert valves == ran, (joint, valves, ran)
+    finally:
+        stack.shutdown()
+
+
+def test_a_composed_drive_holds_when_joint_states_stop(ros_context):
+    stack = Stack(context=ros_context, joints=['right_j5'], realtime=True,
+                  plant_params={'startup_brake_s': 0.0})
+    try:
+        drive = stack.drives['right_j5']
+        assert stack.run_for(0.5)
+        assert drive.state == 'ok: patient_in_charge'
+        stack.plant._timer.cancel()
+        assert stack.spin_until(lambda: drive.state == 'hold: joint_states stale', 2.0)
+        stack.plant._timer.reset()
+        assert stack.spin_until(lambda: drive.state.startswith('ok'), 5.0), drive.state
+    finally:
+        stack.shutdown()

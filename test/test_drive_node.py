@@ -7,6 +7,7 @@ must never crash, and its documented safe state is both valves closed (``hold: <
 """
 
 import math
+import struct
 import time
 
 from exo_pneumatic import topics
@@ -173,3 +174,71 @@ def test_parameters_out_of_range_are_refused(fake):
 def test_unknown_joint_parameter_fails_construction(ros_context):
     with pytest.raises(ValueError, match='unknown joint'):
         JointDrive(node_name='bad_drive', joint='left_j7', context=ros_context)
+
+
+def _valve_messages_while(fake, seconds, **send):
+    start, samples = fake.drive.valve_messages, fake.drive.joint_states_received
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        fake.send(**send)
+    return fake.drive.valve_messages - start, fake.drive.joint_states_received - samples
+
+
+def test_valves_are_sent_on_change_and_kept_alive(fake):
+    # Bad samples hold the drive: valves closed, the same command for every sample.
+    fake.drive.set_parameters([Parameter('valve_keepalive_s', value=0.05)])
+    _valve_messages_while(fake, 0.1, position=math.nan)
+    sent, samples = _valve_messages_while(fake, 1.0, position=math.nan)
+    assert samples > 60, samples
+    # About one keep-alive per 50 ms of (monotonic) drive time, not one per sample.
+    assert 15 <= sent <= 25, (sent, samples)
+    assert fake.last_valves() == (0, 0)
+    # A change goes out in the cycle it happens: good input again opens a valve at once.
+    for _ in range(100):
+        before = fake.drive.valve_messages
+        fake.send()
+        if fake.drive.last_valves != (0, 0):
+            break
+    assert fake.drive.last_valves != (0, 0)
+    assert fake.drive.valve_messages == before + 1
+    fake.spin(0.05)
+    assert fake.last_valves() == fake.drive.last_valves
+
+
+def test_zero_keepalive_sends_valves_every_cycle(fake):
+    fake.drive.set_parameters([Parameter('valve_keepalive_s', value=0.0)])
+    sent, samples = _valve_messages_while(fake, 0.3, position=math.nan)
+    # Every sample sends its hold command (the watchdog's holds add more).
+    assert samples > 10 and sent >= samples
+
+
+def _be_fluid_pressure(sec, nanosec, value):
+    # Big-endian plain CDR (encapsulation 00 00), as a big-endian host would send it.
+    return b'\x00\x00\x00\x00' + struct.pack('>iII', sec, nanosec, 1) + b'\x00' + b'\x00' * 3 \
+        + struct.pack('>dd', value, 0.0)
+
+
+def test_pressures_in_either_byte_order_are_read(fake):
+    fake.pa.publish(_be_fluid_pressure(1, 2, 123456.0))
+    deadline = time.monotonic() + 2.0
+    while fake.drive._pressure[0][0] != 123456.0 and time.monotonic() < deadline:
+        fake.executor.spin_once(timeout_sec=0.01)
+    assert fake.drive._pressure[0][0] == 123456.0
+
+
+@pytest.mark.parametrize('data', [b'\x00\x01\x00\x00\x01', b'garbage!', b''])
+def test_undecodable_messages_are_rejected_and_hold(fake, data):
+    counts = fake.drive.rejections.counts
+    for publisher, cause in ((fake.js, 'joint_states'), (fake.pa, 'pressure_a')):
+        deadline = time.monotonic() + 2.0
+        while not counts.get(cause + ': undecodable message') and time.monotonic() < deadline:
+            publisher.publish(data)
+            fake.spin(0.01)
+        assert counts.get(cause + ': undecodable message', 0) >= 1, counts
+    fake.js.publish(JointState(name=[JOINT], position=[0.0], velocity=[0.0]))
+    fake.spin(0.01)
+    assert fake.drive.state == 'hold: pressure_a undecodable', fake.drive.state
+    deadline = time.monotonic() + 5.0
+    while not fake.drive.state.startswith('ok') and time.monotonic() < deadline:
+        fake.send()
+    assert fake.drive.state == 'ok: patient_in_charge'

@@ -9,6 +9,7 @@ frozen clock here, so a second line for a cause would be a flood).
 
 import math
 
+from exo_pneumatic import cdr
 from exo_pneumatic import topics
 from exo_pneumatic.bringup import Stack
 from exo_pneumatic.qos import LATCHED_QOS
@@ -64,7 +65,8 @@ class Recorder:
         self._store = store
 
     def publish(self, msg):
-        self._store.append(list(msg.data))
+        data = cdr.unpack_uint8_array(msg) if isinstance(msg, bytes) else msg.data
+        self._store.append(list(data))
         self._publisher.publish(msg)
 
     def __getattr__(self, name):

@@ -126,23 +126,6 @@ def test_user_parameters_override_the_package_parameter_file():
         rclpy.try_shutdown(context=context)
 
 
-@pytest.mark.parametrize('frame_id', ['', 'a', 'abc', 'abcdefg', 'right_j5/pressure_a'])
-@pytest.mark.parametrize('stamp_s, pressure_pa', [(0.0, 0.0), (12.345, 123456.789),
-                                                  (2000.005, 5e3)])
-def test_raw_readers_decode_what_rclpy_serialises(frame_id, stamp_s, pressure_pa):
-    from builtin_interfaces.msg import Time
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import FluidPressure
-    from std_msgs.msg import Float64
-    msg = FluidPressure(fluid_pressure=pressure_pa, variance=4.0)
-    sec = int(stamp_s)
-    msg.header.stamp = Time(sec=sec, nanosec=int(round((stamp_s - sec) * 1e9)))
-    msg.header.frame_id = frame_id
-    stamp, value = session._cdr_fluid_pressure(serialize_message(msg))
-    assert stamp == pytest.approx(stamp_s, abs=1e-9) and value == pressure_pa
-    assert session._cdr_float64(serialize_message(Float64(data=-pressure_pa))) == -pressure_pa
-
-
 def test_realtime_session_without_bag_writes_csv_in_process(ros_context, tmp_path):
     import csv
     out = tmp_path / 'rt'

@@ -45,12 +45,7 @@ def test_restarted_drive_resynchronises_without_a_torque_step(ros_context):
         assert old.state == 'ok: robot_in_charge'
         q_before = probe.joint_position(JOINT)
         t_kill = stack.plant.plant.time_s
-        stack.executor.remove_node(old)
-        stack.nodes.remove(old)
-        # The EventsExecutor still dispatches events queued before the removal: flush them.
-        for _ in range(20):
-            stack.executor.spin_once(timeout_sec=0.005)
-        del stack.drives[JOINT]
+        assert stack.remove_drive(JOINT) is old
         old.destroy_node()
         # The plant, without commands, closes the valves after valve_timeout_s.
         assert stack.run_for(0.3, timeout_s=30.0)

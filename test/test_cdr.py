@@ -1,0 +1,187 @@
+"""The struct CDR codecs against the middleware's own serialiser (rclpy.serialization)."""
+
+import math
+import struct
+
+from exo_pneumatic import cdr
+from hypothesis import given
+from hypothesis import settings
+from hypothesis import strategies as st
+import pytest
+from rclpy.serialization import deserialize_message
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import MultiArrayDimension
+from std_msgs.msg import UInt8MultiArray
+
+FAST = settings(max_examples=60, deadline=None, derandomize=True, database=None)
+floats = st.floats(allow_nan=False, width=64)
+names = st.text(alphabet=st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00'),
+                min_size=0, max_size=12)
+secs = st.integers(0, 2 ** 31 - 1)
+nanosecs = st.integers(0, 999999999)
+
+
+def _same(a, b):
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def _big_endian(data, fields):
+    """Re-encode little-endian CDR ``data`` big-endian, given its field layout (fmt list)."""
+    out, offset = bytearray(cdr.CDR_BE), 4
+    for fmt in fields:
+        size = struct.calcsize('<' + fmt)
+        out += struct.pack('>' + fmt, *struct.unpack_from('<' + fmt, data, offset))
+        offset += size
+    return bytes(out)
+
+
+@FAST
+@given(st.floats(width=64))
+def test_float64_matches_rclpy(value):
+    ours = cdr.pack_float64(value)
+    assert ours == serialize_message(Float64(data=value))
+    assert _same(deserialize_message(ours, Float64).data, value)
+    assert _same(cdr.unpack_float64(serialize_message(Float64(data=value))), value)
+
+
+@FAST
+@given(secs, nanosecs, floats, st.floats(0.0, 1e12), names)
+def test_fluid_pressure_round_trips_both_ways(sec, nanosec, pressure, variance, frame):
+    ours = cdr.FluidPressureEncoder(frame, variance).pack(sec, nanosec, pressure)
+    msg = deserialize_message(ours, FluidPressure)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (sec, nanosec)
+    assert msg.header.frame_id == frame
+    assert (msg.fluid_pressure, msg.variance) == (pressure, variance)
+    theirs = serialize_message(msg)
+    assert cdr.unpack_fluid_pressure(theirs) == (sec, nanosec, pressure, variance)
+    assert len(theirs) >= len(ours)  # the padding bytes of rclpy's output are not zeroed
+
+
+@FAST
+@given(st.lists(st.integers(0, 255), max_size=8),
+       st.lists(st.tuples(names, st.integers(0, 2 ** 32 - 1), st.integers(0, 2 ** 32 - 1)),
+                max_size=3))
+def test_uint8_array_reads_any_layout(values, dims):
+    msg = UInt8MultiArray(data=bytes(values))
+    assert cdr.pack_uint8_array(values) == serialize_message(msg)[:16 + len(values)]
+    back = deserialize_message(cdr.pack_uint8_array(values), UInt8MultiArray)
+    assert bytes(back.data) == bytes(values)
+    assert list(back.layout.dim) == []
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
+                      for label, size, stride in dims]
+    msg.layout.data_offset = 7
+    assert cdr.unpack_uint8_array(serialize_message(msg)) == bytes(values)
+
+
+@FAST
+@given(st.integers(0, 12).flatmap(lambda n: st.tuples(
+    st.lists(names, min_size=n, max_size=n),
+    st.lists(floats, min_size=n, max_size=n),
+    st.lists(floats, min_size=n, max_size=n),
+    st.lists(floats, min_size=n, max_size=n))), secs, nanosecs, names,
+    st.sets(st.sampled_from(cdr.JointStateEncoder.FIELDS)))
+def test_joint_state_round_trips_both_ways(arrays, sec, nanosec, frame, fields):
+    joint_names, position, velocity, effort = arrays
+    values = {'position': position, 'velocity': velocity, 'effort': effort}
+    encoder = cdr.JointStateEncoder(joint_names, fields=fields, frame_id=frame)
+    ours = encoder.pack(sec, nanosec, *[values[f] for f in encoder.fields])
+    msg = deserialize_message(ours, JointState)
+    assert list(msg.name) == joint_names
+    assert msg.header.frame_id == frame
+    for field in cdr.JointStateEncoder.FIELDS:
+        assert list(getattr(msg, field)) == (values[field] if field in fields else [])
+    decoder = cdr.JointStateDecoder()
+    for data in (serialize_message(msg), ours):
+        view = decoder.decode(data)
+        assert (view.sec, view.nanosec, view.name) == (sec, nanosec, tuple(joint_names))
+        for field in cdr.JointStateEncoder.FIELDS:
+            assert list(getattr(view, field)) == list(getattr(msg, field))
+
+
+def test_joint_state_decoder_reuses_names_only_for_the_same_bytes():
+    decoder = cdr.JointStateDecoder()
+    first = decoder.decode(serialize_message(JointState(name=['a', 'b'], position=[1.0, 2.0])))
+    again = decoder.decode(serialize_message(JointState(name=['a', 'b'], position=[3.0, 4.0])))
+    assert again.name is first.name and again.position == (3.0, 4.0)
+    other = decoder.decode(serialize_message(JointState(name=['a', 'c'], position=[5.0, 6.0])))
+    assert other.name == ('a', 'c')
+    # A longer frame id shifts the names block: the same name bytes, another alignment.
+    shifted = JointState(name=['a', 'c'], position=[7.0, 8.0])
+    shifted.header.frame_id = 'xyz'
+    assert decoder.decode(serialize_message(shifted)).position == (7.0, 8.0)
+
+
+def test_big_endian_messages_are_read():
+    le = cdr.pack_float64(-2.5)
+    assert cdr.unpack_float64(_big_endian(le, ['d'])) == -2.5
+    le = cdr.FluidPressureEncoder().pack(3, 4, 101325.0)
+    be = _big_endian(le, ['i', 'I', 'I', 'c', '3x', 'd', 'd'])
+    assert cdr.unpack_fluid_pressure(be) == (3, 4, 101325.0, 0.0)
+
+
+def test_clock_and_split_time():
+    sec, nanosec = cdr.split_time(12.3456789)
+    assert (sec, nanosec) == (12, 345678900)
+    assert cdr.split_time(0.9999999999) == (1, 0)
+    msg = deserialize_message(cdr.pack_clock(sec, nanosec), Clock)
+    assert (msg.clock.sec, msg.clock.nanosec) == (12, 345678900)
+
+
+@pytest.mark.parametrize('time_s', [-1.0, math.nan, math.inf])
+def test_split_time_rejects(time_s):
+    with pytest.raises(ValueError):
+        cdr.split_time(time_s)
+
+
+@pytest.mark.parametrize('data, match', [
+    (b'', 'shorter'),
+    (b'\x00\x01', 'shorter'),
+    (b'\x00\x07\x00\x00' + b'\x00' * 8, 'encapsulation'),
+    (b'\x00\x01\x00\x00\x00\x00', 'truncated'),
+])
+def test_float64_rejects_malformed(data, match):
+    with pytest.raises(ValueError, match=match):
+        cdr.unpack_float64(data)
+
+
+def _fp_with_string_length(length):
+    return cdr.CDR_LE + struct.pack('<iII', 0, 0, length) + b'\x00' * 24
+
+
+@pytest.mark.parametrize('data, match', [
+    (_fp_with_string_length(0), 'string length'),
+    (_fp_with_string_length(10 ** 6), 'string length'),
+    (cdr.CDR_LE + struct.pack('<iII', 0, 0, 2) + b'ab' + b'\x00' * 22, 'NUL'),
+    (cdr.FluidPressureEncoder().pack(0, 0, 1e5)[:-3], 'truncated'),
+])
+def test_fluid_pressure_rejects_malformed(data, match):
+    with pytest.raises(ValueError, match=match):
+        cdr.unpack_fluid_pressure(data)
+
+
+def test_joint_state_rejects_huge_and_truncated():
+    good = cdr.JointStateEncoder(['a']).pack(0, 0, [1.0], [2.0], [3.0])
+    decoder = cdr.JointStateDecoder()
+    with pytest.raises(ValueError, match='truncated'):
+        decoder.decode(good[:-4])
+    huge = cdr.CDR_LE + struct.pack('<iII', 0, 0, 1) + b'\x00' * 4 + struct.pack('<I', 10 ** 6)
+    with pytest.raises(ValueError, match='sequence'):
+        decoder.decode(huge)
+
+
+@pytest.mark.parametrize('arrays, match', [
+    (([1.0],), 'need 3 arrays'),
+    (([1.0], [2.0], [3.0, 4.0]), 'need 1 values'),
+])
+def test_joint_state_encoder_rejects_wrong_arrays(arrays, match):
+    with pytest.raises(ValueError, match=match):
+        cdr.JointStateEncoder(['a']).pack(0, 0, *arrays)
+
+
+def test_joint_state_encoder_rejects_unknown_field():
+    with pytest.raises(ValueError, match='unknown'):
+        cdr.JointStateEncoder(['a'], fields=('torque',))
