@@ -141,13 +141,26 @@ def run_child(module, args, timeout_s, env=None):
 
 
 def spin_for(executor, seconds, timeout_sec=0.1):
-    """Spin ``executor`` with bounded ``spin_once`` calls for ``seconds`` of wall time."""
+    """
+    Spin ``executor`` for ``seconds`` of wall time, as the package's executables spin.
+
+    ``spin_until_future_complete`` on a future that a steady timer completes at the end of
+    the window (:func:`exo_pneumatic.spinning.spin`).
+    """
+    from rclpy.clock import Clock
+    from rclpy.clock import ClockType
+    from rclpy.task import Future
+    node = executor.get_nodes()[0]
+    done = Future()
     end = time.monotonic() + seconds
-    while True:
-        left = end - time.monotonic()
-        if left <= 0.0:
-            return
-        executor.spin_once(timeout_sec=min(timeout_sec, left))
+    timer = node.create_timer(min(timeout_sec, seconds), lambda: done.set_result(None)
+                              if time.monotonic() >= end and not done.done() else None,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        while not done.done() and time.monotonic() < end + 1.0:
+            executor.spin_until_future_complete(done, timeout_sec=min(timeout_sec, seconds))
+    finally:
+        node.destroy_timer(timer)
 
 
 class PublishProxy:

@@ -200,12 +200,21 @@ class FluidPressureEncoder:
                                  pressure_pa, self.variance_pa2)
 
 
+_EMPTY_FRAME_PRESSURE = struct.Struct('<4siI4s4xdd')
+_EMPTY_FRAME = struct.pack('<I', 1)
+
+
 def unpack_fluid_pressure(data):
     """
     Return ``(sec, nanosec, fluid_pressure Pa, variance Pa^2)`` of a serialised FluidPressure.
 
     :raises ValueError: for a malformed message.
     """
+    if len(data) >= 36:
+        # The common case, little-endian with an empty frame id, in one unpack.
+        head, sec, nanosec, frame, pressure, variance = _EMPTY_FRAME_PRESSURE.unpack_from(data)
+        if head == CDR_LE and frame == _EMPTY_FRAME and data[16] == 0:
+            return sec, nanosec, pressure, variance
     reader = Reader(data)
     sec, nanosec = reader.stamp()
     reader.string()

@@ -267,13 +267,18 @@ class JointDrive(Node):
         return time.monotonic()
 
     def _on_pressure_data(self, line, data):
-        name = 'pressure_' + 'ab'[line]
-        sample = raw_topics.decode(raw_topics.decode_fluid_pressure, data, self.rejections, name)
-        if sample is None:
-            self._pressure_problem[line] = '{} undecodable'.format(name)
-            self._pressure[line] = (None, self._now_s())
-            return
-        self.on_pressure(line, sample[2])
+        try:
+            value = cdr.unpack_fluid_pressure(data)[2]
+        except ValueError:
+            name = 'pressure_' + 'ab'[line]
+            sample = raw_topics.decode(raw_topics.decode_fluid_pressure, data, self.rejections,
+                                       name)
+            if sample is None:
+                self._pressure_problem[line] = '{} undecodable'.format(name)
+                self._pressure[line] = (None, self._now_s())
+                return
+            value = sample[2]
+        self.on_pressure(line, value)
 
     def on_pressure(self, line, value):
         """
@@ -282,19 +287,22 @@ class JointDrive(Node):
         :param line: 0 for line a, 1 for line b.
         :param value: the pressure, Pa absolute (validated here).
         """
+        if not 0.0 <= value <= SENSOR_MAX_PA:  # False for NaN too
+            self._reject_pressure(line, value)
+        else:
+            self._pressure_problem[line] = None
+            self._pressure[line] = (value, self._now_s())
+
+    def _reject_pressure(self, line, value):
         name = 'pressure_' + 'ab'[line]
         if not math.isfinite(value):
             self._pressure_problem[line] = '{} not finite'.format(name)
             self.rejections.reject('{}: non-finite pressure'.format(name), repr(value))
-            self._pressure[line] = (None, self._now_s())
-        elif not 0.0 <= value <= SENSOR_MAX_PA:
+        else:
             self._pressure_problem[line] = '{} out of range ({:.0f} Pa)'.format(name, value)
             self.rejections.reject('{}: pressure outside [0, {:.0f}] Pa'.format(
                 name, SENSOR_MAX_PA), '{:.1f} Pa'.format(value))
-            self._pressure[line] = (None, self._now_s())
-        else:
-            self._pressure_problem[line] = None
-            self._pressure[line] = (value, self._now_s())
+        self._pressure[line] = (None, self._now_s())
 
     def _joint_index(self, msg, what):
         """Return the index of this joint in ``msg.name``, or None (rejected or absent)."""

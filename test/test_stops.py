@@ -146,6 +146,8 @@ EXECUTABLES = {
     'sim_plant': ['-p', 'joint_names:=[{}]'.format(JOINT)],
     'mode_manager': [],
     'bringup': [],
+    # Lockstep: the executor is never idle, the spin loop must still come back for signals.
+    'bringup --fast': [],
 }
 
 
@@ -153,11 +155,12 @@ EXECUTABLES = {
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 @pytest.mark.parametrize('exe', sorted(EXECUTABLES))
 def test_signal_stops_cleanly(ros_context, exe, signum):
-    joints = [JOINT] if exe != 'bringup' else ['left_j1', JOINT]
+    bringup = exe.startswith('bringup')
+    joints = ['left_j1', JOINT] if bringup else [JOINT]
     watcher = Watcher(ros_context, joints)
-    extra = ['--arms', 'right'] if exe == 'bringup' else []
+    extra = ['--arms', 'right'] if bringup else []
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'exo_pneumatic', exe] + extra + ['--ros-args']
+        [sys.executable, '-m', 'exo_pneumatic'] + exe.split() + extra + ['--ros-args']
         + EXECUTABLES[exe], env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     try:
@@ -174,7 +177,7 @@ def test_signal_stops_cleanly(ros_context, exe, signum):
         proc.send_signal(signum)
         output, _ = proc.communicate(timeout=15)
         assert proc.returncode == 0, output
-        if exe in ('joint_drive', 'bringup'):
+        if exe == 'joint_drive' or bringup:
             # The drive's 'finally' commands the safe state; let it arrive.
             watcher.spin_until(lambda: watcher.valves(JOINT)[-1] == (0, 0), 5.0)
             assert watcher.valves(JOINT)[-1] == (0, 0), watcher.valves(JOINT)[-5:]
