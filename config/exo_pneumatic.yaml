@@ -29,6 +29,7 @@
     slow_zone_rad: 0.15  # robot_in_charge slows within this distance of the range ends, rad
     control_rate_hz: 200.0  # drive control rate, Hz
     stale_timeout_s: 0.025  # inputs older than this -> safe state (valves closed), s
+    valve_keepalive_s: 0.04  # valves sent on change and at least this often, s (0 = every cycle)
     # Per-joint data, read by the plant and by the drive of that joint.
     # Ranges of motion (paper): J1 15 deg, J2 15 deg, J3 120 deg, J4 120 deg, J5 150 deg, J6 135 deg.
     left_j1:

@@ -6,10 +6,12 @@ every executable spins with bounded ``spin_until_future_complete`` calls: the ex
 loop dispatches the events (8 % less CPU per control cycle than a Python loop of ``spin_once``
 calls, measured on the 200 Hz stack) and returns to Python every ``timeout_sec`` to let
 signals and shutdown through.  Its own timeout is honoured only while it waits: a lockstep
-stack, never idle, would keep it forever; so a steady-clock timer completes the future.  rclpy's own signal handlers shut the
-context down before ``finally`` runs, so a drive could no longer command its valves closed;
-the executables therefore init with ``SignalHandlerOptions.NO`` and turn SIGINT and SIGTERM
-into ``KeyboardInterrupt`` themselves, with the context still valid in ``finally``.
+stack, never idle, would keep it forever; so a steady-clock timer completes the future.
+
+rclpy's own signal handlers shut the context down before ``finally`` runs, so a drive could no
+longer command its valves closed; the executables therefore init with
+``SignalHandlerOptions.NO`` and turn SIGINT and SIGTERM into ``KeyboardInterrupt`` themselves,
+with the context still valid in ``finally``.
 """
 
 import os
@@ -17,17 +19,17 @@ import signal
 import sys
 
 import rclpy
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
-from rclpy.clock import Clock
-from rclpy.clock import ClockType
 from rclpy.task import Future
 
 
 # A KeyboardInterrupt raised inside a callback that the EventsExecutor's C++ code is running
-# comes out of spin_once as a RuntimeError; inside spin() the signal is therefore only noted,
-# and raised as KeyboardInterrupt between two spin_once calls.
+# comes out of the executor as a RuntimeError; inside spin() the signal is therefore only
+# noted, and raised as KeyboardInterrupt between two rounds of the executor.
 _state = {'spinning': False, 'signal': None}
 
 
