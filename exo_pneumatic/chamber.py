@@ -18,7 +18,9 @@ the derivative of eq. 2 with eq. 7 and 10 adds two positive terms.
 
 Every function accepts floats or numpy arrays (broadcast together) and returns a float when all
 inputs are scalars; the scalar path is plain float arithmetic.  Invalid inputs raise
-``ValueError`` naming the input.
+``ValueError`` naming the input.  The functions a drive calls every control cycle check valid
+Python floats inline first (the same arithmetic as the general path) and leave everything else,
+errors included, to the general path.
 """
 
 import math
@@ -78,6 +80,18 @@ def _deviation(value, geometry, name='x_m'):
     return arr
 
 
+def _valid_scalars(pa_pa, pb_pa, x_m, geometry, a_open, b_open):
+    """
+    Return True for Python floats that are valid as they stand (the scalar fast path).
+
+    A valid deviation lies strictly inside the stroke; a valid pressure of a closed line is
+    finite and >= 0 (an open line's pressure is not used).
+    """
+    return (type(x_m) is float and geometry.x_min_m < x_m < geometry.x_max_m
+            and (a_open or (type(pa_pa) is float and 0.0 <= pa_pa < _INF))
+            and (b_open or (type(pb_pa) is float and 0.0 <= pb_pa < _INF)))
+
+
 def _out(value):
     """Return a float for a scalar (or 0-d) result, the array otherwise."""
     if type(value) is np.ndarray and value.ndim > 0:
@@ -111,6 +125,11 @@ def closed_pressure_a_pa(p0_pa, x_m, geometry=PAPER_GEOMETRY):
     :returns: ``p0 (col_a / (col_a - x))^n``.
     :raises ValueError: on a negative or non-finite pressure or x outside the stroke.
     """
+    if (type(p0_pa) is float and type(x_m) is float and 0.0 <= p0_pa < _INF
+            and geometry.x_min_m < x_m < geometry.x_max_m):
+        col = geometry.column_a_m
+        n = geometry.polytropic_n
+        return p0_pa * (col / (col - x_m) if n == 1.0 else (col / (col - x_m)) ** n)
     p0 = _pressure('p0_pa', p0_pa)
     x = _deviation(x_m, geometry)
     return _out(p0 * _ratio_a(x, geometry))
@@ -126,6 +145,11 @@ def closed_pressure_b_pa(p0_pa, x_m, geometry=PAPER_GEOMETRY):
     :returns: ``p0 (col_b / (col_b + x))^n``.
     :raises ValueError: on a negative or non-finite pressure or x outside the stroke.
     """
+    if (type(p0_pa) is float and type(x_m) is float and 0.0 <= p0_pa < _INF
+            and geometry.x_min_m < x_m < geometry.x_max_m):
+        col = geometry.column_b_m
+        n = geometry.polytropic_n
+        return p0_pa * (col / (col + x_m) if n == 1.0 else (col / (col + x_m)) ** n)
     p0 = _pressure('p0_pa', p0_pa)
     x = _deviation(x_m, geometry)
     return _out(p0 * _ratio_b(x, geometry))
@@ -175,6 +199,10 @@ def torque_nm(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_open=False, b_
     :param b_open: line b open to the atmosphere (``p_b = p_atm``).
     :raises ValueError: on invalid pressures or deviation.
     """
+    if _valid_scalars(pa0_pa, pb0_pa, x_m, geometry, a_open, b_open):
+        pa = geometry.p_atm_pa + 0.0 * x_m if a_open else pa0_pa * _ratio_a(x_m, geometry)
+        pb = geometry.p_atm_pa + 0.0 * x_m if b_open else pb0_pa * _ratio_b(x_m, geometry)
+        return (pa - pb) * geometry.torque_per_pa
     pa, pb = line_pressures_pa(pa0_pa, pb0_pa, x_m, geometry, a_open, b_open)
     return _out((pa - pb) * geometry.torque_per_pa)
 
@@ -194,6 +222,13 @@ def stiffness_nm_per_rad(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_ope
     :param b_open: line b open (``K_b = 0``, eq. 18).
     :raises ValueError: on invalid pressures or deviation.
     """
+    if _valid_scalars(pa0_pa, pb0_pa, x_m, geometry, a_open, b_open):
+        k = 0.0 * x_m
+        if not a_open:
+            k = k + pa0_pa * _ratio_a(x_m, geometry) / (geometry.column_a_m - x_m)
+        if not b_open:
+            k = k + pb0_pa * _ratio_b(x_m, geometry) / (geometry.column_b_m + x_m)
+        return k * (geometry.polytropic_n * geometry.torque_per_pa * geometry.reel_radius_m)
     x = _deviation(x_m, geometry)
     k = 0.0 * x
     if not a_open:
@@ -217,6 +252,9 @@ def torque_at_pressures_nm(pa_pa, pb_pa, geometry=PAPER_GEOMETRY):
     :param geometry: the drive geometry.
     :raises ValueError: on a negative or non-finite pressure.
     """
+    if (type(pa_pa) is float and type(pb_pa) is float and 0.0 <= pa_pa < _INF
+            and 0.0 <= pb_pa < _INF):
+        return (pa_pa - pb_pa) * geometry.torque_per_pa
     pa = _pressure('pa_pa', pa_pa)
     pb = _pressure('pb_pa', pb_pa)
     return _out((pa - pb) * geometry.torque_per_pa)
@@ -238,6 +276,13 @@ def stiffness_at_pressures_nm_per_rad(pa_pa, pb_pa, x_m=0.0, geometry=PAPER_GEOM
     :param b_open: line b open to the atmosphere.
     :raises ValueError: on invalid pressures or deviation.
     """
+    if _valid_scalars(pa_pa, pb_pa, x_m, geometry, a_open, b_open):
+        k = 0.0 * x_m
+        if not a_open:
+            k = k + pa_pa / (geometry.column_a_m - x_m)
+        if not b_open:
+            k = k + pb_pa / (geometry.column_b_m + x_m)
+        return k * (geometry.polytropic_n * geometry.torque_per_pa * geometry.reel_radius_m)
     x = _deviation(x_m, geometry)
     k = 0.0 * x
     if not a_open:

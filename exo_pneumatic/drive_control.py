@@ -50,6 +50,11 @@ ATMOSPHERE_MARGIN_PA = 10e3
 """Atmosphere fills or vents a line only this far from p_atm; beyond: supply or vacuum, Pa."""
 
 
+def _clamp(value, low, high):
+    """Return ``min(max(value, low), high)`` for ``low < high`` (NaN stays NaN)."""
+    return low if low > value else high if high < value else value
+
+
 def validate_mode(mode):
     """
     Return ``mode`` if it is a known mode.
@@ -187,6 +192,8 @@ class DriveController:
         self._geometry_at_set = None
         self._target = None
         self._target_key = None
+        self._torque_range = None
+        self._torque_range_key = None
         self._valves = [valves.CLOSED, valves.CLOSED]
         self._last_pressure = [None, None]
         self._last_valves = [valves.CLOSED, valves.CLOSED]
@@ -253,6 +260,8 @@ class DriveController:
         torque at the joint's position (degraded: no stiffness target, no joint command);
         clearing the set resynchronises the reference, bumplessly.
         """
+        if lines == self.lost_lines:
+            return
         lines = frozenset(lines)
         if not lines <= {0, 1}:
             raise ValueError('lost lines must be 0 (a) or 1 (b), got {}'.format(sorted(lines)))
@@ -275,40 +284,49 @@ class DriveController:
         """
         s = self.settings
         dt = s.control_period_s
-        if self._last_time_s is not None and time_s > self._last_time_s:
-            dt = min(time_s - self._last_time_s, 10.0 * s.control_period_s)
+        last = self._last_time_s
+        if last is not None and time_s > last:
+            dt = min(time_s - last, 10.0 * dt)
         self._last_time_s = time_s
         if len(self.lost_lines) == 1:
             return self._step_degraded(position_rad, pa_pa, pb_pa)
 
+        mode = self.mode
         if self.reference is None:
             self._resync(position_rad, pa_pa, pb_pa)
-        elif self.mode == PATIENT_IN_CHARGE:
+        elif mode == PATIENT_IN_CHARGE:
             if abs(position_rad - self.set_position_rad) > s.follow_threshold_rad:
                 self._resync(position_rad, pa_pa, pb_pa)
         else:
             self._advance_set_position(dt)
 
         target = self._target_reference()
-        self._ramp_reference(target, dt)
+        if self.reference is not target:
+            self._ramp_reference(target, dt)
 
-        r = s.geometry.reel_radius_m
-        x = (position_rad - self.set_position_rad) * r
+        geometry = s.geometry
+        set_position = self.set_position_rad
+        x = (position_rad - set_position) * geometry.reel_radius_m
         geom = self._geometry_at_set
         ref = self.reference
-        p_atm = s.geometry.p_atm_pa
+        ref_a_open = ref.a_open
+        ref_b_open = ref.b_open
+        p_atm = geometry.p_atm_pa
+        tolerance = s.tolerance_pa
+        floor = s.p_floor_pa
+        ceil = s.p_ceil_pa
         damping_pa = 0.0
-        if self.mode == ROBOT_IN_CHARGE and s.robot_damping_nms_per_rad > 0.0:
+        if mode == ROBOT_IN_CHARGE and s.robot_damping_nms_per_rad > 0.0:
             damping_pa = 0.5 * s.robot_damping_nms_per_rad * velocity_rad_s / geom.torque_per_pa
         # The reference pressures at the current deviation (eq. 6, 9); an open line: p_atm.
-        ref_pa = p_atm if ref.a_open else closed_pressure_a_pa(ref.pa0_pa, x, geom) + damping_pa
-        ref_pb = p_atm if ref.b_open else closed_pressure_b_pa(ref.pb0_pa, x, geom) - damping_pa
+        ref_pa = p_atm if ref_a_open else closed_pressure_a_pa(ref.pa0_pa, x, geom) + damping_pa
+        ref_pb = p_atm if ref_b_open else closed_pressure_b_pa(ref.pb0_pa, x, geom) - damping_pa
         # A line due to open vents only once it has reached atmosphere: opening it earlier
         # would step the torque while the other line still lags its target.
-        a_open = ref.a_open and (ref.b_open or abs(pa_pa - p_atm) <= s.tolerance_pa)
-        b_open = ref.b_open and (ref.a_open or abs(pb_pa - p_atm) <= s.tolerance_pa)
-        target_pa = math.nan if a_open else self._clip(ref_pa)
-        target_pb = math.nan if b_open else self._clip(ref_pb)
+        a_open = ref_a_open and (ref_b_open or abs(pa_pa - p_atm) <= tolerance)
+        b_open = ref_b_open and (ref_a_open or abs(pb_pa - p_atm) <= tolerance)
+        target_pa = math.nan if a_open else _clamp(ref_pa, floor, ceil)
+        target_pb = math.nan if b_open else _clamp(ref_pb, floor, ceil)
         if not a_open and not b_open:
             # Torque first: the higher line regulates the pressure difference (the torque,
             # eq. 2) against the measured lower line, which alone follows its reference (the
@@ -316,24 +334,23 @@ class DriveController:
             # torque still holds the arm; the stiffness arrives a little later.
             difference = ref_pa - ref_pb
             if difference >= 0.0:
-                target_pa = self._clip(pb_pa + difference)
+                target_pa = _clamp(pb_pa + difference, floor, ceil)
             else:
-                target_pb = self._clip(pa_pa - difference)
+                target_pb = _clamp(pa_pa - difference, floor, ceil)
         valve_a = self._line_valve(0, a_open, target_pa, pa_pa)
         valve_b = self._line_valve(1, b_open, target_pb, pb_pa)
 
+        # torque_at_pressures_nm rejects negative pressures, so the stiffness below needs no
+        # clamp at 0.
         effort = torque_at_pressures_nm(pa_pa, pb_pa, geom)
-        stiffness = stiffness_at_pressures_nm_per_rad(
-            max(pa_pa, 0.0), max(pb_pa, 0.0), x, geom, a_open=a_open, b_open=b_open)
-        if self.mode == ROBOT_IN_CHARGE and self.command_rad is not None:
+        stiffness = stiffness_at_pressures_nm_per_rad(pa_pa, pb_pa, x, geom, a_open, b_open)
+        if mode == ROBOT_IN_CHARGE and self.command_rad is not None:
             tracking = self.command_rad - position_rad
         else:
             tracking = math.nan
-        return DriveOutput(
-            valve_a=valve_a, valve_b=valve_b, effort_nm=effort, stiffness_nm_per_rad=stiffness,
-            target_pa_pa=target_pa, target_pb_pa=target_pb,
-            set_position_rad=self.set_position_rad, tracking_error_rad=tracking,
-            reference_torque_nm=(ref.pa0_pa - ref.pb0_pa) * geom.torque_per_pa)
+        return DriveOutput(valve_a, valve_b, effort, stiffness, target_pa, target_pb,
+                           set_position, tracking,
+                           (ref.pa0_pa - ref.pb0_pa) * geom.torque_per_pa)
 
     def _step_degraded(self, position_rad, pa_pa, pb_pa):
         """One line lost: servo the other so that Q_p compensates gravity where the joint is."""
@@ -369,7 +386,7 @@ class DriveController:
     # -- internals --------------------------------------------------------------------------
 
     def _clip(self, pressure_pa):
-        return min(max(pressure_pa, self.settings.p_floor_pa), self.settings.p_ceil_pa)
+        return _clamp(pressure_pa, self.settings.p_floor_pa, self.settings.p_ceil_pa)
 
     def _move_set_position(self, position_rad):
         position_rad = self.spec.clamp(position_rad)
@@ -410,7 +427,13 @@ class DriveController:
             return self._target
         geom = self._geometry_at_set
         torque = self.gravity.compensation_nm(self.set_position_rad)
-        q_min, q_max = torque_range_nm(geom, s.p_floor_pa, s.p_ceil_pa)
+        # torque_range_nm depends on the geometry through (s1 + s2) r and p_atm only, which
+        # a shift keeps: it is computed once, not at every set position.
+        range_key = (geom.torque_per_pa, geom.p_atm_pa, s.p_floor_pa, s.p_ceil_pa)
+        if range_key != self._torque_range_key:
+            self._torque_range = torque_range_nm(geom, s.p_floor_pa, s.p_ceil_pa)
+            self._torque_range_key = range_key
+        q_min, q_max = self._torque_range
         margin = 0.02 * (q_max - q_min)
         clipped = min(max(torque, q_min + margin), q_max - margin)
         self.torque_clipped = clipped != torque

@@ -56,6 +56,8 @@ LEVEL_NAMES = ('OK', 'WARN', 'ERROR')
 COMPENSATE, DEGRADE, HOLD = 'compensate', 'degrade', 'hold'
 
 _RESERVOIR = {valves.SUPPLY: 'supply', valves.VACUUM: 'vacuum', valves.ATMOSPHERE: 'atmosphere'}
+_LEAK_KEYS = tuple('leak_' + line for line in LINES)
+_NO_LINES = frozenset()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,9 +193,11 @@ class FaultMonitor:
         :param targets_pa: the pressures the drive regulates the lines to (NaN: open or none).
         """
         self._targets = tuple(targets_pa)
-        for line, code in zip(self._lines, (code_a, code_b)):
-            line.command_before = line.command
-            line.command = code
+        line_a, line_b = self._lines
+        line_a.command_before = line_a.command
+        line_a.command = code_a
+        line_b.command_before = line_b.command
+        line_b.command = code_b
 
     def interrupt(self):
         """Forget the last sample (the inputs were invalid or stale): no interval spans a gap."""
@@ -215,12 +219,16 @@ class FaultMonitor:
     @property
     def lost_lines(self):
         """Return the indices (0 a, 1 b) of the lines lost to a ``degrade`` fault."""
+        if not self.faults:
+            return _NO_LINES
         return frozenset(LINES.index(f.line) for f in self.faults.values()
                          if f.action == DEGRADE)
 
     @property
     def hold_reason(self):
         """Return why the drive must hold (a ``hold`` fault, or both lines lost), or None."""
+        if not self.faults:
+            return None
         holds = [f for f in self.faults.values() if f.action == HOLD]
         if holds:
             return '; '.join(f.message for f in holds)
@@ -244,39 +252,44 @@ class FaultMonitor:
         :param pb_pa: measured pressure of line b, Pa absolute (finite).
         :returns: the faults newly detected in this sample (a list).
         """
-        volumes = self._volumes(position_rad)
+        s, c = self.settings, self.config
+        g = s.geometry
+        # The chamber volumes V_a, V_b at this angle (eq. 5, 8 plus the dead volumes).
+        x = (position_rad - self.spec.stroke_centre_rad) * g.reel_radius_m
+        area = g.area_m2
+        volumes = (area * (g.x0_m - x) + g.dead_volume_a_m3,
+                   area * (g.length_m - g.x0_m + x) + g.dead_volume_b_m3)
         pressures = (pa_pa, pb_pa)
         new = []
         lost = self.lost_lines
+        low, high = s.p_floor_pa - c.limit_margin_pa, s.p_ceil_pa + c.limit_margin_pa
         for k in (0, 1):
-            if k in lost:
-                continue
-            new.extend(self._check_limits(k, pressures[k], time_s))
+            if not low <= pressures[k] <= high and k not in lost:
+                new.extend(self._fault(
+                    'out_of_limits', k, ERROR, HOLD,
+                    'reads {:.0f} Pa, outside [{:.0f}, {:.0f}] Pa'.format(pressures[k], low, high),
+                    time_s))
         prev = self._prev
         self._prev = (time_s, volumes, pressures)
-        if prev is not None and 0.0 < time_s - prev[0] <= self.config.max_gap_s:
+        if prev is not None and 0.0 < time_s - prev[0] <= c.max_gap_s:
             dt = time_s - prev[0]
-            n = self.settings.geometry.polytropic_n
+            n = g.polytropic_n
+            prev_volumes, prev_pressures = prev[1], prev[2]
             for k in (0, 1):
                 if k in lost:
                     continue
-                predicted = prev[2][k] * (prev[1][k] / volumes[k]) ** n
-                new.extend(self._check_line(k, time_s, dt, prev[2][k], predicted, pressures[k],
+                p_prev = prev_pressures[k]
+                predicted = p_prev * (prev_volumes[k] / volumes[k]) ** n
+                new.extend(self._check_line(k, time_s, dt, p_prev, predicted, pressures[k],
                                             self._targets[k]))
-        self._expire_leaks(time_s)
+        if self.faults:
+            self._expire_leaks(time_s)
         for fault in new:
             self.faults[fault.key] = fault
             self.events.append(fault)
         return new
 
     # -- internals ----------------------------------------------------------------------------
-
-    def _volumes(self, position_rad):
-        g = self.settings.geometry
-        x = (position_rad - self.spec.stroke_centre_rad) * g.reel_radius_m
-        area = g.area_m2
-        return (area * (g.x0_m - x) + g.dead_volume_a_m3,
-                area * (g.length_m - g.x0_m + x) + g.dead_volume_b_m3)
 
     def _fault(self, kind, k, level, action, message, time_s, rate=math.nan):
         key = '{}_{}'.format(kind, LINES[k])
@@ -285,21 +298,13 @@ class FaultMonitor:
         return [Fault(kind, LINES[k], level, action, 'line {}: {}'.format(LINES[k], message),
                       time_s, rate)]
 
-    def _check_limits(self, k, p, time_s):
-        s, c = self.settings, self.config
-        low, high = s.p_floor_pa - c.limit_margin_pa, s.p_ceil_pa + c.limit_margin_pa
-        if low <= p <= high:
-            return []
-        return self._fault('out_of_limits', k, ERROR, HOLD,
-                           'reads {:.0f} Pa, outside [{:.0f}, {:.0f}] Pa'.format(p, low, high),
-                           time_s)
-
     def _check_line(self, k, time_s, dt, p_prev, predicted, p, target):
         c = self.config
         line = self._lines[k]
         residual = p - predicted
-        steady = line.command == line.command_before
-        closed = line.command == valves.CLOSED and steady
+        command = line.command
+        steady = command == line.command_before
+        closed = command == valves.CLOSED and steady
         # A closed chamber cannot change faster than a vent; an open one than a valve fills.
         if abs(residual) > (c.jump_pa if closed else 4.0 * c.jump_pa):
             return self._fault('jump', k, ERROR, HOLD,
@@ -309,23 +314,33 @@ class FaultMonitor:
         if p == p_prev:
             line.same += 1
             line.same_predicted += abs(predicted - p_prev)
+            if line.same >= c.freeze_samples and line.same_predicted >= c.freeze_min_pa:
+                new.extend(self._fault(
+                    'frozen', k, ERROR, HOLD,
+                    'sensor frozen at {:.0f} Pa while the gas law predicts {:.0f} Pa of '
+                    'change'.format(p, line.same_predicted), time_s))
         else:
             line.same = 0
             line.same_predicted = 0.0
-        if line.same >= c.freeze_samples and line.same_predicted >= c.freeze_min_pa:
-            new.extend(self._fault(
-                'frozen', k, ERROR, HOLD,
-                'sensor frozen at {:.0f} Pa while the gas law predicts {:.0f} Pa of '
-                'change'.format(p, line.same_predicted), time_s))
         if closed:
-            new.extend(self._closed_interval(k, line, time_s, dt, p_prev, p, residual))
+            line.open_time = line.open_moved = 0.0
+            line.seg_drift += residual
+            line.seg_time += dt
+            line.recent.append((dt, residual))
+            if abs(line.seg_drift) < c.drift_pa:
+                line.beyond = 0
+            else:
+                new.extend(self._closed_drift(k, line, time_s, p_prev, p))
         else:
             self._end_segment(line)
-        if line.command != valves.CLOSED and steady:
-            new.extend(self._open_interval(k, line, time_s, dt, p_prev, p, residual))
+            if command != valves.CLOSED and steady:
+                new.extend(self._open_interval(k, line, time_s, dt, p_prev, p, residual))
+            else:
+                line.open_time = line.open_moved = 0.0
+        if self.faults:
+            new.extend(self._check_keep_up(k, line, time_s, dt, p, target))
         else:
-            line.open_time = line.open_moved = 0.0
-        new.extend(self._check_keep_up(k, line, time_s, dt, p, target))
+            line.off_target_s = 0.0
         return new
 
     @staticmethod
@@ -334,15 +349,10 @@ class FaultMonitor:
         line.beyond = 0
         line.recent.clear()
 
-    def _closed_interval(self, k, line, time_s, dt, p_prev, p, residual):
+    def _closed_drift(self, k, line, time_s, p_prev, p):
+        """Judge a closed segment (summed into ``line``) that drifted ``drift_pa`` or more."""
         c = self.config
         p_atm = self.settings.geometry.p_atm_pa
-        line.seg_drift += residual
-        line.seg_time += dt
-        line.recent.append((dt, residual))
-        if abs(line.seg_drift) < c.drift_pa:
-            line.beyond = 0
-            return []
         line.beyond += 1
         # A drift must persist (two samples) or be large: sensor noise does neither.  An
         # unchanged reading is never a drift: a frozen sensor is caught above.
@@ -427,7 +437,7 @@ class FaultMonitor:
 
     def _check_keep_up(self, k, line, time_s, dt, p, target):
         c = self.config
-        leak = self.faults.get('leak_' + LINES[k])
+        leak = self.faults.get(_LEAK_KEYS[k])
         if leak is None or math.isnan(target) or abs(p - target) <= c.keep_up_pa:
             line.off_target_s = 0.0
             return []
@@ -441,8 +451,7 @@ class FaultMonitor:
 
     def _expire_leaks(self, time_s):
         c = self.config
-        for k, line in enumerate(self._lines):
-            key = 'leak_' + LINES[k]
+        for key, line in zip(_LEAK_KEYS, self._lines):
             fault = self.faults.get(key)
             if fault is None or fault.level >= ERROR:
                 continue

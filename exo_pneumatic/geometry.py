@@ -11,10 +11,13 @@ Two generalisations beyond the paper, both off by default so the defaults reprod
 """
 
 import dataclasses
+import functools
 import math
 
 P_ATM_PA = 100e3
 """Atmospheric pressure used by the paper, Pa absolute."""
+
+_DERIVED = ('area_m2', 'torque_per_pa', 'column_a_m', 'column_b_m', 'x_min_m', 'x_max_m')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,33 +64,42 @@ class DriveGeometry:
         for name in ('dead_volume_a_m3', 'dead_volume_b_m3'):
             if getattr(self, name) < 0.0:
                 raise ValueError('{} must be >= 0, got {!r}'.format(name, getattr(self, name)))
+        self._derive()
 
-    @property
+    def _derive(self):
+        # The derived properties are evaluated now, once (the geometry is immutable): every
+        # control cycle reads them, and the geometry of a moving set position lives for one
+        # cycle only.  Each is then a plain attribute of the instance.
+        cls = type(self)
+        for name in _DERIVED:
+            self.__dict__[name] = getattr(cls, name).func(self)
+
+    @functools.cached_property
     def area_m2(self):
         """Chamber area ``s1 + s2`` acting for each line, m^2."""
         return self.s1_m2 + self.s2_m2
 
-    @property
+    @functools.cached_property
     def torque_per_pa(self):
         """Joint torque per Pa of line pressure, ``(s1 + s2) r``, N m / Pa (eq. 7, 10-12)."""
         return self.area_m2 * self.reel_radius_m
 
-    @property
+    @functools.cached_property
     def column_a_m(self):
         """Effective air column of chamber a at the set position, ``X0 + V_dead,a / A``, m."""
         return self.x0_m + self.dead_volume_a_m3 / self.area_m2
 
-    @property
+    @functools.cached_property
     def column_b_m(self):
         """Effective air column of chamber b at the set position, ``L - X0 + V_dead,b / A``."""
         return self.length_m - self.x0_m + self.dead_volume_b_m3 / self.area_m2
 
-    @property
+    @functools.cached_property
     def x_min_m(self):
         """Smallest piston deviation before chamber b's piston reaches its end, m (< 0)."""
         return -(self.length_m - self.x0_m)
 
-    @property
+    @functools.cached_property
     def x_max_m(self):
         """Largest piston deviation before chamber a's piston reaches its end, m (> 0)."""
         return self.x0_m
@@ -108,7 +120,17 @@ class DriveGeometry:
         if not self.x_min_m < x_set_m < self.x_max_m:
             raise ValueError('x_set_m must lie inside the stroke ({}, {}), got {!r}'.format(
                 self.x_min_m, self.x_max_m, x_set_m))
-        return dataclasses.replace(self, x0_m=self.x0_m - x_set_m)
+        x0 = self.x0_m - x_set_m
+        if type(x0) is not float or not 0.0 < x0 < self.length_m:
+            return dataclasses.replace(self, x0_m=x0)  # validated (and rejected) as usual
+        # Only X0 differs from this validated geometry, and it lies inside (0, L): copy the
+        # fields rather than validate them all again (a moving set position shifts it every
+        # control cycle).
+        shifted = object.__new__(type(self))
+        shifted.__dict__.update(self.__dict__)
+        shifted.__dict__['x0_m'] = x0
+        shifted._derive()
+        return shifted
 
 
 PAPER_GEOMETRY = DriveGeometry()

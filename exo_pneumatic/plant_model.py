@@ -43,6 +43,9 @@ _MAX_EXPLICIT = 1.0
 _C_FLOOR = 1e-200
 """Floor of ``p V^n``: keeps pressures >= 0 (and > 0, so pressure ratios stay defined)."""
 SENSOR_FAULTS = ('freeze', 'dropout', 'offset', 'out_of_range')
+_SCALAR_LINES = 12
+"""Up to this many flowing lines, a step computes their flows one by one in plain floats."""
+_LAMINAR = 1.0 / (1.0 - LINEAR_RATIO)
 
 
 def _finite(name, value, minimum=None, open_min=False):
@@ -118,6 +121,34 @@ class ValveSupply:
     def atmosphere_orifice(self):
         """Return the vent valve seat as an :class:`Orifice`."""
         return Orifice(self.atmosphere_conductance_m3_s_pa, self.atmosphere_critical_ratio)
+
+
+def _orifice_flow(p_res, k, b, inv_span, p):
+    """
+    Return one line's flow from its reservoir into the chamber, as ``R T m_dot dt``.
+
+    :func:`exo_pneumatic.valves.signed_flow_kg_s` for floats, operation for operation the
+    vectorised :meth:`PneumaticPlant._flows` (so both give the same result to the bit).
+
+    :param p_res: reservoir pressure, Pa.
+    :param k: flow coefficient per Pa of the upstream pressure (0: no flow).
+    :param b: critical pressure ratio.
+    :param inv_span: ``1 / (1 - b)``.
+    :param p: chamber pressure, Pa (> 0).
+    """
+    if p_res >= p:
+        p_hi, ratio = p_res, p / p_res
+    else:
+        p_hi, ratio = p, p_res / p
+    span = ratio if ratio > b else b
+    if span > LINEAR_RATIO:
+        span = LINEAR_RATIO
+    span = (span - b) * inv_span
+    subsonic = math.sqrt(1.0 - span * span)
+    laminar = (1.0 - ratio) * _LAMINAR
+    if laminar > 1.0:
+        laminar = 1.0
+    return math.copysign(p_hi, p_res - p) * k * subsonic * laminar
 
 
 def _ratio(name, value):
@@ -276,16 +307,25 @@ class PneumaticPlant:
         self._v_base = self._area[:, None] * self._col - self._v_slope * self._centre[:, None]
         self._volume = np.zeros((n, 2))
         self._q_free = np.zeros(n)
+        self._at_stop = np.zeros(n, dtype=bool)
+        self._torque = np.zeros(n)
+        self._work = np.zeros(n)
         self._braked = np.zeros(n, dtype=bool)
+        self._any_braked = False
         self._brake_q = np.zeros(n)
         self._supply = supply
         self._rt = supply.gas_constant_j_kg_k * supply.temperature_k
         p0 = self._initial_pressures(initial_pressure_pa)
         self._p = np.empty((n, 2))
         self._c = np.empty((n, 2))
+        # flat views, index 2 i + line, for the per-line flows
+        self._p_flat = self._p.reshape(-1)
+        self._c_flat = self._c.reshape(-1)
         self._set_pressures(p0, np.ones((n, 2), dtype=bool))
 
         self._tau_ext = np.zeros(n)
+        self._any_tau_ext = False
+        self._tau_h_is_ext = False
         self._k_h = np.zeros(n)
         self._d_h = np.zeros(n)
         self._q_h = np.zeros(n)
@@ -297,7 +337,11 @@ class PneumaticPlant:
         # in between, the valve flow (as R T m dt) is summed per line in _pending
         self._air_lines = np.zeros((n, 2))
         self._vac_lines = np.zeros((n, 2))
+        self._air_flat = self._air_lines.reshape(-1)
+        self._vac_flat = self._vac_lines.reshape(-1)
         self._pending = np.zeros((n, 2))
+        self._pending_flat = self._pending.reshape(-1)
+        self._pending_dirty = False
         self._steps = 0
 
         self._cmd = np.zeros((n, 2), dtype=np.int64)
@@ -338,6 +382,7 @@ class PneumaticPlant:
         if not self._grav_loop:
             self._grav_peak = np.array(peak)
             self._grav_h = np.array(horiz)
+            self._grav_h_zero = not np.any(self._grav_h)
             probe = np.array([-1.0, 0.3, 2.0])
             for i, joint in enumerate(self._joints):
                 ref = np.array([float(joint.gravity.torque_nm(float(t))) for t in probe])
@@ -412,26 +457,84 @@ class PneumaticPlant:
                          s.atmosphere_critical_ratio])
         # coefficient per step: c = p V (isothermal) grows by R T dt m_dot
         coef = float(flow_coefficient(1.0, s.temperature_k)) * self._rt * self._dt
+        k_by = c_by * coef
+        inv_by = 1.0 / (1.0 - b_by)
         self._flush_usage()
         p_res, k, b, inv_span = self._bank
         p_res[0] = p_by[eff]
-        k[0] = c_by[eff] * coef
+        k[0] = k_by[eff]
         b[0] = b_by[eff]
+        inv_span[0] = inv_by[eff]
         p_res[1] = s.atmosphere_pa
         k[1] = self._leak_c * coef
         b[1] = self._leak_b
-        inv_span[...] = 1.0 / (1.0 - b)
+        inv_span[1] = 1.0 / (1.0 - b[1])
         self._supply_mask[...] = eff == SUPPLY
         self._vacuum_mask[...] = eff == VACUUM
-        self._any_usage = bool(np.any(self._supply_mask) or np.any(self._vacuum_mask))
-        self._any_valve = bool(np.any(k[0] > 0.0))
         self._any_leak = bool(np.any(k[1] > 0.0))
         self._eff = eff
+        # The same in floats, by line (index 2 i + line), for set_valves and the per-line flows:
+        # the parameters of each valve code, and {line: parameters} of the lines that flow.
+        self._code_params = list(zip(p_by.tolist(), k_by.tolist(), b_by.tolist(),
+                                     inv_by.tolist()))
+        self._cmd_codes = self._cmd.ravel().tolist()
+        self._stuck_codes = self._stuck.ravel().tolist()
+        self._eff_codes = eff.ravel().tolist()
+        self._valve_lines = {}
+        self._usage_lines = {}
+        for j, code in enumerate(self._eff_codes):
+            self._line_code_changed(j, code)
+        self._leak_lines = {
+            j: params for j, params in enumerate(zip(
+                p_res[1].ravel().tolist(), k[1].ravel().tolist(), b[1].ravel().tolist(),
+                inv_span[1].ravel().tolist())) if params[1] > 0.0}
+
+    def _update_joint_valves(self, i):
+        """Bring joint ``i``'s lines of the bank up to a new command (as _rebuild_bank would)."""
+        self._flush_usage()
+        p_res, k, b, inv_span = self._valve_bank
+        for line in (0, 1):
+            j = 2 * i + line
+            code = self._stuck_codes[j]
+            if code < 0:
+                code = self._cmd_codes[j]
+            if code == self._eff_codes[j]:
+                continue
+            self._eff_codes[j] = code
+            self._eff[i, line] = code
+            p_res[i, line], k[i, line], b[i, line], inv_span[i, line] = self._code_params[code]
+            self._supply_mask[i, line] = code == SUPPLY
+            self._vacuum_mask[i, line] = code == VACUUM
+            self._line_code_changed(j, code)
+
+    def _line_code_changed(self, j, code):
+        params = self._code_params[code]
+        if params[1] > 0.0:
+            self._valve_lines[j] = params
+        else:
+            self._valve_lines.pop(j, None)
+        if code == SUPPLY or code == VACUUM:
+            self._usage_lines[j] = code == SUPPLY
+        else:
+            self._usage_lines.pop(j, None)
+        self._any_valve = bool(self._valve_lines)
+        self._any_usage = bool(self._usage_lines)
 
     def _flush_usage(self):
-        self._air_lines += self._pending * self._supply_mask / self._rt
-        self._vac_lines += self._pending * self._vacuum_mask / self._rt
+        # Lines that are neither supply nor vacuum would add zeros, and so would a pending
+        # that is all zeros: only the others are summed (one by one when they are few).
+        if not self._pending_dirty:
+            return
+        if len(self._usage_lines) > _SCALAR_LINES:
+            self._air_lines += self._pending * self._supply_mask / self._rt
+            self._vac_lines += self._pending * self._vacuum_mask / self._rt
+        else:
+            pending = self._pending_flat
+            for j, supply in self._usage_lines.items():
+                used = self._air_flat if supply else self._vac_flat
+                used[j] = used.item(j) + pending.item(j) / self._rt
         self._pending[...] = 0.0
+        self._pending_dirty = False
 
     # ----------------------------------------------------------------- identification
 
@@ -448,6 +551,8 @@ class PneumaticPlant:
         :returns: int index.
         :raises ValueError: for an unknown name or an index out of range.
         """
+        if type(joint) is int and 0 <= joint < self._n:
+            return joint
         if isinstance(joint, str):
             try:
                 return self._index[joint]
@@ -608,12 +713,17 @@ class PneumaticPlant:
         :raises ValueError: on an unknown joint or an invalid code.
         """
         i = self.index(joint)
-        a = validate_code(code_a, 'code_a')
-        b = validate_code(code_b, 'code_b')
-        if self._cmd[i, 0] != a or self._cmd[i, 1] != b:
+        a = code_a if type(code_a) is int and 0 <= code_a <= 3 else validate_code(
+            code_a, 'code_a')
+        b = code_b if type(code_b) is int and 0 <= code_b <= 3 else validate_code(
+            code_b, 'code_b')
+        codes = self._cmd_codes
+        if codes[2 * i] != a or codes[2 * i + 1] != b:
+            codes[2 * i] = a
+            codes[2 * i + 1] = b
             self._cmd[i, 0] = a
             self._cmd[i, 1] = b
-            self._rebuild_bank()
+            self._update_joint_valves(i)
 
     def set_human_torque(self, joint, torque_nm):
         """
@@ -625,6 +735,8 @@ class PneumaticPlant:
         """
         i = self.index(joint)
         self._tau_ext[i] = _finite('torque_nm', torque_nm)
+        self._any_tau_ext = bool(np.any(self._tau_ext != 0.0))
+        self._tau_h_is_ext = False
 
     def set_patient_target(self, joint, position_rad, stiffness_nm_per_rad=30.0,
                            damping_nms_per_rad=2.0):
@@ -675,6 +787,7 @@ class PneumaticPlant:
         """
         i = self.index(joint)
         self._braked[i] = bool(engaged)
+        self._any_braked = bool(self._braked.any())
         self._brake_q[i] = self._q[i]
         if engaged:
             self._v[i] = 0.0
@@ -818,41 +931,56 @@ class PneumaticPlant:
 
     def step(self):
         """Advance every joint by one fixed step ``step_s`` (semi-implicit Euler)."""
+        # Work that would only add zeros is skipped (no external torque, closed valves, the
+        # copy of tau_h when it already holds tau_ext); the rest runs on preallocated buffers.
         dt = self._dt
         q = self._q
         v = self._v
         p = self._p
         c = self._c
-        torque = self._p_b - self._p_a
+        work = self._work
+        torque = np.subtract(self._p_b, self._p_a, out=self._torque)
         torque *= self._torque_per_pa
         if self._patient:
             spring = np.subtract(self._q_h, q, out=self._spring)
             spring *= self._k_h
             spring += self._tau_ext
             torque += spring
-        else:
+        elif self._any_tau_ext:
             torque += self._tau_ext
         if self._grav_loop:
             torque -= self._gravity(q)
         else:
-            torque += self._grav_peak * np.cos(q - self._grav_h)
+            if self._grav_h_zero:
+                np.cos(q, out=work)
+            else:
+                np.cos(np.subtract(q, self._grav_h, out=work), out=work)
+            work *= self._grav_peak
+            torque += work
         if self._coulomb:
-            torque -= self._fc * np.tanh(v * self._inv_veps)
+            np.tanh(np.multiply(v, self._inv_veps, out=work), out=work)
+            work *= self._fc
+            torque -= work
         # gas flows at the old pressures (explicit), into the chambers, as R T m_dot dt
         growth = None
         if not self._isothermal:
             growth = self._poly_n * self._volume ** (self._poly_n - 1.0)
-        if self._any_leak:
-            both = self._flows(self._bank, p)
-            if self._any_usage:
-                self._pending += both[0]
-            flow = np.add(both[0], both[1])
-        elif self._any_valve:
-            flow = self._flows(self._valve_bank, p)
-            if self._any_usage:
-                self._pending += flow
-        else:
-            flow = None
+        flow = None
+        line_flows = None
+        if self._any_leak or self._any_valve:
+            if len(self._valve_lines) + len(self._leak_lines) <= _SCALAR_LINES:
+                line_flows = self._line_flows()
+            elif self._any_leak:
+                both = self._flows(self._bank, p)
+                if self._any_usage:
+                    self._pending += both[0]
+                    self._pending_dirty = True
+                flow = np.add(both[0], both[1])
+            else:
+                flow = self._flows(self._valve_bank, p)
+                if self._any_usage:
+                    self._pending += flow
+                    self._pending_dirty = True
         # mechanics: velocity first, position with the new velocity, inelastic stops
         # linear damping (b + D_h) implicit: v' = (v + dt F / J) / (1 + dt (b + D_h) / J)
         torque *= self._inv_j_dt
@@ -860,14 +988,16 @@ class PneumaticPlant:
         v *= self._inv_den
         if self._patient:
             np.subtract(spring, self._d_h * v, out=self._tau_h)
-        else:
+            self._tau_h_is_ext = False
+        elif not self._tau_h_is_ext:
             self._tau_h[...] = self._tau_ext
+            self._tau_h_is_ext = True
         q_free = np.multiply(v, dt, out=self._q_free)
         q_free += q
         np.maximum(q_free, self._lower, out=q)
         np.minimum(q, self._upper, out=q)
-        v *= q_free == q
-        if self._braked.any():
+        v *= np.equal(q_free, q, out=self._at_stop)
+        if self._any_braked:
             q[self._braked] = self._brake_q[self._braked]
             v[self._braked] = 0.0
         # gas: c = p V^n stays constant in a closed chamber (eq. 6/9 exactly)
@@ -878,11 +1008,43 @@ class PneumaticPlant:
                 flow *= growth
             c += flow
             np.maximum(c, _C_FLOOR, out=c)
+        elif line_flows:
+            c_flat = self._c_flat
+            growth_flat = None if growth is None else growth.reshape(-1)
+            for j, f in line_flows.items():
+                if growth_flat is not None:
+                    f = f * growth_flat.item(j)
+                f += c_flat.item(j)
+                c_flat[j] = _C_FLOOR if f < _C_FLOOR else f
         if growth is None:
             np.divide(c, volume, out=p)
         else:
             np.divide(c, volume ** self._poly_n, out=p)
         self._steps += 1
+
+    def _line_flows(self):
+        """
+        Return ``{line: flow}`` of the lines with an open valve or a leak (see :meth:`_flows`).
+
+        The same arithmetic as the vectorised :meth:`_flows` (which it replaces when few lines
+        flow), line by line in floats; the valve flows are added to the supply and vacuum
+        accounting.  Lines absent from the result have no flow.
+        """
+        p = self._p_flat
+        flows = {}
+        usage = self._any_usage
+        pending = self._pending_flat
+        for j, (p_res, k, b, inv_span) in self._valve_lines.items():
+            f = _orifice_flow(p_res, k, b, inv_span, p.item(j))
+            if usage:
+                pending[j] = pending.item(j) + f
+            flows[j] = f
+        if usage and flows:
+            self._pending_dirty = True
+        for j, (p_res, k, b, inv_span) in self._leak_lines.items():
+            f = _orifice_flow(p_res, k, b, inv_span, p.item(j))
+            flows[j] = flows[j] + f if j in flows else f
+        return flows
 
     @staticmethod
     def _flows(bank, p):

@@ -212,6 +212,45 @@ def test_figure_7_ranges():
     assert 13.9 < spans['C', 2] < 14.1
 
 
+@settings(max_examples=150, deadline=None)
+@given(pa=pressures, pb=pressures, x=st.floats(-0.062, 0.062), geometry=geometries,
+       a_open=st.booleans(), b_open=st.booleans())
+def test_float_inputs_give_the_results_of_other_scalars(pa, pb, x, geometry, a_open, b_open):
+    """Python floats take an inline path; numpy scalars the general one: the same bits."""
+    calls = [
+        (chamber.closed_pressure_a_pa, (pa, x, geometry)),
+        (chamber.closed_pressure_b_pa, (pb, x, geometry)),
+        (chamber.torque_at_pressures_nm, (pa, pb, geometry)),
+        (chamber.torque_nm, (pa, pb, x, geometry, a_open, b_open)),
+        (chamber.stiffness_nm_per_rad, (pa, pb, x, geometry, a_open, b_open)),
+        (chamber.stiffness_at_pressures_nm_per_rad, (pa, pb, x, geometry, a_open, b_open)),
+    ]
+    for function, args in calls:
+        fast = function(*args)
+        general = function(*[np.float64(a) if type(a) is float else a for a in args])
+        assert type(fast) is float and type(general) is float
+        assert fast == general, function.__name__
+
+
+def test_derived_geometry_is_computed_once_and_read_only():
+    geometry = DriveGeometry(polytropic_n=1.3, dead_volume_a_m3=2e-5, dead_volume_b_m3=1e-5)
+    assert geometry.area_m2 == AREA and geometry.torque_per_pa == C
+    assert geometry.column_a_m == X0 + 2e-5 / AREA
+    assert geometry.column_b_m == L - X0 + 1e-5 / AREA
+    assert (geometry.x_min_m, geometry.x_max_m) == (-(L - X0), X0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        geometry.column_a_m = 1.0
+    for x_set in (0.001, -0.03, 0.0624, -0.0624, 1e-18):
+        shifted = geometry.shifted(x_set)
+        expected = dataclasses.replace(geometry, x0_m=geometry.x0_m - x_set)
+        assert shifted == expected
+        assert vars(shifted) == vars(expected)  # the fields and every derived value
+    assert geometry.shifted(0.0) is geometry
+    for x_set in (0.0625, -0.0625, math.nan):
+        with pytest.raises(ValueError, match='x_set_m must lie inside the stroke'):
+            geometry.shifted(x_set)
+
+
 def test_scalar_and_array_types():
     assert type(chamber.torque_nm(200e3, 100e3, 0.01)) is float
     assert type(chamber.torque_nm(200000, 100000, 0)) is float

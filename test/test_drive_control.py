@@ -9,7 +9,11 @@ from exo_pneumatic.drive_control import DriveSettings
 from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.drive_control import validate_mode
+from exo_pneumatic.fault_monitor import FaultMonitor
+from exo_pneumatic.fault_monitor import supervised_step
 from exo_pneumatic.joints import default_spec
+from exo_pneumatic.joints import JOINT_NAMES
+from exo_pneumatic.loop import ClosedLoop
 from exo_pneumatic.solver import solve
 import pytest
 
@@ -178,3 +182,77 @@ def test_stiffness_target_rejects_bad_values(value):
     controller = DriveController(default_spec('left_j4'))
     with pytest.raises(ValueError, match='stiffness'):
         controller.set_stiffness_target(ROBOT_IN_CHARGE, value)
+
+
+# Twelve supervised drives and the plant after 4 s (a leak, a valve stuck open to atmosphere,
+# a patient, robot_in_charge from 2.5 s), computed before the drive, monitor and plant were
+# optimised for speed: they must still give these numbers (to rounding).
+PINNED_POSITIONS = [
+    -0.047624852394647844, -0.03804320434218101, 0.00975778234739842, -0.16007440669894935,
+    0.260328850255845, 0.004283002449246795, 0.012193410324655155, 0.019525890985953837,
+    0.25896858456467736, 0.32494150696489954, 0.5070702881967298, 0.5597787215336388]
+PINNED_PRESSURES_A = [
+    174447.4947403955, 174987.63290784069, 99996.71063683355, 186621.64440105227,
+    303177.7438968749, 165053.10415791214, 174690.4912208513, 177414.9270400113,
+    248298.2164373083, 182755.28314663048, 190070.51436805015, 163522.0452783926]
+PINNED_PRESSURES_B = [
+    153226.40021223415, 153648.93957929703, 17856.766802566824, 155236.69187435677,
+    175944.23127147887, 154143.52367578843, 156468.1919428686, 156062.9223266475,
+    166279.3351072279, 156618.52022546023, 155013.6253906648, 155234.17134818647]
+PINNED_AIR_KG = [
+    0.00019552500000000008, 0.00020263500000000008, 1.422e-05, 0.0002275195921341002,
+    0.00042309882002323736, 0.00016353000000000006, 0.00017775000000000007,
+    0.00018130500000000007, 0.0003123328344805499, 0.00019907999513738592,
+    0.00022040835495895885, 0.00020619000000000008]
+PINNED_VACUUM_KG = [
+    0.00019284392210900707, 0.00019097287038138413, 0.00011027323625237875,
+    0.00018452248973551089, 0.0001731203843869157, 0.0002078800645885444,
+    0.0001930885781544073, 0.00019301776447346622, 0.00011908493682114562,
+    0.00018267122020589207, 0.0001737667884980824, 0.0002189431773634755]
+PINNED_OUTPUT_SUMS = [14972.13999017633, 28430.307820812355, 371.5803375083095]
+
+
+def test_supervised_closed_loop_reproduces_pinned_values():
+    loop = ClosedLoop(JOINT_NAMES, startup_brake_s=1.0,
+                      plant_kwargs={'noise_std_pa': 100.0, 'position_noise_std_rad': 1e-4,
+                                    'seed': 7})
+    plant = loop.plant
+    monitors = [FaultMonitor(c.spec, c.settings) for c in loop.controllers]
+    sums = [0.0, 0.0, 0.0]  # effort, stiffness, set position over every output
+    for cycle in range(800):
+        if cycle == 300:
+            plant.set_patient_target(4, 0.4)
+            plant.set_leak(9, 'b', 2e-11)
+        if cycle == 350:
+            plant.set_stuck_valve(2, 'a', valves.ATMOSPHERE)
+        if cycle == 500:
+            loop.set_mode(ROBOT_IN_CHARGE)
+            for i, controller in enumerate(loop.controllers):
+                spec = controller.spec
+                controller.set_command(
+                    spec.lower_rad + (0.3 + 0.04 * i) * (spec.upper_rad - spec.lower_rad))
+        pa, pb = plant.measured_pressures_pa()
+        q = plant.measured_positions_rad()
+        qd = plant.velocities_rad_s
+        for i, controller in enumerate(loop.controllers):
+            out, _ = supervised_step(controller, monitors[i], plant.time_s, float(q[i]),
+                                     float(qd[i]), float(pa[i]), float(pb[i]))
+            plant.set_valves(i, *((0, 0) if out is None else (out.valve_a, out.valve_b)))
+            if out is not None:
+                sums[0] += out.effort_nm
+                sums[1] += out.stiffness_nm_per_rad
+                sums[2] += out.set_position_rad
+        plant.advance(1.0 / loop.rate_hz)
+        if plant.time_s >= loop.startup_brake_s - 1e-9 and plant.braked.any():
+            for i in range(len(loop.specs)):
+                plant.set_brake(i, False)
+    assert [[(e.kind, e.line) for e in m.events] for m in monitors] == \
+        [[]] * 2 + [[('supply_lost', 'a')]] + [[]] * 9
+    assert monitors[2].lost_lines == {0}
+    rel = 1e-9
+    assert plant.positions_rad.tolist() == pytest.approx(PINNED_POSITIONS, rel=rel, abs=1e-12)
+    assert plant.pressures_a_pa.tolist() == pytest.approx(PINNED_PRESSURES_A, rel=rel)
+    assert plant.pressures_b_pa.tolist() == pytest.approx(PINNED_PRESSURES_B, rel=rel)
+    assert plant.air_used_kg.tolist() == pytest.approx(PINNED_AIR_KG, rel=rel)
+    assert plant.vacuum_used_kg.tolist() == pytest.approx(PINNED_VACUUM_KG, rel=rel)
+    assert sums == pytest.approx(PINNED_OUTPUT_SUMS, rel=rel)

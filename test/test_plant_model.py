@@ -591,3 +591,59 @@ def test_invalid_inputs_are_rejected_by_name(call, match):
     # nothing was changed by the rejected call
     assert pl.valves.tolist() == [[0, 0]] and pl.human_torque_nm[0] == 0.0
     assert pl.sensor_faults == {} and pl.supply_pa == 600e3
+
+
+# ----------------------------------------------------------------------------- fast paths
+
+
+def run_commanded(seed, rebuild=False):
+    """
+    Drive three joints with random valve commands, a leak and a stuck valve; return the trace.
+
+    Non-isothermal, with dead volumes, a patient and an external torque: every branch of a
+    step.  With ``rebuild`` the whole orifice bank is rebuilt after every command (a supply
+    change to the same pressure), as it was before set_valves updated one joint's lines.
+    """
+    geometry = DriveGeometry(polytropic_n=1.3, dead_volume_a_m3=15e-6, dead_volume_b_m3=5e-6)
+    pl = plant(joint('a', geometry=geometry), joint('b', geometry=geometry, stroke_centre_rad=0.1),
+               joint('c', geometry=geometry), initial_pressure_pa=[[150e3, 120e3]] * 3)
+    rng = np.random.default_rng(seed)
+    pl.set_leak('b', 'a', 3e-10)
+    pl.set_stuck_valve('c', 'b', VACUUM)
+    pl.set_patient_target('a', 0.2)
+    pl.set_human_torque('c', 0.7)
+    trace = []
+    for cycle in range(300):
+        if cycle % 3 == 0:
+            i = int(rng.integers(3))
+            pl.set_valves(i, int(rng.integers(4)), int(rng.integers(4)))
+            if rebuild:
+                pl.set_supply_pressure_pa(pl.supply_pa)
+        if cycle == 150:
+            pl.set_leak('b', 'a', 0.0)
+            pl.set_patient_target('a', None)
+        pl.advance(0.005)
+        trace.append(np.concatenate([pl.positions_rad, pl.velocities_rad_s, pl.pressures_a_pa,
+                                     pl.pressures_b_pa]))
+    return np.array(trace), pl
+
+
+def test_single_joint_valve_updates_match_a_full_rebuild():
+    trace, pl = run_commanded(11)
+    rebuilt_trace, rebuilt = run_commanded(11, rebuild=True)
+    np.testing.assert_array_equal(trace, rebuilt_trace)
+    np.testing.assert_array_equal(pl.effective_valves, rebuilt.effective_valves)
+    # flushed at other moments: the usage sums may differ by rounding only
+    np.testing.assert_allclose(pl.air_used_kg, rebuilt.air_used_kg, rtol=1e-12)
+    np.testing.assert_allclose(pl.vacuum_used_kg, rebuilt.vacuum_used_kg, rtol=1e-12)
+
+
+def test_per_line_flows_match_the_vectorised_flows(monkeypatch):
+    """The few flowing lines are computed one by one: to the bit what the arrays give."""
+    from exo_pneumatic import plant_model
+    trace, pl = run_commanded(5)
+    monkeypatch.setattr(plant_model, '_SCALAR_LINES', -1)
+    vector_trace, vector = run_commanded(5)
+    np.testing.assert_array_equal(trace, vector_trace)
+    np.testing.assert_array_equal(pl.air_used_kg, vector.air_used_kg)
+    np.testing.assert_array_equal(pl.vacuum_used_kg, vector.vacuum_used_kg)
