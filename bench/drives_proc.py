@@ -1,7 +1,8 @@
 """
 The twelve drives (and the mode manager) composed in one process, without the plant.
 
-``bringup`` without ``sim_plant``: the drives' half of the two-process layout of part c.
+``bringup --no-plant`` with a control rate option: the drives' half of the two-process
+layout of part c.
 Runs until SIGINT / SIGTERM::
 
     python bench/drives_proc.py --rate 200
@@ -23,31 +24,23 @@ def main(argv=None):
     common.setup_environment(args.domain)
 
     from exo_pneumatic import spinning
-    from exo_pneumatic.drive_node import JointDrive
-    from exo_pneumatic.joints import JOINT_NAMES
-    from exo_pneumatic.mode_manager_node import ModeManager
+    from exo_pneumatic.bringup import Stack
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from rclpy.parameter import Parameter
 
     spinning.init(args=[])
-    nodes = []
+    stack = None
     try:
-        overrides = [Parameter('control_rate_hz', value=float(args.rate))]
-
-        for joint in JOINT_NAMES:
-            nodes.append(JointDrive(node_name='{}_drive'.format(joint), joint=joint,
-                                    parameter_overrides=overrides))
-        if not args.no_manager:
-            nodes.append(ModeManager())
-        spinning.spin(spinning.make_executor(nodes))
+        # What ``bringup --no-plant`` runs: one fanout for the drives, one executor.
+        stack = Stack(realtime=True, with_plant=False,
+                      drive_params={'control_rate_hz': float(args.rate)},
+                      manager_params=None if args.no_manager else {})
+        spinning.spin(stack.executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        for node in nodes:
-            if rclpy.ok() and isinstance(node, JointDrive):
-                node.safe_stop()
-            node.destroy_node()
+        if stack is not None:
+            stack.shutdown()
         rclpy.try_shutdown()
     return 0
 

@@ -154,10 +154,13 @@ class Stack:
     :param drive_params: parameter overrides of every drive (dict).
     :param manager_params: parameter overrides of the mode manager (dict), or None to run
         without a mode manager.
+    :param with_plant: False for the drives (and mode manager) alone, against a hardware
+        driver or a ``sim_plant`` in another process (``plant`` is then None; ``realtime``
+        False means the drives judge staleness on ``/clock`` and send valves every cycle).
     """
 
     def __init__(self, context=None, joints=JOINT_NAMES, realtime=False, plant_params=None,
-                 drive_params=None, manager_params=None):
+                 drive_params=None, manager_params=None, with_plant=True):
         self.context = context
         self.joints = tuple(joints)
         plant = dict(plant_params or {})
@@ -169,8 +172,10 @@ class Stack:
             drive_overrides.setdefault('valve_keepalive_s', 0.0)
         self.nodes = []
         try:
-            self.plant = SimPlant(context=context, parameter_overrides=_overrides(plant))
-            self.nodes.append(self.plant)
+            self.plant = None
+            if with_plant:
+                self.plant = SimPlant(context=context, parameter_overrides=_overrides(plant))
+                self.nodes.append(self.plant)
             # Lockstep drives judge staleness on the plant's /clock (wall-time gaps are not
             # sensor dropouts), through the fanout's clock: one /clock subscription.
             self.fanout = DriveFanout(
@@ -240,7 +245,10 @@ class Stack:
 
         :param timeout_s: wall-time bound (default 30 s + 20 x sim_seconds).
         :returns: True when the simulated time was reached.
+        :raises ValueError: for a stack without plant.
         """
+        if self.plant is None:
+            raise ValueError('run_for needs a stack with its plant (with_plant=True)')
         end = self.plant.plant.time_s + sim_seconds
         if timeout_s is None:
             timeout_s = 30.0 + 20.0 * sim_seconds
@@ -264,13 +272,17 @@ def build_parser():
     """Return the argument parser of ``bringup``."""
     parser = argparse.ArgumentParser(
         prog='bringup',
-        description='Run the simulated plant, the drives and the mode manager in one process. '
+        description='Run the simulated plant (unless --no-plant), the drives and the mode '
+                    'manager in one process. '
                     'ROS arguments go after --ros-args; the package parameter file is loaded '
                     'unless --params-file is given.')
     parser.add_argument('--arms', nargs='+', choices=('left', 'right'),
                         default=['left', 'right'], help='which arms to run (default both)')
     parser.add_argument('--fast', action='store_true',
                         help='lockstep, as fast as possible, instead of real time')
+    parser.add_argument('--no-plant', action='store_true',
+                        help='the drives and the mode manager only, for the hardware driver '
+                             '(or a sim_plant in another process or on another machine)')
     return parser
 
 
@@ -282,9 +294,10 @@ def main(args=None):
     stack = None
     try:
         stack = Stack(joints=arm_joints(options.arms), realtime=not options.fast,
-                      manager_params={})
-        stack.plant.get_logger().info('bringup: {} joints, {}'.format(
-            len(stack.joints), 'lockstep' if options.fast else 'real time'))
+                      manager_params={}, with_plant=not options.no_plant)
+        stack.fanout.get_logger().info('bringup: {} joints, {}, {}'.format(
+            len(stack.joints), 'lockstep' if options.fast else 'real time',
+            'no plant' if options.no_plant else 'simulated plant'))
         spinning.spin(stack.executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

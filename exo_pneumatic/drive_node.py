@@ -382,7 +382,7 @@ class JointDrive(Node):
             state = 'degraded: ' + self.controller.mode
         else:
             state = 'ok: ' + self.controller.mode
-        summary = self.monitor.summary()
+        summary = self.monitor.summary() if self.monitor.faults else ''
         return state + ' ({})'.format(summary) if summary else state
 
     def _input_problem(self, now):
@@ -450,12 +450,18 @@ class JointDrive(Node):
 
     def _publish_valves(self, code_a, code_b, now=None, force=False):
         """Publish a valve command if it changed or the keep-alive period has passed."""
-        codes = (valves.validate_code(code_a), valves.validate_code(code_b))
+        codes = (code_a, code_b)
+        # type() is int: True and 1.0 would find the entry of 1.
+        message = (VALVE_MESSAGES.get(codes) if type(code_a) is int and type(code_b) is int
+                   else None)
+        if message is None:  # not two plain ints 0-3: validate_code says which is wrong
+            codes = (valves.validate_code(code_a), valves.validate_code(code_b))
+            message = VALVE_MESSAGES[codes]
         if now is None:
             now = self._now_s()
         if (force or codes != self.last_valves
                 or not now - self._valves_sent_s < self.valve_keepalive_s):
-            self._pub_valves.publish(VALVE_MESSAGES[codes])
+            self._pub_valves.publish(message)
             self._valves_sent_s = now
             self.valve_messages += 1
         self.last_valves = codes

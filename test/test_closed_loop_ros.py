@@ -232,3 +232,25 @@ def test_a_composed_drive_holds_when_joint_states_stop(ros_context):
         assert stack.spin_until(lambda: drive.state.startswith('ok'), 5.0), drive.state
     finally:
         stack.shutdown()
+
+
+def test_drives_without_plant_run_against_a_separate_plant_node(ros_context):
+    # bringup --no-plant: the drives composed alone, the plant (hardware) elsewhere.
+    from exo_pneumatic.plant_node import SimPlant
+    from rclpy.parameter import Parameter
+    stack = Stack(context=ros_context, joints=['right_j5'], realtime=True, with_plant=False,
+                  manager_params={})
+    assert stack.plant is None
+    with pytest.raises(ValueError, match='plant'):
+        stack.run_for(0.1)
+    plant = SimPlant(context=ros_context, parameter_overrides=[
+        Parameter('joint_names', value=['right_j5']), Parameter('startup_brake_s', value=0.0)])
+    stack.add_node(plant)
+    try:
+        drive = stack.drives['right_j5']
+        assert stack.spin_until(lambda: drive.state == 'ok: patient_in_charge', 10.0), drive.state
+        cycles = drive.cycles
+        assert stack.spin_until(lambda: plant.plant.time_s > 1.0, 10.0)
+        assert drive.cycles > cycles + 100
+    finally:
+        stack.shutdown()
