@@ -104,6 +104,7 @@ class DriveFanout(Node):
                                  SENSOR_QOS, raw=True)
         self.watchdog_timer = None
         self.diagnostics_timer = None
+        self._next_diagnostics = -1
 
     def add_drive(self, drive):
         """Feed ``drive``; watch it once :meth:`start_watchdog` has been called."""
@@ -113,16 +114,19 @@ class DriveFanout(Node):
         """
         Start the watchdog and the diagnostics timers of the drives added.
 
-        The watchdog runs at half the shortest stale timeout (steady clock), the diagnostics
-        at the shortest ``diagnostics_period_s`` of the drives (the node clock: simulated time
-        in lockstep, as for a drive on its own with ``use_sim_time``).
+        The watchdog runs at half the shortest stale timeout (steady clock).  The diagnostics
+        timer publishes one drive's status per tick, in turn, so that each drive reports every
+        shortest ``diagnostics_period_s`` (the node clock: simulated time in lockstep, as for
+        a drive on its own with ``use_sim_time``) and no cycle carries all twelve statuses
+        (about a millisecond: at 500 Hz a missed cycle).
         """
         if self.watchdog_timer is None and self.drives:
             self.watchdog_timer = self.create_timer(
                 min(d.stale_timeout_s for d in self.drives) / 2.0, self._on_watchdog,
                 clock=Clock(clock_type=ClockType.STEADY_TIME))
             self.diagnostics_timer = self.create_timer(
-                min(d.diagnostics_period_s for d in self.drives), self._on_diagnostics)
+                min(d.diagnostics_period_s for d in self.drives) / len(self.drives),
+                self._on_diagnostics)
 
     def remove_drive(self, drive):
         """Stop feeding and watching ``drive``."""
@@ -139,8 +143,9 @@ class DriveFanout(Node):
             drive.check_watchdog()
 
     def _on_diagnostics(self):
-        for drive in self.drives:
-            drive.publish_diagnostics()
+        if self.drives:
+            self._next_diagnostics = (self._next_diagnostics + 1) % len(self.drives)
+            self.drives[self._next_diagnostics].publish_diagnostics()
 
 
 class Stack:

@@ -37,6 +37,7 @@ from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.fault_monitor import FaultConfig
 from exo_pneumatic.fault_monitor import FaultMonitor
 from exo_pneumatic.fault_monitor import supervised_step
+from exo_pneumatic.joints import JOINT_NAMES
 from exo_pneumatic.joints import validate_joint_name
 from exo_pneumatic.params import declare
 from exo_pneumatic.params import declare_geometry
@@ -222,6 +223,8 @@ class JointDrive(Node):
         self.valve_messages = 0
         self._names_seen = None
         self._hold_logged = {}
+        # The drives of a stack publish their aux topics in different cycles.
+        self._aux_phase = JOINT_NAMES.index(self.joint) % self.aux_divider
         self._index_seen = None
         self._publish_state('hold: waiting for /joint_states and pressures')
         self._watchdog = (None if composed else
@@ -370,7 +373,7 @@ class JointDrive(Node):
         self._pub_effort.publish(cdr.pack_float64(out.effort_nm))
         self._pub_stiffness.publish(cdr.pack_float64(out.stiffness_nm_per_rad))
         self._cycle += 1
-        if self._cycle % self.aux_divider == 0:
+        if (self._cycle + self._aux_phase) % self.aux_divider == 0:
             self._pub_targets.publish(Float64MultiArray(data=[out.target_pa_pa, out.target_pb_pa]))
             self._pub_set_position.publish(Float64(data=out.set_position_rad))
             if not math.isnan(out.tracking_error_rad):
