@@ -16,6 +16,7 @@ effort just after its ``publish`` returns, keyed by the cycle's header stamp (th
 """
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -132,7 +133,8 @@ def build_stack(context, rate_hz, realtime, brake_s, manager=True, variants=()):
     """
     from exo_pneumatic.bringup import Stack
     from exo_pneumatic.joints import JOINT_NAMES
-    step_s = min(1e-3, 1.0 / rate_hz)
+    # A whole number of steps of at most 1 ms per cycle (the plant checks it).
+    step_s = 1.0 / (rate_hz * math.ceil(1000.0 / rate_hz - 1e-9))
     plant_params = {'rate_hz': float(rate_hz), 'step_s': step_s,
                     'startup_brake_s': float(brake_s)}
     if 'no_clock' in variants:

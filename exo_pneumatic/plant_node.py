@@ -89,6 +89,23 @@ def parse_sensor_fault(text):
                      "'out_of_range:<Pa>', got {!r}".format(text))
 
 
+def check_step(rate_hz, step_s):
+    """
+    Check that a period ``1 / rate_hz`` is a whole number of integration steps.
+
+    Otherwise every cycle would advance the rounded number of steps, and simulated time would
+    run away from the stamps' nominal rate (300 Hz with 1 ms steps: 3 ms per 3.33 ms cycle).
+
+    :raises ValueError: naming a step that fits.
+    """
+    steps = 1.0 / (rate_hz * step_s)
+    if round(steps) < 1 or abs(steps - round(steps)) > 1e-6 * steps:
+        fit = 1.0 / (rate_hz * math.ceil(steps - 1e-9))
+        raise ValueError('rate_hz {:g} and step_s {:g}: a period of {:.4g} steps; '
+                         '1 / rate_hz must be a whole number of steps (e.g. step_s {:.6g})'
+                         .format(rate_hz, step_s, steps, fit))
+
+
 class SimPlant(Node):
     """
     The simulated plant of all configured joints.
@@ -113,6 +130,7 @@ class SimPlant(Node):
                                read_only=True)
         step_s = declare(self, 'step_s', 0.001, 'internal integration step, s', 1e-5, 0.01,
                          read_only=True)
+        check_step(self.rate_hz, step_s)
         self.realtime = declare(self, 'realtime', True,
                                 'true: wall-clock rate; false: lockstep with the drives',
                                 read_only=True)

@@ -254,3 +254,23 @@ def test_drives_without_plant_run_against_a_separate_plant_node(ros_context):
         assert drive.cycles > cycles + 100
     finally:
         stack.shutdown()
+
+
+@pytest.mark.parametrize('rate_hz, step_s, ok', [
+    (200.0, 1e-3, True), (500.0, 1e-3, True), (2000.0, 5e-4, True), (300.0, 1.0 / 1200, True),
+    (300.0, 1e-3, False), (700.0, 1e-3, False), (200.0, 0.01, False), (1.0, 0.003, False)])
+def test_the_plant_period_is_a_whole_number_of_steps(rate_hz, step_s, ok):
+    from exo_pneumatic.plant_node import check_step
+    if ok:
+        check_step(rate_hz, step_s)
+    else:
+        with pytest.raises(ValueError, match='whole number of steps'):
+            check_step(rate_hz, step_s)
+
+
+def test_a_plant_with_a_fractional_period_is_refused(ros_context):
+    from exo_pneumatic.plant_node import SimPlant
+    from rclpy.parameter import Parameter
+    with pytest.raises(ValueError, match=r'step_s 0\.000833333'):
+        SimPlant(context=ros_context, parameter_overrides=[
+            Parameter('rate_hz', value=300.0), Parameter('step_s', value=0.001)])
