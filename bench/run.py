@@ -240,6 +240,43 @@ def part_b(runner):
     return out
 
 
+def paired(runner):
+    """
+    Run the stack's lockstep and the floor's ping-pong (typed and serialised) round by round.
+
+    This machine's speed drifts by tens of percent over minutes (a VM), so the stack/floor
+    ratios of the targets are taken within each round, a few seconds apart, and the median
+    over rounds is reported.
+    """
+    plan = runner.plan
+    cases = {'stack': ('stack_bench', ['--case', 'lockstep', '--brake', plan.brake_s]),
+             'floor': ('floor_bench', ['--case', 'pingpong']),
+             'floor_raw': ('floor_bench', ['--case', 'pingpong', '--raw'])}
+    entries = {name: {'runs': [], 'errors': []} for name in cases}
+    for _ in range(plan.runs):
+        for name, (module, args) in cases.items():
+            entry = runner.case(module, args + ['--duration', plan.window_s], runs=1)
+            entries[name]['runs'] += entry['runs']
+            entries[name]['errors'] += entry['errors']
+    out = {}
+    for name, entry in entries.items():
+        entry['summary'] = common.summarise_runs(entry['runs'])
+        out[name] = entry
+    rounds = list(zip(entries['stack']['runs'], entries['floor']['runs'],
+                      entries['floor_raw']['runs']))
+    out['ratios'] = {
+        'max_cycle_rate_stack_over_floor': common.summarise(
+            [s['max_cycle_rate_hz'] / f['max_cycle_rate_hz'] for s, f, _ in rounds]),
+        'cpu_bound_rate_stack_over_floor': common.summarise(
+            [f['cpu_ms_per_cycle'] / s['cpu_ms_per_cycle'] for s, f, _ in rounds]),
+        'max_cycle_rate_stack_over_raw_floor': common.summarise(
+            [s['max_cycle_rate_hz'] / r['max_cycle_rate_hz'] for s, _, r in rounds]),
+        'cpu_bound_rate_stack_over_raw_floor': common.summarise(
+            [r['cpu_ms_per_cycle'] / s['cpu_ms_per_cycle'] for s, _, r in rounds]),
+    }
+    return out
+
+
 def part_c(runner):
     """Measure plant and drives in two processes, and one node per process."""
     plan = runner.plan
@@ -307,6 +344,12 @@ def ratios(parts):
         f = b['sweep']['max_rate_99pct_hz']
         if s and f:
             out['max_realtime_rate_stack_over_floor'] = s / f
+    # Paired within rounds (see paired()): these replace the ratios of the part medians.
+    for key, stats in (parts.get('ab_paired') or {}).get('ratios', {}).items():
+        if stats.get('median') is not None:
+            if key in out:
+                out[key + '_unpaired'] = out[key]
+            out[key] = stats['median']
     return out
 
 
@@ -342,7 +385,8 @@ def targets(parts, ratio):
     if 'max_cycle_rate_stack_over_floor' in ratio:
         value = ratio['max_cycle_rate_stack_over_floor']
         out.append(_target('max cycle rate >= half the floor', value, value >= 0.5,
-                           'stack lockstep / floor ping-pong, measured rates'))
+                           'stack lockstep / floor ping-pong, measured rates, median of '
+                           'per-round ratios'))
     if 'cpu_bound_rate_stack_over_floor' in ratio:
         value = ratio['cpu_bound_rate_stack_over_floor']
         out.append(_target('max cycle rate >= half the floor (one full core)', value,
@@ -436,6 +480,14 @@ def table(results):
             lines.append('| b. floor real time: highest rate, no missed cycles | {} | {} |'.format(
                 _fmt(b['sweep']['max_rate_no_missed_hz']),
                 '>= 99 %: ' + _fmt(b['sweep']['max_rate_99pct_hz'])))
+    ab = parts.get('ab_paired')
+    if ab:
+        for name, label in (('stack', 'stack lockstep'), ('floor', 'floor ping-pong'),
+                            ('floor_raw', 'floor ping-pong, serialised')):
+            lines.append(_row('a/b paired rounds: {}: max cycle rate'.format(label), ab[name],
+                              'max_cycle_rate_hz', 'Hz'))
+            lines.append(_row('a/b paired rounds: {}: CPU per cycle'.format(label), ab[name],
+                              'cpu_ms_per_cycle', 'ms'))
     for key, value in results.get('ratios', {}).items():
         lines.append('| a/b. {} | {} | |'.format(key.replace('_', ' '), _fmt(value)))
     c = parts.get('c')
@@ -584,6 +636,9 @@ def main(argv=None):
     for part in args.parts:
         log('part {} ...'.format(part))
         results['parts'][part] = functions[part](runner)
+        if part == 'b' and 'a' in args.parts:
+            log('parts a and b paired ...')
+            results['parts']['ab_paired'] = paired(runner)
     results['ratios'] = ratios(results['parts'])
     results['targets'] = targets(results['parts'], results['ratios'])
     results['elapsed_s'] = time.monotonic() - t0

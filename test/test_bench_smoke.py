@@ -69,12 +69,15 @@ def test_quick_pass_runs_and_writes_json(tmp_path):
     assert results['errors'] == []
     assert results['machine']['nproc'] >= 1
     parts = results['parts']
-    assert sorted(parts) == ['a', 'b', 'c', 'd', 'e']
+    assert sorted(parts) == ['a', 'ab_paired', 'b', 'c', 'd', 'e']
     for name in ('realtime_200', 'realtime_500', 'lockstep'):
         run = parts['a'][name]['runs'][0]
         for key in ('source_rate_hz', 'latency_p99_ms', 'cpu_percent', 'cpu_ms_per_cycle'):
             assert key in run
     assert 'max_cycle_rate_hz' in parts['b']['pingpong']['runs'][0]
+    assert 'max_cycle_rate_hz' in parts['b']['pingpong_raw']['runs'][0]
+    paired = parts['ab_paired']['ratios']['max_cycle_rate_stack_over_floor']['median']
+    assert results['ratios']['max_cycle_rate_stack_over_floor'] == paired
     assert 'cpu_percent_total' in parts['c']['two']['runs'][0]
     assert 'plant_rtf_closed' in parts['d']['model']['runs'][0]
     if 'skipped' not in parts['e']:
