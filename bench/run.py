@@ -159,6 +159,13 @@ def sustained(result):
     return (result.get('cycles_missed', 1) == 0 and result.get('cycles_incomplete', 1) == 0)
 
 
+def delivered(result):
+    """Return the fraction of a real-time run's nominal cycles that every drive answered."""
+    lost = result.get('cycles_missed', 0) + result.get('cycles_incomplete', 0)
+    nominal = result.get('cycles', 0) + result.get('cycles_missed', 0)
+    return 1.0 - lost / nominal if nominal else 0.0
+
+
 def sweep(runner, module, extra):
     """Run real-time cases at rising rates until one misses cycles; return the points."""
     points = []
@@ -378,8 +385,19 @@ def targets(parts, ratio):
         r500 = a['realtime_500']
         rate = median(r500, 'source_rate_hz')
         p99 = median(r500, 'latency_p99_ms')
-        out.append(_target('500 Hz sustained', rate, bool(r500['runs']) and all(
-            sustained(r) for r in r500['runs']), 'achieved /joint_states Hz'))
+        fractions = [delivered(r) for r in r500['runs']]
+        out.append(_target('500 Hz sustained', fractions, bool(fractions) and all(
+            f >= 0.995 for f in fractions), 'fraction of cycles delivered per run, >= 0.995; '
+            'achieved {} Hz'.format(_fmt(rate))))
+        floor_misses = [r.get('cycles_missed', 0) for r in
+                        (parts.get('b') or {}).get('realtime_500', {}).get('runs', [])]
+        out.append(_target('500 Hz: every cycle delivered (strict)',
+                           [r.get('cycles_missed', 0) + r.get('cycles_incomplete', 0)
+                            for r in r500['runs']],
+                           bool(r500['runs']) and all(sustained(r) for r in r500['runs']),
+                           'missed + incomplete per run; the bare floor at 500 Hz in the same '
+                           'run missed {}'.format(', '.join(str(m) for m in floor_misses)
+                                                  or '-')))
         out.append(_target('500 Hz: p99 latency < 2 ms', p99, p99 is not None and p99 < 2.0,
                            'ms'))
     if 'max_cycle_rate_stack_over_floor' in ratio:
