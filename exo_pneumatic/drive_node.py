@@ -61,6 +61,9 @@ from std_srvs.srv import Trigger
 SENSOR_MAX_PA = 2e6
 """Highest pressure a line sensor may plausibly report, Pa absolute."""
 
+PRESSURE_TOPICS = ('pressure_a', 'pressure_b')
+"""The leaf names of a joint's two pressure topics, line a then line b."""
+
 HOLD_LOG_PERIOD_S = 5.0
 """A hold reason is logged at most this often (``drive_state`` carries every change), s."""
 
@@ -195,7 +198,7 @@ class JointDrive(Node):
                 SENSOR_QOS, raw=True)
         for line in (0, 1):
             self.create_subscription(
-                FluidPressure, topics.joint_topic(j, 'pressure_' + 'ab'[line]),
+                FluidPressure, topics.joint_topic(j, PRESSURE_TOPICS[line]),
                 lambda data, line=line: self._on_pressure_data(line, data), SENSOR_QOS,
                 raw=True)
         self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS)
@@ -270,18 +273,13 @@ class JointDrive(Node):
         return time.monotonic()
 
     def _on_pressure_data(self, line, data):
-        try:
-            value = cdr.unpack_fluid_pressure(data)[2]
-        except ValueError:
-            name = 'pressure_' + 'ab'[line]
-            sample = raw_topics.decode(raw_topics.decode_fluid_pressure, data, self.rejections,
-                                       name)
-            if sample is None:
-                self._pressure_problem[line] = '{} undecodable'.format(name)
-                self._pressure[line] = (None, self._now_s())
-                return
-            value = sample[2]
-        self.on_pressure(line, value)
+        name = PRESSURE_TOPICS[line]
+        sample = raw_topics.decode(raw_topics.decode_fluid_pressure, data, self.rejections, name)
+        if sample is None:
+            self._pressure_problem[line] = '{} undecodable'.format(name)
+            self._pressure[line] = (None, self._now_s())
+        else:
+            self.on_pressure(line, sample[2])
 
     def on_pressure(self, line, value):
         """
@@ -297,7 +295,7 @@ class JointDrive(Node):
             self._pressure[line] = (value, self._now_s())
 
     def _reject_pressure(self, line, value):
-        name = 'pressure_' + 'ab'[line]
+        name = PRESSURE_TOPICS[line]
         if not math.isfinite(value):
             self._pressure_problem[line] = '{} not finite'.format(name)
             self.rejections.reject('{}: non-finite pressure'.format(name), repr(value))
@@ -391,7 +389,7 @@ class JointDrive(Node):
     def _input_problem(self, now):
         for line in (0, 1):
             value, received = self._pressure[line]
-            name = 'pressure_' + 'ab'[line]
+            name = PRESSURE_TOPICS[line]
             if received is None:
                 return 'no {} yet'.format(name)
             if value is None:
