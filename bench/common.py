@@ -6,6 +6,7 @@ Every measurement of a ROS part runs in a fresh child process (``python bench/<p
 state and the CPU of a process is that of the thing measured.
 """
 
+import argparse
 import json
 import math
 import os
@@ -36,6 +37,32 @@ def setup_environment(domain_id=None):
     if REPO_DIR not in sys.path:
         sys.path.insert(0, REPO_DIR)
     return domain_id
+
+
+def child_parser(doc):
+    """
+    Return the argument parser of a benchmark child: ``doc``'s first line, and ``--domain``.
+
+    :param doc: the child module's docstring.
+    """
+    parser = argparse.ArgumentParser(description=doc.splitlines()[1])
+    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
+    return parser
+
+
+def child_main(parser, argv, run_case):
+    """
+    Parse ``argv``, pin the ROS environment, and print the JSON result of ``run_case(args)``.
+
+    :param parser: from :func:`child_parser`, with the child's own arguments added.
+    :param argv: the arguments (None: ``sys.argv``).
+    :param run_case: callable taking the parsed arguments, returning the result dict.
+    :returns: 0, the exit status.
+    """
+    args = parser.parse_args(argv)
+    setup_environment(args.domain)
+    emit(run_case(args))
+    return 0
 
 
 def percentile(values, q):
@@ -140,27 +167,10 @@ def run_child(module, args, timeout_s, env=None):
     return {'error': 'exit {}: {}'.format(proc.returncode, ' | '.join(tail))}
 
 
-def spin_for(executor, seconds, timeout_sec=0.1):
-    """
-    Spin ``executor`` for ``seconds`` of wall time, as the package's executables spin.
-
-    ``spin_until_future_complete`` on a future that a steady timer completes at the end of
-    the window (:func:`exo_pneumatic.spinning.spin`).
-    """
-    from rclpy.clock import Clock
-    from rclpy.clock import ClockType
-    from rclpy.task import Future
-    node = executor.get_nodes()[0]
-    done = Future()
-    end = time.monotonic() + seconds
-    timer = node.create_timer(min(timeout_sec, seconds), lambda: done.set_result(None)
-                              if time.monotonic() >= end and not done.done() else None,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-    try:
-        while not done.done() and time.monotonic() < end + 1.0:
-            executor.spin_until_future_complete(done, timeout_sec=min(timeout_sec, seconds))
-    finally:
-        node.destroy_timer(timer)
+def spin_for(executor, context, seconds, timeout_sec=0.1):
+    """Spin ``executor`` for ``seconds`` of wall time, as the package's executables spin."""
+    from exo_pneumatic import spinning
+    spinning.spin(executor, context=context, timeout_sec=timeout_sec, duration_s=seconds)
 
 
 class PublishProxy:

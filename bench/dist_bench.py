@@ -18,7 +18,6 @@ state during the window, ``drive_fault_holds_total`` those caused by the fault m
 start-up (from their logs).
 """
 
-import argparse
 import os
 import signal
 import subprocess
@@ -145,14 +144,14 @@ def run_case(args):
                 ready = True  # every drive has run a cycle
                 break
         startup_s = time.perf_counter() - t0
-        common.spin_for(executor, args.settle)
+        common.spin_for(executor, context, args.settle)
         holds0 = count_holds(log_dir)
         pids = {name: proc.pid for name, proc in procs}
         cpu0 = {name: common.proc_cpu_s(pid) for name, pid in pids.items()}
         probe_cpu = common.CpuWindow()
         tracker.start()
         probe_cpu.start()
-        common.spin_for(executor, args.duration)
+        common.spin_for(executor, context, args.duration)
         probe_cpu.stop()
         tracker.stop()
         wall = probe_cpu.wall_s
@@ -183,18 +182,14 @@ def run_case(args):
 
 def main(argv=None):
     """Parse the arguments, run one case, print its JSON result line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = common.child_parser(__doc__)
     parser.add_argument('--layout', choices=('two', 'per_node'), required=True)
     parser.add_argument('--rate', type=float, default=200.0, help='cycle rate, Hz')
     parser.add_argument('--duration', type=float, default=5.0, help='window, wall s')
     parser.add_argument('--brake', type=float, default=1.0, help='startup brake, sim s')
     parser.add_argument('--settle', type=float, default=1.0, help='after start-up, wall s')
     parser.add_argument('--startup-timeout', type=float, default=30.0, help='wall s')
-    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
-    args = parser.parse_args(argv)
-    common.setup_environment(args.domain)
-    common.emit(run_case(args))
-    return 0
+    return common.child_main(parser, argv, run_case)
 
 
 if __name__ == '__main__':

@@ -8,7 +8,6 @@ Runs until SIGINT / SIGTERM::
     python bench/drives_proc.py --rate 200
 """
 
-import argparse
 import sys
 
 import common
@@ -16,10 +15,9 @@ import common
 
 def main(argv=None):
     """Compose the drives on one EventsExecutor and spin until stopped."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = common.child_parser(__doc__)
     parser.add_argument('--rate', type=float, default=200.0, help='control_rate_hz, Hz')
     parser.add_argument('--no-manager', action='store_true', help='without the mode manager')
-    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
     args = parser.parse_args(argv)
     common.setup_environment(args.domain)
 

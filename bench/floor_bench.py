@@ -19,7 +19,6 @@ source packs its JointState with :class:`exo_pneumatic.cdr.JointStateEncoder`, t
 bytes (``raw=True``) and republish them unchanged: the lowest cost rclpy offers.
 """
 
-import argparse
 import os
 import sys
 import time
@@ -147,13 +146,13 @@ def run_case(args):
         pingpong = args.case == 'pingpong'
         nodes, executor, tracker, source = build_floor(context, args.rate, pingpong, args.raw)
         # Discovery: spin until the relays answer (ping-pong starts on the stall timer).
-        common.spin_for(executor, args.warmup)
+        common.spin_for(executor, context, args.warmup)
         cpu = common.CpuWindow()
         cycles0 = source.cycles
         stalls0 = source.stalls
         tracker.start()
         cpu.start()
-        common.spin_for(executor, args.duration)
+        common.spin_for(executor, context, args.duration)
         cpu.stop()
         tracker.stop()
         cycles = source.cycles - cycles0
@@ -176,18 +175,14 @@ def run_case(args):
 
 def main(argv=None):
     """Parse the arguments, run one case, print its JSON result line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = common.child_parser(__doc__)
     parser.add_argument('--case', choices=('realtime', 'pingpong'), required=True)
     parser.add_argument('--rate', type=float, default=200.0, help='source rate, Hz')
     parser.add_argument('--duration', type=float, default=5.0, help='window, wall s')
     parser.add_argument('--warmup', type=float, default=1.0, help='discovery, wall s')
     parser.add_argument('--raw', action='store_true',
                         help='serialised messages (raw=True subscriptions, bytes published)')
-    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
-    args = parser.parse_args(argv)
-    common.setup_environment(args.domain)
-    common.emit(run_case(args))
-    return 0
+    return common.child_main(parser, argv, run_case)
 
 
 if __name__ == '__main__':

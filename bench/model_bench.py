@@ -9,7 +9,6 @@ real-time factors are the best of three runs of ``4 s x scale`` of simulated tim
 wall time.
 """
 
-import argparse
 import math
 import os
 import sys
@@ -146,12 +145,9 @@ def run_case(scale):
 
 def main(argv=None):
     """Parse the arguments, run, print the JSON result line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = common.child_parser(__doc__)
     parser.add_argument('--scale', type=float, default=1.0, help='time scale (quick: 0.1)')
-    args = parser.parse_args(argv)
-    common.setup_environment()
-    common.emit(run_case(args.scale))
-    return 0
+    return common.child_main(parser, argv, lambda args: run_case(args.scale))
 
 
 if __name__ == '__main__':

@@ -25,7 +25,6 @@ after the window and the executor drained, so the recorder's count over the same
 equal the published count on every recorded topic.
 """
 
-import argparse
 import collections
 import os
 import shutil
@@ -131,7 +130,7 @@ def _pause_and_drain(stack, drain_s):
     # drive re-publishes its closed valves on every watchdog tick) are cancelled.
     stack.plant._timer.cancel()
     stack.fanout.watchdog_timer.cancel()
-    common.spin_for(stack.executor, drain_s, timeout_sec=0.02)
+    common.spin_for(stack.executor, stack.context, drain_s, timeout_sec=0.02)
 
 
 def _resume(stack):
@@ -158,13 +157,14 @@ def stack_recording(args):
         cycles0 = stack.plant.cycles
         base = common.CpuWindow()
         base.start()
-        common.spin_for(stack.executor, args.duration)
+        common.spin_for(stack.executor, stack.context, args.duration)
         base.stop()
         base_cycles = stack.plant.cycles - cycles0
         recorder = Recorder(context=context, output=os.path.join(bag_root, 'bag'),
                             compression=args.compression)
         stack.add_node(recorder)
-        common.spin_for(stack.executor, 1.5)  # the recorder discovers and subscribes
+        # The recorder discovers and subscribes.
+        common.spin_for(stack.executor, stack.context, 1.5)
         _pause_and_drain(stack, 0.5)
         before = dict(recorder.message_counts)
         state['on'] = True
@@ -172,7 +172,7 @@ def stack_recording(args):
         cycles0 = stack.plant.cycles
         window = common.CpuWindow()
         window.start()
-        common.spin_for(stack.executor, args.duration)
+        common.spin_for(stack.executor, stack.context, args.duration)
         window.stop()
         cycles = stack.plant.cycles - cycles0
         _pause_and_drain(stack, 1.0)
@@ -211,21 +211,15 @@ def stack_recording(args):
 
 def main(argv=None):
     """Parse the arguments, run one case, print its JSON result line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = common.child_parser(__doc__)
     parser.add_argument('--case', choices=('throughput', 'stack'), required=True)
     parser.add_argument('--messages', type=int, default=100000, help='throughput: count')
     parser.add_argument('--rate', type=float, default=200.0, help='stack: rate, Hz')
     parser.add_argument('--duration', type=float, default=5.0, help='stack: window, wall s')
     parser.add_argument('--brake', type=float, default=1.0, help='stack: startup brake, sim s')
     parser.add_argument('--compression', default='zstd', help='stack: recorder compression')
-    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
-    args = parser.parse_args(argv)
-    common.setup_environment(args.domain)
-    if args.case == 'throughput':
-        common.emit(throughput(args.messages))
-    else:
-        common.emit(stack_recording(args))
-    return 0
+    return common.child_main(parser, argv, lambda args: throughput(args.messages)
+                             if args.case == 'throughput' else stack_recording(args))
 
 
 if __name__ == '__main__':

@@ -15,7 +15,6 @@ effort just after its ``publish`` returns, keyed by the cycle's header stamp (th
 ``time.process_time()`` (all threads of the process, DDS included) over the window.
 """
 
-import argparse
 import math
 import os
 import sys
@@ -27,7 +26,8 @@ import common
 def _stamp_key(data):
     """Return the header stamp (s) of a serialised JointState, as the drives compute it."""
     from exo_pneumatic import cdr
-    return cdr.JointStateDecoder().decode(data).stamp_s
+    sec, nanosec = cdr.Reader(data).stamp()
+    return sec + 1e-9 * nanosec
 
 
 VARIANTS = {
@@ -189,7 +189,7 @@ def run_case(args):
         drive0 = {j: d.cycles for j, d in stack.drives.items()}
         tracker.start()
         cpu.start()
-        common.spin_for(stack.executor, args.duration)
+        common.spin_for(stack.executor, stack.context, args.duration)
         cpu.stop()
         tracker.stop()
         # Let the in-flight cycle finish so its efforts are recorded for the grace window.
@@ -215,18 +215,14 @@ def run_case(args):
 
 def main(argv=None):
     """Parse the arguments, run one case, print its JSON result line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = common.child_parser(__doc__)
     parser.add_argument('--case', choices=('realtime', 'lockstep'), required=True)
     parser.add_argument('--rate', type=float, default=200.0, help='cycle rate, Hz')
     parser.add_argument('--duration', type=float, default=5.0, help='window, wall s')
     parser.add_argument('--brake', type=float, default=1.0, help='startup brake, sim s')
     parser.add_argument('--variants', default='',
                         help='comma-separated experiments: ' + ', '.join(VARIANTS))
-    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID')
-    args = parser.parse_args(argv)
-    common.setup_environment(args.domain)
-    common.emit(run_case(args))
-    return 0
+    return common.child_main(parser, argv, run_case)
 
 
 if __name__ == '__main__':

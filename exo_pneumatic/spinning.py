@@ -17,6 +17,7 @@ with the context still valid in ``finally``.
 import os
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.clock import Clock
@@ -70,17 +71,22 @@ def make_executor(nodes, context=None):
     return executor
 
 
-def spin(executor, context=None, timeout_sec=0.1):
+def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
     """
-    Spin ``executor`` until the context shuts down (or SIGINT / SIGTERM).
+    Spin ``executor`` until the context shuts down (or SIGINT / SIGTERM), or for a while.
 
     :param executor: the executor.
     :param context: the context whose ``ok()`` is checked.
     :param timeout_sec: how often control returns to Python, s.
+    :param duration_s: stop after this much wall time, s (None: run until shutdown); the last
+        round may overrun it by up to ``timeout_sec``.
     """
     nodes = executor.get_nodes()
     if not nodes:
         raise ValueError('spin: the executor has no node')
+    if duration_s is not None:
+        timeout_sec = min(timeout_sec, duration_s)
+        end = time.monotonic() + duration_s
     current = [Future()]
 
     def end_round():
@@ -91,6 +97,8 @@ def spin(executor, context=None, timeout_sec=0.1):
     try:
         while rclpy.ok(context=context):
             _check_signal()
+            if duration_s is not None and time.monotonic() >= end:
+                return
             current[0] = Future()
             _state['spinning'] = True
             try:
