@@ -274,3 +274,26 @@ def test_a_plant_with_a_fractional_period_is_refused(ros_context):
     with pytest.raises(ValueError, match=r'step_s 0\.000833333'):
         SimPlant(context=ros_context, parameter_overrides=[
             Parameter('rate_hz', value=300.0), Parameter('step_s', value=0.001)])
+
+
+def test_every_composed_drive_reports_its_diagnostics_in_turn(ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+    joints = ['left_j3', 'right_j5', 'right_j6']
+    stack = Stack(context=ros_context, joints=joints, realtime=False,
+                  drive_params={'diagnostics_period_s': 0.3})
+    probe = Probe(ros_context, {topics.DIAGNOSTICS: DiagnosticArray})
+    stack.add_node(probe)
+    try:
+        assert stack.run_for(2.0)
+        timed = [(t, msg) for t, msg in probe.messages[topics.DIAGNOSTICS] if t >= 0.5]
+        # One drive per message, in turn: each joint about every 0.3 s of simulated time,
+        # the three statuses 0.1 s apart rather than in one burst.
+        assert all(len(msg.status) == 1 for _, msg in timed)
+        seen = [msg.status[0].hardware_id for _, msg in timed]
+        for joint in joints:
+            assert 3 <= seen.count(joint) <= 7, seen
+        assert all(a != b for a, b in zip(seen, seen[1:])), seen
+        gaps = [b[0] - a[0] for a, b in zip(timed, timed[1:])]
+        assert min(gaps) >= 0.05, gaps
+    finally:
+        stack.shutdown()

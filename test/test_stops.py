@@ -148,6 +148,8 @@ EXECUTABLES = {
     'bringup': [],
     # Lockstep: the executor is never idle, the spin loop must still come back for signals.
     'bringup --fast': [],
+    # The drives alone, against the test playing the hardware driver.
+    'bringup --no-plant': ['-p', 'stale_timeout_s:=10.0'],
 }
 
 
@@ -164,7 +166,8 @@ def test_signal_stops_cleanly(ros_context, exe, signum):
         + EXECUTABLES[exe], env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     try:
-        if exe == 'joint_drive':
+        if exe in ('joint_drive', 'bringup --no-plant'):
+            # The watcher plays the plant (or the hardware driver).
             up = watcher.spin_until(lambda: any(v != (0, 0) for v in watcher.valves(JOINT)),
                                     30.0, watcher.feed_drive)
         elif exe == 'sim_plant':
