@@ -23,16 +23,32 @@ Python floats inline first (the same arithmetic as the general path) and leave e
 errors included, to the general path.
 """
 
-import math
+from __future__ import annotations
 
+import math
+from typing import Any
+from typing import overload
+from typing import TypeAlias
+
+from exo_pneumatic.geometry import DriveGeometry
 from exo_pneumatic.geometry import PAPER_GEOMETRY
 import numpy as np
+import numpy.typing as npt
 
 _FAST_TYPES = (float, int, np.float64)
 _INF = math.inf
 
+FloatArray: TypeAlias = npt.NDArray[np.float64]
+"""An array of floats (float64)."""
+FloatOrArray: TypeAlias = float | FloatArray
+"""What the functions return: a float when every input is a scalar, else an array."""
 
-def _as_array(name, value):
+# The validators take anything (the errors they raise are part of the API) and the functions'
+# scalar fast paths dispatch on type(), which mypy does not narrow on: their implementations
+# take these inputs as Any, and @overload states what the callers may pass.
+
+
+def _as_array(name: str, value: Any) -> FloatArray:
     try:
         if value is None or isinstance(value, (str, bytes)):
             raise TypeError(name)
@@ -42,7 +58,7 @@ def _as_array(name, value):
             name, value)) from None
 
 
-def _pressure(name, value):
+def _pressure(name: str, value: Any) -> FloatOrArray:
     """Return a validated absolute pressure (float or float array), Pa."""
     if type(value) in _FAST_TYPES:
         if 0.0 <= value < _INF:
@@ -59,7 +75,7 @@ def _pressure(name, value):
     return arr
 
 
-def _deviation(value, geometry, name='x_m'):
+def _deviation(value: Any, geometry: DriveGeometry, name: str = 'x_m') -> FloatOrArray:
     """Return a validated piston deviation strictly inside the stroke, m."""
     lo = geometry.x_min_m
     hi = geometry.x_max_m
@@ -80,7 +96,8 @@ def _deviation(value, geometry, name='x_m'):
     return arr
 
 
-def _valid_scalars(pa_pa, pb_pa, x_m, geometry, a_open, b_open):
+def _valid_scalars(pa_pa: Any, pb_pa: Any, x_m: Any, geometry: DriveGeometry, a_open: bool,
+                   b_open: bool) -> bool:
     """
     Return True for Python floats that are valid as they stand (the scalar fast path).
 
@@ -92,14 +109,14 @@ def _valid_scalars(pa_pa, pb_pa, x_m, geometry, a_open, b_open):
             and (b_open or (type(pb_pa) is float and 0.0 <= pb_pa < _INF)))
 
 
-def _out(value):
+def _out(value: FloatOrArray) -> FloatOrArray:
     """Return a float for a scalar (or 0-d) result, the array otherwise."""
     if type(value) is np.ndarray and value.ndim > 0:
         return value
     return float(value)
 
 
-def _ratio_a(x, geometry):
+def _ratio_a(x: FloatOrArray, geometry: DriveGeometry) -> FloatOrArray:
     col = geometry.column_a_m
     n = geometry.polytropic_n
     if n == 1.0:
@@ -107,7 +124,7 @@ def _ratio_a(x, geometry):
     return (col / (col - x)) ** n
 
 
-def _ratio_b(x, geometry):
+def _ratio_b(x: FloatOrArray, geometry: DriveGeometry) -> FloatOrArray:
     col = geometry.column_b_m
     n = geometry.polytropic_n
     if n == 1.0:
@@ -115,7 +132,19 @@ def _ratio_b(x, geometry):
     return (col / (col + x)) ** n
 
 
-def closed_pressure_a_pa(p0_pa, x_m, geometry=PAPER_GEOMETRY):
+@overload
+def closed_pressure_a_pa(p0_pa: float, x_m: float, geometry: DriveGeometry = ...) -> float:
+    ...
+
+
+@overload
+def closed_pressure_a_pa(p0_pa: npt.ArrayLike, x_m: npt.ArrayLike,
+                         geometry: DriveGeometry = ...) -> FloatOrArray:
+    ...
+
+
+def closed_pressure_a_pa(p0_pa: Any, x_m: Any,
+                         geometry: DriveGeometry = PAPER_GEOMETRY) -> FloatOrArray:
     """
     Return the pressure of closed chamber a after a deviation (eq. 6), Pa absolute.
 
@@ -135,7 +164,19 @@ def closed_pressure_a_pa(p0_pa, x_m, geometry=PAPER_GEOMETRY):
     return _out(p0 * _ratio_a(x, geometry))
 
 
-def closed_pressure_b_pa(p0_pa, x_m, geometry=PAPER_GEOMETRY):
+@overload
+def closed_pressure_b_pa(p0_pa: float, x_m: float, geometry: DriveGeometry = ...) -> float:
+    ...
+
+
+@overload
+def closed_pressure_b_pa(p0_pa: npt.ArrayLike, x_m: npt.ArrayLike,
+                         geometry: DriveGeometry = ...) -> FloatOrArray:
+    ...
+
+
+def closed_pressure_b_pa(p0_pa: Any, x_m: Any,
+                         geometry: DriveGeometry = PAPER_GEOMETRY) -> FloatOrArray:
     """
     Return the pressure of closed chamber b after a deviation (eq. 9), Pa absolute.
 
@@ -155,8 +196,23 @@ def closed_pressure_b_pa(p0_pa, x_m, geometry=PAPER_GEOMETRY):
     return _out(p0 * _ratio_b(x, geometry))
 
 
-def line_pressures_pa(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_open=False,
-                      b_open=False):
+@overload
+def line_pressures_pa(pa0_pa: float | None, pb0_pa: float | None, x_m: float = ...,
+                      geometry: DriveGeometry = ..., a_open: bool = ...,
+                      b_open: bool = ...) -> tuple[float, float]:
+    ...
+
+
+@overload
+def line_pressures_pa(pa0_pa: npt.ArrayLike | None, pb0_pa: npt.ArrayLike | None,
+                      x_m: npt.ArrayLike = ..., geometry: DriveGeometry = ..., a_open: bool = ...,
+                      b_open: bool = ...) -> tuple[FloatOrArray, FloatOrArray]:
+    ...
+
+
+def line_pressures_pa(pa0_pa: Any, pb0_pa: Any, x_m: Any = 0.0,
+                      geometry: DriveGeometry = PAPER_GEOMETRY, a_open: bool = False,
+                      b_open: bool = False) -> tuple[FloatOrArray, FloatOrArray]:
     """
     Return the line pressures ``(p_a, p_b)`` at deviation x, Pa absolute.
 
@@ -182,7 +238,21 @@ def line_pressures_pa(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_open=F
     return _out(pa), _out(pb)
 
 
-def torque_nm(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_open=False, b_open=False):
+@overload
+def torque_nm(pa0_pa: float | None, pb0_pa: float | None, x_m: float = ...,
+              geometry: DriveGeometry = ..., a_open: bool = ..., b_open: bool = ...) -> float:
+    ...
+
+
+@overload
+def torque_nm(pa0_pa: npt.ArrayLike | None, pb0_pa: npt.ArrayLike | None, x_m: npt.ArrayLike = ...,
+              geometry: DriveGeometry = ..., a_open: bool = ...,
+              b_open: bool = ...) -> FloatOrArray:
+    ...
+
+
+def torque_nm(pa0_pa: Any, pb0_pa: Any, x_m: Any = 0.0, geometry: DriveGeometry = PAPER_GEOMETRY,
+              a_open: bool = False, b_open: bool = False) -> FloatOrArray:
     """
     Return the drive torque ``Q_p = Q_pa - Q_pb`` at deviation x (eq. 2, 7, 10-12), N m.
 
@@ -207,8 +277,23 @@ def torque_nm(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_open=False, b_
     return _out((pa - pb) * geometry.torque_per_pa)
 
 
-def stiffness_nm_per_rad(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_open=False,
-                         b_open=False):
+@overload
+def stiffness_nm_per_rad(pa0_pa: float | None, pb0_pa: float | None, x_m: float = ...,
+                         geometry: DriveGeometry = ..., a_open: bool = ...,
+                         b_open: bool = ...) -> float:
+    ...
+
+
+@overload
+def stiffness_nm_per_rad(pa0_pa: npt.ArrayLike | None, pb0_pa: npt.ArrayLike | None,
+                         x_m: npt.ArrayLike = ..., geometry: DriveGeometry = ...,
+                         a_open: bool = ..., b_open: bool = ...) -> FloatOrArray:
+    ...
+
+
+def stiffness_nm_per_rad(pa0_pa: Any, pb0_pa: Any, x_m: Any = 0.0,
+                         geometry: DriveGeometry = PAPER_GEOMETRY, a_open: bool = False,
+                         b_open: bool = False) -> FloatOrArray:
     """
     Return the joint stiffness ``K = dQ_p/dq = K_a + K_b`` at deviation x, N m / rad (>= 0).
 
@@ -240,7 +325,19 @@ def stiffness_nm_per_rad(pa0_pa, pb0_pa, x_m=0.0, geometry=PAPER_GEOMETRY, a_ope
     return _out(k * (geometry.polytropic_n * geometry.torque_per_pa * geometry.reel_radius_m))
 
 
-def torque_at_pressures_nm(pa_pa, pb_pa, geometry=PAPER_GEOMETRY):
+@overload
+def torque_at_pressures_nm(pa_pa: float, pb_pa: float, geometry: DriveGeometry = ...) -> float:
+    ...
+
+
+@overload
+def torque_at_pressures_nm(pa_pa: npt.ArrayLike, pb_pa: npt.ArrayLike,
+                           geometry: DriveGeometry = ...) -> FloatOrArray:
+    ...
+
+
+def torque_at_pressures_nm(pa_pa: Any, pb_pa: Any,
+                           geometry: DriveGeometry = PAPER_GEOMETRY) -> FloatOrArray:
     """
     Return ``Q_p = (p_a - p_b) (s1 + s2) r`` from the current line pressures, N m.
 
@@ -260,8 +357,24 @@ def torque_at_pressures_nm(pa_pa, pb_pa, geometry=PAPER_GEOMETRY):
     return _out((pa - pb) * geometry.torque_per_pa)
 
 
-def stiffness_at_pressures_nm_per_rad(pa_pa, pb_pa, x_m=0.0, geometry=PAPER_GEOMETRY,
-                                      a_open=False, b_open=False):
+@overload
+def stiffness_at_pressures_nm_per_rad(pa_pa: float | None, pb_pa: float | None, x_m: float = ...,
+                                      geometry: DriveGeometry = ..., a_open: bool = ...,
+                                      b_open: bool = ...) -> float:
+    ...
+
+
+@overload
+def stiffness_at_pressures_nm_per_rad(pa_pa: npt.ArrayLike | None, pb_pa: npt.ArrayLike | None,
+                                      x_m: npt.ArrayLike = ..., geometry: DriveGeometry = ...,
+                                      a_open: bool = ..., b_open: bool = ...) -> FloatOrArray:
+    ...
+
+
+def stiffness_at_pressures_nm_per_rad(pa_pa: Any, pb_pa: Any, x_m: Any = 0.0,
+                                      geometry: DriveGeometry = PAPER_GEOMETRY,
+                                      a_open: bool = False,
+                                      b_open: bool = False) -> FloatOrArray:
     """
     Return ``K`` from the current line pressures at the current deviation x, N m / rad.
 
@@ -292,7 +405,20 @@ def stiffness_at_pressures_nm_per_rad(pa_pa, pb_pa, x_m=0.0, geometry=PAPER_GEOM
     return _out(k * (geometry.polytropic_n * geometry.torque_per_pa * geometry.reel_radius_m))
 
 
-def trapped_pressures_pa(pa_pa, pb_pa, x_m, geometry=PAPER_GEOMETRY):
+@overload
+def trapped_pressures_pa(pa_pa: float, pb_pa: float, x_m: float,
+                         geometry: DriveGeometry = ...) -> tuple[float, float]:
+    ...
+
+
+@overload
+def trapped_pressures_pa(pa_pa: npt.ArrayLike, pb_pa: npt.ArrayLike, x_m: npt.ArrayLike,
+                         geometry: DriveGeometry = ...) -> tuple[FloatOrArray, FloatOrArray]:
+    ...
+
+
+def trapped_pressures_pa(pa_pa: Any, pb_pa: Any, x_m: Any, geometry: DriveGeometry = PAPER_GEOMETRY
+                         ) -> tuple[FloatOrArray, FloatOrArray]:
     """
     Return the set-position pressures ``(p_a0, p_b0)`` that give these pressures at x, Pa.
 

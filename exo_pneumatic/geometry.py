@@ -10,6 +10,8 @@ Two generalisations beyond the paper, both off by default so the defaults reprod
 (piping, end caps), which lengthens the effective air column of that chamber.
 """
 
+from __future__ import annotations
+
 import dataclasses
 import functools
 import math
@@ -46,7 +48,7 @@ class DriveGeometry:
     dead_volume_a_m3: float = 0.0
     dead_volume_b_m3: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'x0_m', 'p_atm_pa',
                      'polytropic_n', 'dead_volume_a_m3', 'dead_volume_b_m3'):
             value = getattr(self, name)
@@ -66,7 +68,7 @@ class DriveGeometry:
                 raise ValueError('{} must be >= 0, got {!r}'.format(name, getattr(self, name)))
         self._derive()
 
-    def _derive(self):
+    def _derive(self) -> None:
         # The derived properties are evaluated now, once (the geometry is immutable): every
         # control cycle reads them, and the geometry of a moving set position lives for one
         # cycle only.  Each is then a plain attribute of the instance.
@@ -75,36 +77,36 @@ class DriveGeometry:
             self.__dict__[name] = getattr(cls, name).func(self)
 
     @functools.cached_property
-    def area_m2(self):
+    def area_m2(self) -> float:
         """Chamber area ``s1 + s2`` acting for each line, m^2."""
         return self.s1_m2 + self.s2_m2
 
     @functools.cached_property
-    def torque_per_pa(self):
+    def torque_per_pa(self) -> float:
         """Joint torque per Pa of line pressure, ``(s1 + s2) r``, N m / Pa (eq. 7, 10-12)."""
         return self.area_m2 * self.reel_radius_m
 
     @functools.cached_property
-    def column_a_m(self):
+    def column_a_m(self) -> float:
         """Effective air column of chamber a at the set position, ``X0 + V_dead,a / A``, m."""
         return self.x0_m + self.dead_volume_a_m3 / self.area_m2
 
     @functools.cached_property
-    def column_b_m(self):
+    def column_b_m(self) -> float:
         """Effective air column of chamber b at the set position, ``L - X0 + V_dead,b / A``."""
         return self.length_m - self.x0_m + self.dead_volume_b_m3 / self.area_m2
 
     @functools.cached_property
-    def x_min_m(self):
+    def x_min_m(self) -> float:
         """Smallest piston deviation before chamber b's piston reaches its end, m (< 0)."""
         return -(self.length_m - self.x0_m)
 
     @functools.cached_property
-    def x_max_m(self):
+    def x_max_m(self) -> float:
         """Largest piston deviation before chamber a's piston reaches its end, m (> 0)."""
         return self.x0_m
 
-    def shifted(self, x_set_m):
+    def shifted(self, x_set_m: float) -> DriveGeometry:
         """
         Return the geometry seen from a set position ``x_set_m`` off the stroke centre.
 

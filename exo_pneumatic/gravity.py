@@ -7,20 +7,32 @@ horizontal) ``Q_g = -5.000 N m`` at ``theta = 0``, the paper's example.  In the 
 "patient in charge" case eq. 1 reduces to eq. 19: ``Q_h = Q_g + Q_p``.
 """
 
+from __future__ import annotations
+
 import dataclasses
 import math
+from typing import Any
+from typing import overload
+from typing import TypeAlias
 
 from exo_pneumatic import chamber
+from exo_pneumatic.geometry import DriveGeometry
 from exo_pneumatic.geometry import PAPER_GEOMETRY
 import numpy as np
+import numpy.typing as npt
 
 TRANSPARENCY_Q_MAX_RAD = 0.436
 """Half-range of the joint deviation of the paper's Figures 7-9 (``x = 0.014 m``), rad."""
 
 _FAST_TYPES = (float, int, np.float64)
 
+FloatArray: TypeAlias = npt.NDArray[np.float64]
+"""An array of floats (float64)."""
+FloatOrArray: TypeAlias = float | FloatArray
+"""What the methods return: a float for a scalar angle, else an array."""
 
-def _angle(name, value):
+
+def _angle(name: str, value: Any) -> tuple[FloatOrArray, bool]:
     if type(value) in _FAST_TYPES:
         if not math.isfinite(value):
             raise ValueError('{} must be finite, got {!r}'.format(name, value))
@@ -54,7 +66,7 @@ class GravityModel:
     horizontal_rad: float = 0.0
     g_m_s2: float = 9.80665
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ('mass_kg', 'com_m', 'horizontal_rad', 'g_m_s2'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or \
@@ -67,11 +79,19 @@ class GravityModel:
             raise ValueError('g_m_s2 must be > 0, got {!r}'.format(self.g_m_s2))
 
     @property
-    def peak_torque_nm(self):
+    def peak_torque_nm(self) -> float:
         """Return ``m g l``, the largest gravity torque magnitude, N m."""
         return self.mass_kg * self.g_m_s2 * self.com_m
 
-    def torque_nm(self, theta_rad):
+    @overload
+    def torque_nm(self, theta_rad: float) -> float:
+        ...
+
+    @overload
+    def torque_nm(self, theta_rad: npt.ArrayLike) -> FloatOrArray:
+        ...
+
+    def torque_nm(self, theta_rad: npt.ArrayLike) -> FloatOrArray:
         """
         Return the resistive gravity torque ``Q_g = -m g l cos(theta - horizontal)``, N m.
 
@@ -83,7 +103,15 @@ class GravityModel:
             return -self.peak_torque_nm * math.cos(float(theta) - self.horizontal_rad)
         return -self.peak_torque_nm * np.cos(theta - self.horizontal_rad)
 
-    def stiffness_nm_per_rad(self, theta_rad):
+    @overload
+    def stiffness_nm_per_rad(self, theta_rad: float) -> float:
+        ...
+
+    @overload
+    def stiffness_nm_per_rad(self, theta_rad: npt.ArrayLike) -> FloatOrArray:
+        ...
+
+    def stiffness_nm_per_rad(self, theta_rad: npt.ArrayLike) -> FloatOrArray:
         """
         Return ``dQ_g/dtheta = m g l sin(theta - horizontal)``, N m / rad (may be negative).
 
@@ -95,7 +123,15 @@ class GravityModel:
             return self.peak_torque_nm * math.sin(float(theta) - self.horizontal_rad)
         return self.peak_torque_nm * np.sin(theta - self.horizontal_rad)
 
-    def compensation_nm(self, theta_rad):
+    @overload
+    def compensation_nm(self, theta_rad: float) -> float:
+        ...
+
+    @overload
+    def compensation_nm(self, theta_rad: npt.ArrayLike) -> FloatOrArray:
+        ...
+
+    def compensation_nm(self, theta_rad: npt.ArrayLike) -> FloatOrArray:
         """
         Return the drive torque ``-Q_g`` that cancels gravity at ``theta_rad``, N m.
 
@@ -112,9 +148,28 @@ DEFAULT_GRAVITY = GravityModel()
 """The paper's example segment: ``Q_g = -5.000 N m`` at the (horizontal) set position."""
 
 
-def interaction_torque_nm(q_rad, gravity=DEFAULT_GRAVITY, pa0_pa=None, pb0_pa=None,
-                          theta_set_rad=0.0, geometry=PAPER_GEOMETRY, a_open=False,
-                          b_open=False):
+@overload
+def interaction_torque_nm(q_rad: float, gravity: GravityModel = ..., pa0_pa: float | None = ...,
+                          pb0_pa: float | None = ..., theta_set_rad: float = ...,
+                          geometry: DriveGeometry = ..., a_open: bool = ...,
+                          b_open: bool = ...) -> float:
+    ...
+
+
+@overload
+def interaction_torque_nm(q_rad: npt.ArrayLike, gravity: GravityModel = ...,
+                          pa0_pa: npt.ArrayLike | None = ..., pb0_pa: npt.ArrayLike | None = ...,
+                          theta_set_rad: npt.ArrayLike = ..., geometry: DriveGeometry = ...,
+                          a_open: bool = ..., b_open: bool = ...) -> FloatOrArray:
+    ...
+
+
+def interaction_torque_nm(q_rad: npt.ArrayLike, gravity: GravityModel = DEFAULT_GRAVITY,
+                          pa0_pa: npt.ArrayLike | None = None,
+                          pb0_pa: npt.ArrayLike | None = None,
+                          theta_set_rad: npt.ArrayLike = 0.0,
+                          geometry: DriveGeometry = PAPER_GEOMETRY, a_open: bool = False,
+                          b_open: bool = False) -> FloatOrArray:
     """
     Return the patient's torque ``Q_h = Q_g + Q_p`` (eq. 19) over deviations q, N m.
 
@@ -142,9 +197,11 @@ def interaction_torque_nm(q_rad, gravity=DEFAULT_GRAVITY, pa0_pa=None, pb0_pa=No
     return float(result)
 
 
-def transparency(gravity=DEFAULT_GRAVITY, pa0_pa=None, pb0_pa=None, theta_set_rad=0.0,
-                 geometry=PAPER_GEOMETRY, a_open=False, b_open=False,
-                 q_max_rad=TRANSPARENCY_Q_MAX_RAD, n_points=201):
+def transparency(gravity: GravityModel = DEFAULT_GRAVITY, pa0_pa: float | None = None,
+                 pb0_pa: float | None = None, theta_set_rad: float = 0.0,
+                 geometry: DriveGeometry = PAPER_GEOMETRY, a_open: bool = False,
+                 b_open: bool = False, q_max_rad: float = TRANSPARENCY_Q_MAX_RAD,
+                 n_points: int = 201) -> dict[str, float]:
     """
     Return the transparency figure of merit of a chamber configuration against gravity.
 

@@ -11,6 +11,9 @@ Each joint's gravity model is independent of the other joints' angles (a documen
 simplification of the arm's coupled statics).
 """
 
+from __future__ import annotations
+
+from collections.abc import Iterable
 import dataclasses
 import math
 
@@ -24,7 +27,7 @@ _INERTIA_KGM2 = {1: 0.02, 2: 0.02, 3: 0.12, 4: 0.12, 5: 0.04, 6: 0.04}
 _COM_M = {1: 0.10, 2: 0.10, 3: 0.25, 4: 0.25, 5: 0.15, 6: 0.05}
 G_M_S2 = 9.80665
 
-JOINT_NAMES = tuple('{}_j{}'.format(arm, k) for arm in ARMS for k in range(1, 7))
+JOINT_NAMES: tuple[str, ...] = tuple('{}_j{}'.format(arm, k) for arm in ARMS for k in range(1, 7))
 """All twelve joint names, ``left_j1`` ... ``right_j6``."""
 
 
@@ -58,7 +61,7 @@ class JointSpec:
     viscous_nms_per_rad: float = 0.3
     coulomb_nm: float = 0.05
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         validate_joint_name(self.name)
         for field in dataclasses.fields(self):
             if field.name == 'name':
@@ -81,12 +84,12 @@ class JointSpec:
             raise ValueError('{}.inertia_kgm2 must be > 0, got {!r}'.format(
                 self.name, self.inertia_kgm2))
 
-    def clamp(self, position_rad):
+    def clamp(self, position_rad: float) -> float:
         """Return ``position_rad`` limited to the range of motion."""
         return min(max(position_rad, self.lower_rad), self.upper_rad)
 
 
-def validate_joint_name(name):
+def validate_joint_name(name: str) -> str:
     """
     Return ``name`` if it is one of the twelve joints.
 
@@ -97,7 +100,7 @@ def validate_joint_name(name):
     return name
 
 
-def default_spec(name):
+def default_spec(name: str) -> JointSpec:
     """
     Return the default :class:`JointSpec` of joint ``name``.
 
@@ -112,7 +115,7 @@ def default_spec(name):
                      inertia_kgm2=_INERTIA_KGM2[k])
 
 
-def arm_joints(arms):
+def arm_joints(arms: Iterable[str]) -> tuple[str, ...]:
     """
     Return the joint names of the given arms, in table order.
 

@@ -8,18 +8,29 @@ codes).  Deterministic and much faster than real time: for studies, tuning and t
 that need many simulated seconds.
 """
 
+from __future__ import annotations
+
+from collections.abc import Callable
+from collections.abc import Iterable
+from collections.abc import Mapping
+from typing import Any
+
 from exo_pneumatic.drive_control import DriveController
+from exo_pneumatic.drive_control import DriveOutput
 from exo_pneumatic.drive_control import DriveSettings
 from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.geometry import DriveGeometry
 from exo_pneumatic.gravity import GravityModel
 from exo_pneumatic.joints import default_spec
+from exo_pneumatic.joints import JointSpec
 from exo_pneumatic.plant_model import JointPlantParams
 from exo_pneumatic.plant_model import PneumaticPlant
 from exo_pneumatic.plant_model import ValveSupply
 import numpy as np
+import numpy.typing as npt
 
 
-def plant_params(spec, geometry, **overrides):
+def plant_params(spec: JointSpec, geometry: DriveGeometry, **overrides: Any) -> JointPlantParams:
     """
     Return the plant's :class:`JointPlantParams` of a :class:`JointSpec`.
 
@@ -27,7 +38,7 @@ def plant_params(spec, geometry, **overrides):
     :param geometry: the drive geometry.
     :param overrides: JointPlantParams fields to replace (e.g. ``coulomb_nm=0.0``).
     """
-    values = {
+    values: dict[str, Any] = {
         'name': spec.name, 'geometry': geometry, 'stroke_centre_rad': spec.stroke_centre_rad,
         'lower_rad': spec.lower_rad, 'upper_rad': spec.upper_rad,
         'inertia_kgm2': spec.inertia_kgm2, 'viscous_nms_per_rad': spec.viscous_nms_per_rad,
@@ -52,34 +63,40 @@ class ClosedLoop:
     :param startup_brake_s: joints are braked for this much simulated time at start, s.
     """
 
-    def __init__(self, joints, settings=None, rate_hz=200.0, mode=PATIENT_IN_CHARGE,
-                 plant_overrides=None, plant_kwargs=None, supply=None, startup_brake_s=3.0):
+    def __init__(self, joints: Iterable[str | JointSpec], settings: DriveSettings | None = None,
+                 rate_hz: float = 200.0, mode: str = PATIENT_IN_CHARGE,
+                 plant_overrides: Mapping[str, Any] | None = None,
+                 plant_kwargs: Mapping[str, Any] | None = None, supply: ValveSupply | None = None,
+                 startup_brake_s: float = 3.0) -> None:
         self.specs = [default_spec(j) if isinstance(j, str) else j for j in joints]
         if settings is None:
             settings = DriveSettings(control_period_s=1.0 / rate_hz)
         self.settings = settings
         self.rate_hz = rate_hz
         self.controllers = [DriveController(spec, settings, mode=mode) for spec in self.specs]
-        params = [plant_params(spec, settings.geometry, **(plant_overrides or {}))
+        # DriveSettings.geometry is hinted `object` (drive_control is not checked yet): a
+        # DriveGeometry; this ignore goes (warn_unused_ignores) once that hint says so
+        params = [plant_params(spec, settings.geometry,  # type: ignore[arg-type]
+                               **(plant_overrides or {}))
                   for spec in self.specs]
         kwargs = dict(plant_kwargs or {})
         kwargs.setdefault('initial_positions_rad', [s.set_position_rad for s in self.specs])
         self.plant = PneumaticPlant(params, supply=supply or ValveSupply(), **kwargs)
-        self.outputs = [None] * len(self.specs)
+        self.outputs: list[DriveOutput | None] = [None] * len(self.specs)
         self.startup_brake_s = startup_brake_s
         for i in range(len(self.specs)):
             self.plant.set_brake(i, startup_brake_s > 0.0)
 
-    def index(self, name):
+    def index(self, name: str) -> int:
         """Return the index of joint ``name``."""
         return [s.name for s in self.specs].index(name)
 
-    def set_mode(self, mode):
+    def set_mode(self, mode: str) -> None:
         """Switch every drive to ``mode``."""
         for controller in self.controllers:
             controller.set_mode(mode)
 
-    def cycle(self):
+    def cycle(self) -> None:
         """Run one control cycle: measure, control, command the valves, advance the plant."""
         plant = self.plant
         pa, pb = plant.measured_pressures_pa()
@@ -95,7 +112,7 @@ class ClosedLoop:
             for i in range(len(self.specs)):
                 plant.set_brake(i, False)
 
-    def run(self, seconds, record=None):
+    def run(self, seconds: float, record: Callable[[ClosedLoop], object] | None = None) -> None:
         """
         Run for ``seconds`` of simulated time.
 
@@ -106,16 +123,18 @@ class ClosedLoop:
             if record is not None:
                 record(self)
 
-    def trace(self, seconds, fields=('positions_rad', 'pneumatic_torque_nm')):
+    def trace(self, seconds: float,
+              fields: Iterable[str] = ('positions_rad', 'pneumatic_torque_nm')
+              ) -> dict[str, npt.NDArray[np.float64]]:
         """
         Run for ``seconds`` and return a dict of arrays (cycles x joints) of plant fields.
 
         Fields are attributes of :class:`PneumaticPlant`; ``'time_s'`` is always included.
         """
-        rows = {name: [] for name in fields}
+        rows: dict[str, list[Any]] = {name: [] for name in fields}
         rows['time_s'] = []
 
-        def record(loop):
+        def record(loop: ClosedLoop) -> None:
             rows['time_s'].append(loop.plant.time_s)
             for name in fields:
                 rows[name].append(np.array(getattr(loop.plant, name), dtype=float))

@@ -19,8 +19,14 @@ Faults (issue 8) are injected with ``set_leak``, ``set_stuck_valve``, ``set_sens
 ``set_supply_pressure_pa`` and ``set_vacuum_pressure_pa``.  See docs/plant.md.
 """
 
+from __future__ import annotations
+
+from collections.abc import Iterable
 import dataclasses
 import math
+from typing import Any
+from typing import Protocol
+from typing import TypeAlias
 
 from exo_pneumatic.geometry import DriveGeometry
 from exo_pneumatic.geometry import PAPER_GEOMETRY
@@ -36,6 +42,7 @@ from exo_pneumatic.valves import T0_K
 from exo_pneumatic.valves import VACUUM
 from exo_pneumatic.valves import validate_code
 import numpy as np
+import numpy.typing as npt
 
 LINES = ('a', 'b')
 _MAX_EXPLICIT = 1.0
@@ -47,8 +54,31 @@ _SCALAR_LINES = 12
 """Up to this many flowing lines, a step computes their flows one by one in plain floats."""
 _LAMINAR = 1.0 / (1.0 - LINEAR_RATIO)
 
+FloatArray: TypeAlias = npt.NDArray[np.float64]
+"""An array of floats (float64)."""
+JointRef: TypeAlias = str | int | np.integer[Any]
+"""A joint of the plant, by name or by index."""
+_OrificeParams: TypeAlias = tuple[float, float, float, float]
+"""One line's orifice in floats: reservoir pressure, coefficient, b, ``1 / (1 - b)``."""
+_Bank: TypeAlias = tuple[FloatArray, ...]
+"""The orifice parameters as arrays, in the order of :data:`_OrificeParams`."""
 
-def _finite(name, value, minimum=None, open_min=False):
+
+class GravityTorque(Protocol):
+    """
+    What the plant needs of a segment's gravity model (:class:`GravityModel` is one).
+
+    A model that also has ``peak_torque_nm`` and ``horizontal_rad`` and gives
+    ``-peak_torque_nm cos(theta - horizontal_rad)`` is evaluated vectorised; any other is
+    called joint by joint, at every step.
+    """
+
+    def torque_nm(self, theta_rad: float) -> float:
+        """Return the resistive gravity torque at the joint angle ``theta_rad``, N m."""
+
+
+def _finite(name: str, value: object, minimum: float | None = None,
+            open_min: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
     value = float(value)
@@ -97,7 +127,7 @@ class ValveSupply:
     vacuum_critical_ratio: float = 0.3
     atmosphere_critical_ratio: float = 0.3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ('supply_pa', 'vacuum_pa', 'atmosphere_pa'):
             _finite(name, getattr(self, name), minimum=0.0)
         for name in ('temperature_k', 'gas_constant_j_kg_k'):
@@ -108,22 +138,22 @@ class ValveSupply:
                     _ratio(line + '_critical_ratio', getattr(self, line + '_critical_ratio')))
 
     @property
-    def supply_orifice(self):
+    def supply_orifice(self) -> Orifice:
         """Return the supply valve seat as an :class:`Orifice`."""
         return Orifice(self.supply_conductance_m3_s_pa, self.supply_critical_ratio)
 
     @property
-    def vacuum_orifice(self):
+    def vacuum_orifice(self) -> Orifice:
         """Return the vacuum valve seat as an :class:`Orifice`."""
         return Orifice(self.vacuum_conductance_m3_s_pa, self.vacuum_critical_ratio)
 
     @property
-    def atmosphere_orifice(self):
+    def atmosphere_orifice(self) -> Orifice:
         """Return the vent valve seat as an :class:`Orifice`."""
         return Orifice(self.atmosphere_conductance_m3_s_pa, self.atmosphere_critical_ratio)
 
 
-def _orifice_flow(p_res, k, b, inv_span, p):
+def _orifice_flow(p_res: float, k: float, b: float, inv_span: float, p: float) -> float:
     """
     Return one line's flow from its reservoir into the chamber, as ``R T m_dot dt``.
 
@@ -151,7 +181,7 @@ def _orifice_flow(p_res, k, b, inv_span, p):
     return math.copysign(p_hi, p_res - p) * k * subsonic * laminar
 
 
-def _ratio(name, value):
+def _ratio(name: str, value: object) -> float:
     value = _finite(name, value, minimum=0.0)
     if value >= LINEAR_RATIO:
         raise ValueError('{} must be < {}, got {!r}'.format(name, LINEAR_RATIO, value))
@@ -186,9 +216,9 @@ class JointPlantParams:
     viscous_nms_per_rad: float = 0.3
     coulomb_nm: float = 0.05
     coulomb_velocity_rad_s: float = 0.02
-    gravity: GravityModel = dataclasses.field(default_factory=GravityModel)
+    gravity: GravityTorque = dataclasses.field(default_factory=GravityModel)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError('name must be a non-empty string, got {!r}'.format(self.name))
         if not isinstance(self.geometry, DriveGeometry):
@@ -240,9 +270,10 @@ class PneumaticPlant:
     :param seed: seed of the sensor-noise generators.
     """
 
-    def __init__(self, joints, supply=ValveSupply(), step_s=1e-3, initial_positions_rad=None,
-                 initial_pressure_pa=None, noise_std_pa=0.0, position_noise_std_rad=0.0,
-                 seed=0):
+    def __init__(self, joints: Iterable[JointPlantParams], supply: ValveSupply = ValveSupply(),
+                 step_s: float = 1e-3, initial_positions_rad: npt.ArrayLike | None = None,
+                 initial_pressure_pa: npt.ArrayLike | None = None, noise_std_pa: float = 0.0,
+                 position_noise_std_rad: float = 0.0, seed: int = 0) -> None:
         joints = tuple(joints)
         if not joints:
             raise ValueError('joints must not be empty')
@@ -348,7 +379,7 @@ class PneumaticPlant:
         self._stuck = np.full((n, 2), -1, dtype=np.int64)
         self._leak_c = np.zeros((n, 2))
         self._leak_b = np.full((n, 2), 0.3)
-        self._sensor = {}
+        self._sensor: dict[tuple[int, int], tuple[str, float]] = {}
         self._supply_pa = supply.supply_pa
         self._vacuum_pa = supply.vacuum_pa
         # Orifice bank (reservoir pressure, coefficient, b, 1/(1-b)), each (2, n, 2): the valves
@@ -365,11 +396,12 @@ class PneumaticPlant:
 
     # ----------------------------------------------------------------- set-up helpers
 
-    def _setup_gravity(self):
-        peak = []
-        horiz = []
+    def _setup_gravity(self) -> None:
+        # both None once a model lacks one of the attributes (the models are then looped over)
+        peak: Any = []
+        horiz: Any = []
         for joint in self._joints:
-            g = joint.gravity
+            g: Any = joint.gravity  # probed for what a GravityModel has beyond GravityTorque
             try:
                 p_nm = float(g.peak_torque_nm)
                 h_rad = float(g.horizontal_rad)
@@ -391,7 +423,7 @@ class PneumaticPlant:
                     self._grav_loop = True
                     break
 
-    def _initial_positions(self, value):
+    def _initial_positions(self, value: npt.ArrayLike | None) -> FloatArray:
         if value is None:
             return np.clip(self._centre, self._lower, self._upper).astype(float)
         q = self._per_joint('initial_positions_rad', value)
@@ -402,7 +434,7 @@ class PneumaticPlant:
                 i, q[i], self._names[i], self._lower[i], self._upper[i]))
         return q
 
-    def _initial_pressures(self, value):
+    def _initial_pressures(self, value: npt.ArrayLike | None) -> FloatArray:
         if value is None:
             return np.full((self._n, 2), self._supply.atmosphere_pa)
         try:
@@ -422,7 +454,7 @@ class PneumaticPlant:
                 value))
         return arr
 
-    def _per_joint(self, name, value):
+    def _per_joint(self, name: str, value: npt.ArrayLike) -> FloatArray:
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
@@ -436,10 +468,10 @@ class PneumaticPlant:
             raise ValueError('{} must be finite, got {!r}'.format(name, value))
         return arr.copy()
 
-    def _volumes(self, q):
+    def _volumes(self, q: npt.ArrayLike) -> FloatArray:
         return self._v_slope * np.asarray(q, dtype=float)[:, None] + self._v_base
 
-    def _set_pressures(self, p, mask):
+    def _set_pressures(self, p: FloatArray, mask: npt.NDArray[np.bool_]) -> None:
         volume = self._volumes(self._q)
         self._volume[...] = volume
         c = p * volume if self._isothermal else p * volume ** self._poly_n
@@ -447,7 +479,7 @@ class PneumaticPlant:
         self._c[mask] = c[mask]
         self._p[mask] = (c / volume if self._isothermal else c / volume ** self._poly_n)[mask]
 
-    def _rebuild_bank(self):
+    def _rebuild_bank(self) -> None:
         s = self._supply
         eff = np.where(self._stuck >= 0, self._stuck, self._cmd)
         p_by = np.array([s.atmosphere_pa, self._supply_pa, self._vacuum_pa, s.atmosphere_pa])
@@ -480,8 +512,8 @@ class PneumaticPlant:
         self._cmd_codes = self._cmd.ravel().tolist()
         self._stuck_codes = self._stuck.ravel().tolist()
         self._eff_codes = eff.ravel().tolist()
-        self._valve_lines = {}
-        self._usage_lines = {}
+        self._valve_lines: dict[int, _OrificeParams] = {}
+        self._usage_lines: dict[int, bool] = {}
         for j, code in enumerate(self._eff_codes):
             self._line_code_changed(j, code)
         self._leak_lines = {
@@ -489,7 +521,7 @@ class PneumaticPlant:
                 p_res[1].ravel().tolist(), k[1].ravel().tolist(), b[1].ravel().tolist(),
                 inv_span[1].ravel().tolist())) if params[1] > 0.0}
 
-    def _update_joint_valves(self, i):
+    def _update_joint_valves(self, i: int) -> None:
         """Bring joint ``i``'s lines of the bank up to a new command (as _rebuild_bank would)."""
         self._flush_usage()
         p_res, k, b, inv_span = self._valve_bank
@@ -507,7 +539,7 @@ class PneumaticPlant:
             self._vacuum_mask[i, line] = code == VACUUM
             self._line_code_changed(j, code)
 
-    def _line_code_changed(self, j, code):
+    def _line_code_changed(self, j: int, code: int) -> None:
         params = self._code_params[code]
         if params[1] > 0.0:
             self._valve_lines[j] = params
@@ -520,7 +552,7 @@ class PneumaticPlant:
         self._any_valve = bool(self._valve_lines)
         self._any_usage = bool(self._usage_lines)
 
-    def _flush_usage(self):
+    def _flush_usage(self) -> None:
         # Lines that are neither supply nor vacuum would add zeros, and so would a pending
         # that is all zeros: only the others are summed (one by one when they are few).
         if not self._pending_dirty:
@@ -539,11 +571,11 @@ class PneumaticPlant:
     # ----------------------------------------------------------------- identification
 
     @property
-    def names(self):
+    def names(self) -> tuple[str, ...]:
         """Joint names, in index order (tuple)."""
         return self._names
 
-    def index(self, joint):
+    def index(self, joint: JointRef) -> int:
         """
         Return the index of a joint given by name or index.
 
@@ -566,7 +598,7 @@ class PneumaticPlant:
         return int(joint)
 
     @staticmethod
-    def _line(line):
+    def _line(line: str) -> int:
         if line not in LINES:
             raise ValueError("line must be 'a' or 'b', got {!r}".format(line))
         return LINES.index(line)
@@ -574,88 +606,88 @@ class PneumaticPlant:
     # ----------------------------------------------------------------- state
 
     @property
-    def step_s(self):
+    def step_s(self) -> float:
         """Return the fixed integration step, s."""
         return self._dt
 
     @property
-    def time_s(self):
+    def time_s(self) -> float:
         """Return the simulated time since construction, s."""
         return self._steps * self._dt
 
     @property
-    def positions_rad(self):
+    def positions_rad(self) -> FloatArray:
         """Return the true joint angles, rad."""
         return self._q.copy()
 
     @property
-    def velocities_rad_s(self):
+    def velocities_rad_s(self) -> FloatArray:
         """Return the true joint velocities, rad/s."""
         return self._v.copy()
 
     @property
-    def pressures_a_pa(self):
+    def pressures_a_pa(self) -> FloatArray:
         """Return the true pressures of lines a, Pa absolute."""
         return self._p[:, 0].copy()
 
     @property
-    def pressures_b_pa(self):
+    def pressures_b_pa(self) -> FloatArray:
         """Return the true pressures of lines b, Pa absolute."""
         return self._p[:, 1].copy()
 
     @property
-    def chamber_volumes_m3(self):
+    def chamber_volumes_m3(self) -> FloatArray:
         """Chamber volumes ``(n, 2)`` (a, b) including dead volumes, m^3."""
         return self._volumes(self._q)
 
     @property
-    def pneumatic_torque_nm(self):
+    def pneumatic_torque_nm(self) -> FloatArray:
         """Pneumatic torque ``Q_p = (p_a - p_b) (s1 + s2) r`` acting now (eq. 2), N m."""
         return (self._p[:, 0] - self._p[:, 1]) * self._torque_per_pa
 
     @property
-    def gravity_torque_nm(self):
+    def gravity_torque_nm(self) -> FloatArray:
         """Resistive gravity torque ``Q_g(q)`` at the current angles, N m."""
         return self._gravity(self._q)
 
     @property
-    def human_torque_nm(self):
+    def human_torque_nm(self) -> FloatArray:
         """Total patient torque (external plus impedance model) applied in the last step."""
         return self._tau_h.copy()
 
     @property
-    def air_used_kg(self):
+    def air_used_kg(self) -> FloatArray:
         """Net mass drawn from the supply per joint since construction, kg."""
         air = self._air_lines + self._pending * self._supply_mask / self._rt
         return air.sum(axis=1)
 
     @property
-    def vacuum_used_kg(self):
+    def vacuum_used_kg(self) -> FloatArray:
         """Net mass pumped into the vacuum per joint since construction, kg."""
         vac = self._vac_lines + self._pending * self._vacuum_mask / self._rt
         return -vac.sum(axis=1)
 
     @property
-    def valves(self):
+    def valves(self) -> npt.NDArray[np.int64]:
         """Commanded valve codes ``(n, 2)`` int array (a, b)."""
         return self._cmd.copy()
 
     @property
-    def effective_valves(self):
+    def effective_valves(self) -> npt.NDArray[np.int64]:
         """Valve codes in effect ``(n, 2)``: the commanded ones unless a valve is stuck."""
         return self._eff.copy()
 
     @property
-    def supply_pa(self):
+    def supply_pa(self) -> float:
         """Return the current supply pressure, Pa."""
         return self._supply_pa
 
     @property
-    def vacuum_pa(self):
+    def vacuum_pa(self) -> float:
         """Return the current vacuum pressure, Pa."""
         return self._vacuum_pa
 
-    def trapped_stiffness_nm_per_rad(self):
+    def trapped_stiffness_nm_per_rad(self) -> FloatArray:
         """
         Return the eq.-14 stiffness of the trapped air now, N m/rad (per joint).
 
@@ -667,7 +699,7 @@ class PneumaticPlant:
         trapped = (self._eff == CLOSED) & (self._leak_c == 0.0)
         return np.sum(k_line * trapped, axis=1)
 
-    def _gravity(self, q):
+    def _gravity(self, q: FloatArray) -> FloatArray:
         if self._grav_loop:
             return np.array([float(j.gravity.torque_nm(float(t)))
                              for j, t in zip(self._joints, q)])
@@ -675,7 +707,7 @@ class PneumaticPlant:
 
     # ----------------------------------------------------------------- measurement
 
-    def measured_pressures_pa(self):
+    def measured_pressures_pa(self) -> tuple[FloatArray, FloatArray]:
         """
         Return the sensor readings ``(p_a, p_b)``, Pa: truth plus seeded noise, with faults.
 
@@ -694,7 +726,7 @@ class PneumaticPlant:
                 meas[i, k] += value
         return meas[:, 0].copy(), meas[:, 1].copy()
 
-    def measured_positions_rad(self):
+    def measured_positions_rad(self) -> FloatArray:
         """Return the position sensor readings, rad: truth plus seeded noise."""
         q = self._q.copy()
         if self._noise_rad > 0.0:
@@ -703,7 +735,8 @@ class PneumaticPlant:
 
     # ----------------------------------------------------------------- inputs
 
-    def set_valves(self, joint, code_a, code_b):
+    def set_valves(self, joint: JointRef, code_a: int | np.integer[Any],
+                   code_b: int | np.integer[Any]) -> None:
         """
         Command the valves of one joint.
 
@@ -725,7 +758,7 @@ class PneumaticPlant:
             self._cmd[i, 1] = b
             self._update_joint_valves(i)
 
-    def set_human_torque(self, joint, torque_nm):
+    def set_human_torque(self, joint: JointRef, torque_nm: float) -> None:
         """
         Set the constant external torque the patient applies (+q direction), N m.
 
@@ -738,8 +771,9 @@ class PneumaticPlant:
         self._any_tau_ext = bool(np.any(self._tau_ext != 0.0))
         self._tau_h_is_ext = False
 
-    def set_patient_target(self, joint, position_rad, stiffness_nm_per_rad=30.0,
-                           damping_nms_per_rad=2.0):
+    def set_patient_target(self, joint: JointRef, position_rad: float | None,
+                           stiffness_nm_per_rad: float = 30.0,
+                           damping_nms_per_rad: float = 2.0) -> None:
         """
         Model a patient who wants the joint at ``position_rad`` (impedance, added each step).
 
@@ -771,11 +805,11 @@ class PneumaticPlant:
         self._d_h[i] = d_h
         self._patient_changed()
 
-    def _patient_changed(self):
+    def _patient_changed(self) -> None:
         self._patient = bool(np.any(self._k_h > 0.0) or np.any(self._d_h > 0.0))
         self._inv_den[...] = 1.0 / (1.0 + self._inv_j_dt * (self._visc + self._d_h))
 
-    def set_brake(self, joint, engaged):
+    def set_brake(self, joint: JointRef, engaged: bool) -> None:
         """
         Engage or release a joint's brake: while engaged the joint holds its angle.
 
@@ -793,12 +827,13 @@ class PneumaticPlant:
             self._v[i] = 0.0
 
     @property
-    def braked(self):
+    def braked(self) -> npt.NDArray[np.bool_]:
         """Return a bool array: True where a joint is held by its brake."""
         return self._braked.copy()
 
-    def set_state(self, joint, position_rad=None, velocity_rad_s=None, pressure_a_pa=None,
-                  pressure_b_pa=None):
+    def set_state(self, joint: JointRef, position_rad: float | None = None,
+                  velocity_rad_s: float | None = None, pressure_a_pa: float | None = None,
+                  pressure_b_pa: float | None = None) -> None:
         """
         Overwrite part of one joint's state (tests, resets); None keeps a value.
 
@@ -836,7 +871,8 @@ class PneumaticPlant:
 
     # ----------------------------------------------------------------- faults
 
-    def set_leak(self, joint, line, sonic_conductance_m3_s_pa, critical_ratio=0.3):
+    def set_leak(self, joint: JointRef, line: str, sonic_conductance_m3_s_pa: float,
+                 critical_ratio: float = 0.3) -> None:
         """
         Inject (or clear with 0) a leak: an ISO 6358 orifice from a line to the atmosphere.
 
@@ -853,7 +889,8 @@ class PneumaticPlant:
         self._leak_b[i, k] = _ratio('critical_ratio', critical_ratio)
         self._rebuild_bank()
 
-    def set_stuck_valve(self, joint, line, code):
+    def set_stuck_valve(self, joint: JointRef, line: str,
+                        code: int | np.integer[Any] | None) -> None:
         """
         Make a line behave as valve ``code`` whatever is commanded; None clears the fault.
 
@@ -867,7 +904,8 @@ class PneumaticPlant:
         self._stuck[i, k] = -1 if code is None else validate_code(code, 'code')
         self._rebuild_bank()
 
-    def set_sensor_fault(self, joint, line, kind, value=None):
+    def set_sensor_fault(self, joint: JointRef, line: str, kind: str | None,
+                         value: float | None = None) -> None:
         """
         Inject (or clear with ``kind=None``) a pressure sensor fault on one line.
 
@@ -903,11 +941,11 @@ class PneumaticPlant:
         self._sensor[(i, k)] = (kind, stored)
 
     @property
-    def sensor_faults(self):
+    def sensor_faults(self) -> dict[tuple[str, str], tuple[str, float]]:
         """Active sensor faults: ``{(joint name, line): (kind, value)}``."""
         return {(self._names[i], LINES[k]): v for (i, k), v in self._sensor.items()}
 
-    def set_supply_pressure_pa(self, pressure_pa):
+    def set_supply_pressure_pa(self, pressure_pa: float) -> None:
         """
         Set the supply pressure, Pa absolute (loss of supply: the atmosphere).
 
@@ -917,7 +955,7 @@ class PneumaticPlant:
         self._supply_pa = _finite('pressure_pa', pressure_pa, minimum=0.0)
         self._rebuild_bank()
 
-    def set_vacuum_pressure_pa(self, pressure_pa):
+    def set_vacuum_pressure_pa(self, pressure_pa: float) -> None:
         """
         Set the vacuum pressure, Pa absolute (loss of vacuum: the atmosphere).
 
@@ -929,7 +967,7 @@ class PneumaticPlant:
 
     # ----------------------------------------------------------------- integration
 
-    def step(self):
+    def step(self) -> None:
         """Advance every joint by one fixed step ``step_s`` (semi-implicit Euler)."""
         # Work that would only add zeros is skipped (no external torque, closed valves, the
         # copy of tau_h when it already holds tau_ext); the rest runs on preallocated buffers.
@@ -1022,7 +1060,7 @@ class PneumaticPlant:
             np.divide(c, volume ** self._poly_n, out=p)
         self._steps += 1
 
-    def _line_flows(self):
+    def _line_flows(self) -> dict[int, float]:
         """
         Return ``{line: flow}`` of the lines with an open valve or a leak (see :meth:`_flows`).
 
@@ -1047,7 +1085,7 @@ class PneumaticPlant:
         return flows
 
     @staticmethod
-    def _flows(bank, p):
+    def _flows(bank: _Bank, p: FloatArray) -> FloatArray:
         # valves.signed_flow_kg_s from the reservoirs into the chambers, inlined on buffers
         p_res, k, b, inv_span = bank
         p_hi = np.maximum(p_res, p)
@@ -1069,7 +1107,7 @@ class PneumaticPlant:
         flow *= laminar
         return flow
 
-    def advance(self, duration_s):
+    def advance(self, duration_s: float) -> int:
         """
         Advance by ``round(duration_s / step_s)`` fixed steps.
 

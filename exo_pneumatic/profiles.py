@@ -26,11 +26,18 @@ Ten points per profile, the torque rising from 0 to ``torque_max_nm`` (11.3 N m)
 The least stiffness of every profile is at point 5 (A: 0, B: 2.505, C: 7.515 N m / rad).
 """
 
+from __future__ import annotations
+
+from collections.abc import Iterable
 import dataclasses
 import math
+from typing import overload
 
 from exo_pneumatic import chamber
+from exo_pneumatic.chamber import FloatOrArray
+from exo_pneumatic.geometry import DriveGeometry
 from exo_pneumatic.geometry import PAPER_GEOMETRY
+import numpy.typing as npt
 
 PROFILE_NAMES = ('A', 'B', 'C')
 """The paper's three profiles."""
@@ -68,11 +75,20 @@ class ProfilePoint:
     stiffness_nm_per_rad: float
 
     @property
-    def phase(self):
+    def phase(self) -> int:
         """Return the phase of the profile this point belongs to (1 or 2)."""
         return 1 if self.point <= PHASE1_POINTS else 2
 
-    def torque_at_nm(self, x_m, geometry=PAPER_GEOMETRY):
+    @overload
+    def torque_at_nm(self, x_m: float, geometry: DriveGeometry = ...) -> float:
+        ...
+
+    @overload
+    def torque_at_nm(self, x_m: npt.ArrayLike, geometry: DriveGeometry = ...) -> FloatOrArray:
+        ...
+
+    def torque_at_nm(self, x_m: npt.ArrayLike,
+                     geometry: DriveGeometry = PAPER_GEOMETRY) -> FloatOrArray:
         """
         Return ``Q_p`` after a piston deviation from this point (Figure 7), N m.
 
@@ -82,7 +98,17 @@ class ProfilePoint:
         return chamber.torque_nm(self.pa_pa, self.pb_pa, x_m, geometry, self.a_open,
                                  self.b_open)
 
-    def stiffness_at_nm_per_rad(self, x_m, geometry=PAPER_GEOMETRY):
+    @overload
+    def stiffness_at_nm_per_rad(self, x_m: float, geometry: DriveGeometry = ...) -> float:
+        ...
+
+    @overload
+    def stiffness_at_nm_per_rad(self, x_m: npt.ArrayLike,
+                                geometry: DriveGeometry = ...) -> FloatOrArray:
+        ...
+
+    def stiffness_at_nm_per_rad(self, x_m: npt.ArrayLike,
+                                geometry: DriveGeometry = PAPER_GEOMETRY) -> FloatOrArray:
         """
         Return ``K`` after a piston deviation from this point, N m / rad.
 
@@ -93,7 +119,8 @@ class ProfilePoint:
                                             self.b_open)
 
 
-def _make_point(point, a_open, b_open, pa, pb, geometry):
+def _make_point(point: int, a_open: bool, b_open: bool, pa: float, pb: float,
+                geometry: DriveGeometry) -> ProfilePoint:
     p_atm = geometry.p_atm_pa
     pa = p_atm if a_open else pa
     pb = p_atm if b_open else pb
@@ -104,7 +131,7 @@ def _make_point(point, a_open, b_open, pa, pb, geometry):
                                                           b_open))
 
 
-def _phase1(name, p_atm):
+def _phase1(name: str, p_atm: float) -> tuple[bool, float, float, float]:
     """Return (a_open, pa, pb_start, pb_end) of phase 1."""
     if name == 'A':
         return True, p_atm, p_atm, 0.0
@@ -113,7 +140,7 @@ def _phase1(name, p_atm):
     return False, PROFILE_C_HIGH_PA, PROFILE_C_HIGH_PA, p_atm
 
 
-def _phase2(name, p_atm):
+def _phase2(name: str, p_atm: float) -> tuple[bool, float, float]:
     """Return (b_open, pb, pa offset so that pa = offset + Q / c) of phase 2."""
     if name == 'A':
         return False, 0.0, 0.0
@@ -122,7 +149,8 @@ def _phase2(name, p_atm):
     return False, PROFILE_C_HIGH_PA, PROFILE_C_HIGH_PA
 
 
-def profile(name, geometry=PAPER_GEOMETRY, torque_max_nm=TORQUE_MAX_NM):
+def profile(name: str, geometry: DriveGeometry = PAPER_GEOMETRY,
+            torque_max_nm: float = TORQUE_MAX_NM) -> tuple[ProfilePoint, ...]:
     """
     Return the ten points of profile ``name`` (see the module docstring for the rule).
 
@@ -159,7 +187,8 @@ def profile(name, geometry=PAPER_GEOMETRY, torque_max_nm=TORQUE_MAX_NM):
     return tuple(points)
 
 
-def all_profiles(geometry=PAPER_GEOMETRY, torque_max_nm=TORQUE_MAX_NM):
+def all_profiles(geometry: DriveGeometry = PAPER_GEOMETRY, torque_max_nm: float = TORQUE_MAX_NM
+                 ) -> dict[str, tuple[ProfilePoint, ...]]:
     """
     Return ``{'A': profile('A'), 'B': ..., 'C': ...}``.
 
@@ -169,7 +198,7 @@ def all_profiles(geometry=PAPER_GEOMETRY, torque_max_nm=TORQUE_MAX_NM):
     return {name: profile(name, geometry, torque_max_nm) for name in PROFILE_NAMES}
 
 
-def min_stiffness_point(points):
+def min_stiffness_point(points: Iterable[ProfilePoint]) -> ProfilePoint:
     """
     Return the point of least stiffness of a profile (the first one on a tie).
 

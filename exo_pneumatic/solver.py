@@ -17,12 +17,17 @@ request (``K* = 0`` asks for the least), preferring fewer closed lines on a tie.
 arithmetic: cheap enough for a control loop.
 """
 
+from __future__ import annotations
+
 import dataclasses
 import math
+from typing import TypeAlias
 
 from exo_pneumatic import chamber
+from exo_pneumatic.geometry import DriveGeometry
 from exo_pneumatic.geometry import PAPER_GEOMETRY
 import numpy as np
+import numpy.typing as npt
 
 DEFAULT_FLOOR_PA = 0.0
 """Default vacuum floor, Pa absolute (full vacuum)."""
@@ -32,6 +37,9 @@ DEFAULT_CEIL_PA = 600e3
 
 _TIE_NM_PER_RAD = 1e-9
 _REL_SLACK = 1e-12
+
+_Family: TypeAlias = tuple[bool, bool, float, float]
+"""``(a_open, b_open, pb_lo, pb_hi)``: one family of configurations (see :func:`_candidates`)."""
 
 
 class InfeasibleTorqueError(ValueError):
@@ -45,7 +53,8 @@ class InfeasibleTorqueError(ValueError):
     :param p_ceil_pa: the supply ceiling, Pa absolute.
     """
 
-    def __init__(self, torque_nm, q_min_nm, q_max_nm, p_floor_pa, p_ceil_pa):
+    def __init__(self, torque_nm: float, q_min_nm: float, q_max_nm: float, p_floor_pa: float,
+                 p_ceil_pa: float) -> None:
         self.torque_nm = torque_nm
         self.q_min_nm = q_min_nm
         self.q_max_nm = q_max_nm
@@ -76,12 +85,12 @@ class ChamberConfig:
     stiffness_nm_per_rad: float
 
     @property
-    def closed_lines(self):
+    def closed_lines(self) -> int:
         """Return the number of closed lines (0, 1 or 2)."""
         return (not self.a_open) + (not self.b_open)
 
 
-def _number(name, value):
+def _number(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError('{} must be a number, got {!r}'.format(name, value))
     value = float(value)
@@ -90,7 +99,7 @@ def _number(name, value):
     return value
 
 
-def _limits(geometry, p_floor_pa, p_ceil_pa):
+def _limits(geometry: DriveGeometry, p_floor_pa: float, p_ceil_pa: float) -> tuple[float, float]:
     floor = _number('p_floor_pa', p_floor_pa)
     ceil = _number('p_ceil_pa', p_ceil_pa)
     p_atm = geometry.p_atm_pa
@@ -105,12 +114,13 @@ def _limits(geometry, p_floor_pa, p_ceil_pa):
     return floor, ceil
 
 
-def _clip(value, lo, hi):
+def _clip(value: float, lo: float, hi: float) -> float:
     return lo if value < lo else hi if value > hi else value
 
 
-def torque_range_nm(geometry=PAPER_GEOMETRY, p_floor_pa=DEFAULT_FLOOR_PA,
-                    p_ceil_pa=DEFAULT_CEIL_PA):
+def torque_range_nm(geometry: DriveGeometry = PAPER_GEOMETRY,
+                    p_floor_pa: float = DEFAULT_FLOOR_PA,
+                    p_ceil_pa: float = DEFAULT_CEIL_PA) -> tuple[float, float]:
     """
     Return the feasible torque range ``(q_min, q_max)`` at the set position, N m.
 
@@ -127,7 +137,8 @@ def torque_range_nm(geometry=PAPER_GEOMETRY, p_floor_pa=DEFAULT_FLOOR_PA,
     return -q_max, q_max
 
 
-def _candidates(torque, geometry, floor, ceil):
+def _candidates(torque: float, geometry: DriveGeometry, floor: float, ceil: float
+                ) -> list[_Family]:
     """
     Return the feasible families for ``torque`` at x = 0.
 
@@ -157,7 +168,8 @@ def _candidates(torque, geometry, floor, ceil):
     return out
 
 
-def _config(a_open, b_open, p_closed_or_pb, torque, geometry, floor, ceil):
+def _config(a_open: bool, b_open: bool, p_closed_or_pb: float, torque: float,
+            geometry: DriveGeometry, floor: float, ceil: float) -> ChamberConfig:
     p_atm = geometry.p_atm_pa
     if a_open and b_open:
         pa, pb = p_atm, p_atm
@@ -175,7 +187,8 @@ def _config(a_open, b_open, p_closed_or_pb, torque, geometry, floor, ceil):
                                                           b_open))
 
 
-def _feasible(torque_nm, geometry, p_floor_pa, p_ceil_pa):
+def _feasible(torque_nm: float, geometry: DriveGeometry, p_floor_pa: float, p_ceil_pa: float
+              ) -> tuple[float, float, float, list[_Family]]:
     floor, ceil = _limits(geometry, p_floor_pa, p_ceil_pa)
     torque = _number('torque_nm', torque_nm)
     q_max = (ceil - floor) * geometry.torque_per_pa
@@ -185,7 +198,8 @@ def _feasible(torque_nm, geometry, p_floor_pa, p_ceil_pa):
     return torque, floor, ceil, families
 
 
-def _family_stiffness(family, torque, geometry):
+def _family_stiffness(family: _Family, torque: float, geometry: DriveGeometry
+                      ) -> tuple[float, float]:
     """Return ``(k_lo, k_hi)`` of a family at the ends of its pressure interval."""
     a_open, b_open, lo, hi = family
     k = geometry.polytropic_n * geometry.torque_per_pa * geometry.reel_radius_m
@@ -200,8 +214,9 @@ def _family_stiffness(family, torque, geometry):
             k * ((hi + d) / geometry.column_a_m + hi / geometry.column_b_m))
 
 
-def stiffness_range_nm_per_rad(torque_nm, geometry=PAPER_GEOMETRY, p_floor_pa=DEFAULT_FLOOR_PA,
-                               p_ceil_pa=DEFAULT_CEIL_PA):
+def stiffness_range_nm_per_rad(torque_nm: float, geometry: DriveGeometry = PAPER_GEOMETRY,
+                               p_floor_pa: float = DEFAULT_FLOOR_PA,
+                               p_ceil_pa: float = DEFAULT_CEIL_PA) -> tuple[float, float]:
     """
     Return ``(k_min, k_max)`` over every feasible configuration giving ``torque_nm``.
 
@@ -221,8 +236,9 @@ def stiffness_range_nm_per_rad(torque_nm, geometry=PAPER_GEOMETRY, p_floor_pa=DE
     return min(ks), max(ks)
 
 
-def solve(torque_nm, stiffness_nm_per_rad=0.0, geometry=PAPER_GEOMETRY,
-          p_floor_pa=DEFAULT_FLOOR_PA, p_ceil_pa=DEFAULT_CEIL_PA):
+def solve(torque_nm: float, stiffness_nm_per_rad: float = 0.0,
+          geometry: DriveGeometry = PAPER_GEOMETRY, p_floor_pa: float = DEFAULT_FLOOR_PA,
+          p_ceil_pa: float = DEFAULT_CEIL_PA) -> ChamberConfig:
     """
     Return the configuration giving ``torque_nm`` exactly and the stiffness nearest the request.
 
@@ -255,11 +271,13 @@ def solve(torque_nm, stiffness_nm_per_rad=0.0, geometry=PAPER_GEOMETRY,
         err = abs(config.stiffness_nm_per_rad - k_star)
         if err < best_err - _TIE_NM_PER_RAD:
             best, best_err = config, err
-    return best
+    # _feasible returns at least one family and the first one always beats inf: never None
+    return best  # type: ignore[return-value]
 
 
-def envelope(geometry=PAPER_GEOMETRY, p_floor_pa=DEFAULT_FLOOR_PA, p_ceil_pa=DEFAULT_CEIL_PA,
-             n_points=121):
+def envelope(geometry: DriveGeometry = PAPER_GEOMETRY, p_floor_pa: float = DEFAULT_FLOOR_PA,
+             p_ceil_pa: float = DEFAULT_CEIL_PA,
+             n_points: int = 121) -> dict[str, npt.NDArray[np.float64]]:
     """
     Return the achievable (torque, stiffness) envelope at the set position, as arrays.
 

@@ -19,10 +19,15 @@ linear form ``m(r) = m(linear_ratio) (1 - r) / (1 - linear_ratio)``, continuous 
 per unit ratio at b = 0.3), so a chamber approaches a reservoir exponentially.
 """
 
+from __future__ import annotations
+
 import dataclasses
 import math
+from typing import overload
+from typing import TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
 CLOSED, SUPPLY, VACUUM, ATMOSPHERE = 0, 1, 2, 3
 VALVE_NAMES = {0: 'closed', 1: 'supply', 2: 'vacuum', 3: 'atmosphere'}
@@ -34,8 +39,11 @@ T0_K = 293.15
 LINEAR_RATIO = 0.999
 """Pressure ratio above which the orifice flow is linearised (laminar form)."""
 
+FloatArray: TypeAlias = npt.NDArray[np.float64]
+"""An array of floats (float64)."""
 
-def validate_code(code, name='valve'):
+
+def validate_code(code: object, name: str = 'valve') -> int:
     """
     Return a valve code as an ``int`` after checking it is one of 0-3.
 
@@ -53,11 +61,13 @@ def validate_code(code, name='valve'):
     return int(code)
 
 
-def _codes_text():
+def _codes_text() -> str:
     return ', '.join('{} {}'.format(k, v) for k, v in VALVE_NAMES.items())
 
 
-def _check_number(name, value, minimum=None, maximum=None, open_min=False, open_max=False):
+def _check_number(name: str, value: object, minimum: float | None = None,
+                  maximum: float | None = None, open_min: bool = False,
+                  open_max: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
     if not math.isfinite(value):
@@ -71,20 +81,22 @@ def _check_number(name, value, minimum=None, maximum=None, open_min=False, open_
     return float(value)
 
 
-def flow_coefficient(sonic_conductance_m3_s_pa, t_up_k=T0_K):
+def flow_coefficient(sonic_conductance_m3_s_pa: npt.ArrayLike,
+                     t_up_k: float = T0_K) -> np.float64 | FloatArray:
     """
     Return ``C rho0 sqrt(T0 / T_up)``: the choked mass flow per Pa of upstream pressure.
 
     :param sonic_conductance_m3_s_pa: sonic conductance C, m^3/(s Pa) (scalar or array).
     :param t_up_k: upstream gas temperature, K.
-    :returns: kg/(s Pa).
+    :returns: kg/(s Pa) (a numpy scalar for a scalar conductance).
     """
     return np.asarray(sonic_conductance_m3_s_pa, dtype=float) * RHO0_KG_M3 * math.sqrt(
         T0_K / t_up_k)
 
 
-def signed_flow_kg_s(p1_pa, p2_pa, coefficient_kg_s_pa, critical_ratio,
-                     linear_ratio=LINEAR_RATIO):
+def signed_flow_kg_s(p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,
+                     coefficient_kg_s_pa: npt.ArrayLike, critical_ratio: npt.ArrayLike,
+                     linear_ratio: float = LINEAR_RATIO) -> np.float64 | FloatArray:
     """
     Vectorised ISO 6358 mass flow from side 1 to side 2 (negative when it flows from 2 to 1).
 
@@ -98,7 +110,7 @@ def signed_flow_kg_s(p1_pa, p2_pa, coefficient_kg_s_pa, critical_ratio,
     :param coefficient_kg_s_pa: ``C rho0 sqrt(T0 / T_up)`` (see :func:`flow_coefficient`).
     :param critical_ratio: critical pressure ratio b, in [0, linear_ratio).
     :param linear_ratio: ratio above which the flow is linear in the pressure difference.
-    :returns: mass flow, kg/s, positive from 1 to 2.
+    :returns: mass flow, kg/s, positive from 1 to 2 (a numpy scalar for scalar inputs).
     """
     p1 = np.asarray(p1_pa, dtype=float)
     p2 = np.asarray(p2_pa, dtype=float)
@@ -127,14 +139,24 @@ class Orifice:
     critical_ratio: float = 0.3
     linear_ratio: float = LINEAR_RATIO
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_number('sonic_conductance_m3_s_pa', self.sonic_conductance_m3_s_pa, minimum=0.0)
         _check_number('critical_ratio', self.critical_ratio, minimum=0.0, maximum=1.0,
                       open_max=True)
         _check_number('linear_ratio', self.linear_ratio, minimum=self.critical_ratio,
                       maximum=1.0, open_min=True, open_max=True)
 
-    def mass_flow_kg_s(self, p_up_pa, p_down_pa, t_up_k=T0_K):
+    @overload
+    def mass_flow_kg_s(self, p_up_pa: float, p_down_pa: float, t_up_k: float = ...) -> float:
+        ...
+
+    @overload
+    def mass_flow_kg_s(self, p_up_pa: npt.ArrayLike, p_down_pa: npt.ArrayLike,
+                       t_up_k: float = ...) -> float | FloatArray:
+        ...
+
+    def mass_flow_kg_s(self, p_up_pa: npt.ArrayLike, p_down_pa: npt.ArrayLike,
+                       t_up_k: float = T0_K) -> float | FloatArray:
         """
         Return the mass flow from ``p_up_pa`` to ``p_down_pa``, kg/s (arrays broadcast).
 
@@ -157,7 +179,17 @@ class Orifice:
                                 self.critical_ratio, self.linear_ratio)
         return float(flow) if flow.ndim == 0 else flow
 
-    def flow_kg_s(self, p1_pa, p2_pa, t_k=T0_K):
+    @overload
+    def flow_kg_s(self, p1_pa: float, p2_pa: float, t_k: float = ...) -> float:
+        ...
+
+    @overload
+    def flow_kg_s(self, p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,
+                  t_k: float = ...) -> float | FloatArray:
+        ...
+
+    def flow_kg_s(self, p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,
+                  t_k: float = T0_K) -> float | FloatArray:
         """
         Return the mass flow from side 1 to side 2, kg/s: + from 1 to 2, - from 2 to 1.
 
@@ -168,7 +200,16 @@ class Orifice:
         """
         return self.mass_flow_kg_s(p1_pa, p2_pa, t_k)
 
-    def choked_flow_kg_s(self, p_up_pa, t_up_k=T0_K):
+    @overload
+    def choked_flow_kg_s(self, p_up_pa: float, t_up_k: float = ...) -> float:
+        ...
+
+    @overload
+    def choked_flow_kg_s(self, p_up_pa: FloatArray, t_up_k: float = ...) -> FloatArray:
+        ...
+
+    def choked_flow_kg_s(self, p_up_pa: float | FloatArray,
+                         t_up_k: float = T0_K) -> float | FloatArray:
         """
         Return the choked mass flow ``C p_up rho0 sqrt(T0 / T_up)``, kg/s.
 
