@@ -52,6 +52,7 @@ setup(
             'flake8-docstrings',
             'flake8-import-order',
             'flake8-quotes',
+            'mypy',
         ],
     },
     zip_safe=True,
