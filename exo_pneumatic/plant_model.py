@@ -15,7 +15,7 @@ Per joint (vectorised over joints with numpy), at a fixed step (default 1 kHz):
   (velocity first, with the linear damping ``b + D_h`` implicit; position with the new
   velocity; gas with the new volume); inelastic hard stops at the joint range.
 
-Faults (issue 8) are injected with ``set_leak``, ``set_stuck_valve``, ``set_sensor_fault``,
+Faults are injected with ``set_leak``, ``set_stuck_valve``, ``set_sensor_fault``,
 ``set_supply_pressure_pa`` and ``set_vacuum_pressure_pa``.  See docs/plant.md.
 """
 
