@@ -17,10 +17,12 @@ import time
 
 from ament_index_python.packages import get_package_share_directory
 from ament_index_python.packages import PackageNotFoundError
+from exo_pneumatic import authority
 from exo_pneumatic import raw_topics
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
 from exo_pneumatic.drive_node import JointDrive
+from exo_pneumatic.drive_node import shared_conflict
 from exo_pneumatic.joints import arm_joints
 from exo_pneumatic.joints import JOINT_NAMES
 from exo_pneumatic.mode_manager_node import ModeManager
@@ -30,6 +32,7 @@ from exo_pneumatic.rejections import RejectionLog
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -37,6 +40,12 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 
 PARAMS_FILE_NAME = 'exo_pneumatic.yaml'
+
+STOP_ACK_TIMEOUT_S = 0.5
+"""A stopping stack waits at most this long, in all, for its closed valves to be taken, s."""
+
+DISCOVERY_WAIT_S = 1.5
+"""How long bringup looks for a stack already running on the domain before starting, s."""
 
 
 def default_params_file():
@@ -100,11 +109,15 @@ class DriveFanout(Node):
         self.drives = []
         self.rejections = RejectionLog(self.get_logger().warning)
         self._decode = raw_topics.joint_state_decoder()
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
-                                 SENSOR_QOS, raw=True)
+        self.create_subscription(
+            JointState, topics.JOINT_STATES, self._on_joint_states, SENSOR_QOS, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(
+                matched=lambda info: self.check_shared_topics()))
         self.watchdog_timer = None
         self.diagnostics_timer = None
+        self.graph_timer = None
         self._next_diagnostics = -1
+        self._next_graph = -1
 
     def add_drive(self, drive):
         """Feed ``drive``; watch it once :meth:`start_watchdog` has been called."""
@@ -127,6 +140,22 @@ class DriveFanout(Node):
             self.diagnostics_timer = self.create_timer(
                 min(d.diagnostics_period_s for d in self.drives) / len(self.drives),
                 self._on_diagnostics)
+            # The graph in turn too: the shared topics and one drive's own topics per tick.
+            self.graph_timer = self.create_timer(
+                min(d.graph_check_period_s for d in self.drives) / len(self.drives),
+                self._on_graph, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def check_shared_topics(self):
+        """Check ``/joint_states`` and ``/exo/mode`` for a second publisher, for every drive."""
+        problem = shared_conflict(self)
+        for drive in self.drives:
+            drive.set_shared_problem(problem)
+
+    def _on_graph(self):
+        if self.drives:
+            self.check_shared_topics()
+            self._next_graph = (self._next_graph + 1) % len(self.drives)
+            self.drives[self._next_graph].check_graph()
 
     def remove_drive(self, drive):
         """Stop feeding and watching ``drive``."""
@@ -189,8 +218,11 @@ class Stack:
             clock = None if realtime else self.fanout.get_clock()
             self.drives = {}
             for joint in self.joints:
+                # A lockstep plant in this process pauses with the drives: simulated time
+                # alone judges staleness (a descheduled process is no sensor dropout).
                 drive = JointDrive(node_name='{}_drive'.format(joint), joint=joint,
                                    context=context, composed=True, clock=clock,
+                                   wall_watchdog=realtime or not with_plant,
                                    parameter_overrides=_overrides(drive_overrides))
                 self.drives[joint] = drive
                 self.nodes.append(drive)
@@ -259,12 +291,20 @@ class Stack:
             timeout_s = 30.0 + 20.0 * sim_seconds
         return self.spin_until(lambda: self.plant.plant.time_s >= end - 1e-9, timeout_s)
 
-    def shutdown(self):
-        """Leave every drive's valves closed, stop the executor, destroy the nodes."""
+    def shutdown(self, ack_timeout_s=STOP_ACK_TIMEOUT_S):
+        """
+        Leave every drive's valves closed, stop the executor, destroy the nodes.
+
+        Every drive sends its closed valves first; then one wait, bounded by
+        ``ack_timeout_s`` in all, for the plant or driver to acknowledge them.
+        """
         try:
             if rclpy.ok(context=self.context):
                 for drive in self.drives.values():
-                    drive.safe_stop()
+                    drive.command_safe_state()
+                deadline = time.monotonic() + ack_timeout_s
+                for drive in self.drives.values():
+                    drive.wait_valves_acked(deadline - time.monotonic())
                 for _ in range(5):
                     self.executor.spin_once(timeout_sec=0.01)
         finally:
@@ -288,7 +328,31 @@ def build_parser():
     parser.add_argument('--no-plant', action='store_true',
                         help='the drives and the mode manager only, for the hardware driver '
                              '(or a sim_plant in another process or on another machine)')
+    parser.add_argument('--allow-existing', action='store_true',
+                        help='start even if a stack already runs on this ROS domain (its '
+                             'drives and these then hold, each naming the other)')
+    parser.add_argument('--discovery-wait', type=float, default=DISCOVERY_WAIT_S,
+                        metavar='SECONDS',
+                        help='how long to look for a running stack first (default %(default)s)')
+    parser.epilog = ('ROS parameters: those of sim_plant, joint_drive and mode_manager (see '
+                     'their --help), from the package parameter file. Example: '
+                     'ros2 run exo_pneumatic bringup --no-plant')
     return parser
+
+
+def find_running_stack(context, joints, wait_s, with_plant=True):
+    """
+    Look, for up to ``wait_s``, for nodes of a stack already running on the domain.
+
+    :param with_plant: whether a running ``sim_plant`` counts (not for ``--no-plant``).
+    :returns: their full names (empty: none seen).
+    """
+    probe = Node('exo_bringup_probe', context=context)
+    try:
+        return authority.wait_for_discovery(
+            lambda: authority.running_stack(probe, joints, with_plant), wait_s)
+    finally:
+        probe.destroy_node()
 
 
 def main(args=None):
@@ -298,6 +362,16 @@ def main(args=None):
     spinning.init(args=with_default_params_file(argv))
     stack = None
     try:
+        joints = arm_joints(options.arms)
+        if not options.allow_existing and options.discovery_wait > 0.0:
+            running = find_running_stack(None, joints, options.discovery_wait,
+                                         with_plant=not options.no_plant)
+            if running:
+                print('bringup: a stack already runs on ROS_DOMAIN_ID {}: {}. Stop it, use '
+                      'another domain, or pass --allow-existing (both stacks then hold).'.format(
+                          os.environ.get('ROS_DOMAIN_ID', '0'), ', '.join(running)),
+                      file=sys.stderr)
+                return 2
         stack = Stack(joints=arm_joints(options.arms), realtime=not options.fast,
                       manager_params={}, with_plant=not options.no_plant)
         stack.fanout.get_logger().info('bringup: {} joints, {}, {}'.format(

@@ -24,6 +24,7 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from exo_pneumatic import authority
 from exo_pneumatic import cdr
 from exo_pneumatic import diagnostics
 from exo_pneumatic import raw_topics
@@ -49,6 +50,8 @@ from exo_pneumatic.qos import STATE_QOS
 from exo_pneumatic.rejections import RejectionLog
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
@@ -66,6 +69,25 @@ PRESSURE_TOPICS = ('pressure_a', 'pressure_b')
 
 HOLD_LOG_PERIOD_S = 5.0
 """A hold reason is logged at most this often (``drive_state`` carries every change), s."""
+
+INTERLEAVE_WINDOW_S = 1.0
+"""Two breaks of the ``/joint_states`` stamps within this wall time: two sources, not a
+restart; the drive holds until the stamps have run in order this long, s."""
+
+STAMP_BACK_TOLERANCE_S = 1e-6
+"""A stamp earlier than the last by more than this breaks the stream, s."""
+
+NO_EFFECT_FAULTS = frozenset(('frozen', 'no_response', 'supply_lost', 'vacuum_lost'))
+"""Fault kinds that a plant not yet applying the valve commands looks like."""
+
+LINK_ATTEMPTS = 5
+"""Starts without any response to the valve commands before such a fault latches."""
+
+LINK_RETRY_S = 0.3
+"""Hold this long (drive clock) between two such starts, s."""
+
+LINK_CONFIRM_PA = 2e3
+"""A line moving this far while the drive runs confirms that its commands are applied, Pa."""
 
 # parameter -> (DriveSettings field, default, description, low, high)
 TUNING = {
@@ -118,12 +140,16 @@ class JointDrive(Node):
     :param clock: an :class:`rclpy.clock.Clock` to judge input staleness by (default: the
         node's ROS clock under ``use_sim_time``, else the monotonic clock); a composed
         lockstep stack passes one simulated clock for all its drives.
+    :param wall_watchdog: judge input staleness on the monotonic clock too (default True:
+        a plant killed under a drive stops ``/clock`` as well, and simulated time would stand
+        still); only a drive stepped in one process with its plant, which cannot die alone,
+        passes False.
     :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
     :raises ValueError: when the joint or the parameters are invalid.
     """
 
     def __init__(self, node_name='joint_drive', joint='', composed=False, clock=None,
-                 **kwargs):
+                 wall_watchdog=True, **kwargs):
         super().__init__(node_name, **kwargs)
         self.joint = declare(self, 'joint', joint,
                              'the joint this drive runs: left_j1 ... right_j6', read_only=True)
@@ -166,12 +192,28 @@ class JointDrive(Node):
         self.diagnostics_period_s = declare(
             self, 'diagnostics_period_s', 1.0, 'period of the /diagnostics status, s (node clock)',
             0.05, 60.0, read_only=True)
+        self.valve_link_settle_s = declare(
+            self, 'valve_link_settle_s', 0.1,
+            'after the plant or driver subscribed to the valve commands, wait this long before '
+            'acting (its side of the match may lag), s (drive clock)', 0.0, 10.0)
+        self.graph_check_period_s = declare(
+            self, 'graph_check_period_s', 0.25,
+            "how often the graph is checked for a second publisher of this drive's topics, s",
+            0.01, 10.0, read_only=True)
         self.rejections = RejectionLog(self.get_logger().warning)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
 
         j = self.joint
-        self._pub_valves = self.create_publisher(UInt8MultiArray, topics.joint_topic(j, 'valves'),
-                                                 COMMAND_QOS)
+        # Graph state first: the matched events below may fire while subscribing.
+        self._valve_subscribers = 0
+        self._link_up_s = None
+        self._graph_problem = None
+        self._shared_problem = None
+        self._valves_topic = topics.joint_topic(j, 'valves')
+        self._pub_valves = self.create_publisher(
+            UInt8MultiArray, self._valves_topic, COMMAND_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_valves_matched))
         self._pub_effort = self.create_publisher(Float64, topics.joint_topic(j, 'effort'),
                                                  STATE_QOS)
         self._pub_stiffness = self.create_publisher(
@@ -189,19 +231,23 @@ class JointDrive(Node):
         self.create_service(Trigger, topics.joint_topic(j, 'reset_faults'), self._on_reset)
 
         self.composed = composed
+        graph_events = SubscriptionEventCallbacks(matched=lambda info: self.check_graph())
         if not composed:
             decode = raw_topics.joint_state_decoder()
             self.create_subscription(
                 JointState, topics.JOINT_STATES,
                 lambda data: self.handle_joint_states(
                     raw_topics.decode(decode, data, self.rejections, 'joint_states')),
-                SENSOR_QOS, raw=True)
+                SENSOR_QOS, raw=True, event_callbacks=SubscriptionEventCallbacks(
+                    matched=lambda info: self.check_graph(check_shared=True)))
+        self._pressure_topics = [topics.joint_topic(j, leaf) for leaf in PRESSURE_TOPICS]
         for line in (0, 1):
             self.create_subscription(
-                FluidPressure, topics.joint_topic(j, PRESSURE_TOPICS[line]),
+                FluidPressure, self._pressure_topics[line],
                 lambda data, line=line: self._on_pressure_data(line, data), SENSOR_QOS,
-                raw=True)
-        self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS)
+                raw=True, event_callbacks=graph_events)
+        self._graph_events = graph_events
+        self._mode_subscription = self._subscribe_mode()
         for mode in MODES:
             self.create_subscription(
                 JointState, topics.stiffness_targets(mode),
@@ -212,7 +258,18 @@ class JointDrive(Node):
         self._pressure = [(None, None), (None, None)]
         self._pressure_problem = [None, None]
         self._last_js_time = None
+        self._last_js_wall = None
+        self._pressure_wall = [None, None]
+        self.wall_watchdog = wall_watchdog
         self._last_cycle_stamp = None
+        self._stamped = None
+        self._stream_break_wall = -math.inf
+        self._stream_conflict = None
+        self._link_confirmed = False
+        self._link_failures = 0
+        self._link_retry_at = None
+        self._link_start_pressures = None
+        self.restarts_seen = 0
         self._cycle = 0
         self._state = None
         self.last_output = None
@@ -232,36 +289,50 @@ class JointDrive(Node):
         self._publish_state('hold: waiting for /joint_states and pressures')
         self._watchdog = (None if composed else
                           self.create_timer(self.stale_timeout_s / 2.0, self.check_watchdog))
+        self._graph_timer = (None if composed else self.create_timer(
+            self.graph_check_period_s, lambda: self.check_graph(check_shared=True)))
         self._diagnostics_timer = (None if composed else self.create_timer(
             self.diagnostics_period_s, self.publish_diagnostics))
 
     # -- parameters ---------------------------------------------------------------------------
 
-    def _on_set_parameters(self, params):
+    def _tuning_with(self, params):
         tuning = dict(self._tuning)
         for param in params:
             if param.name in TUNING:
                 tuning[TUNING[param.name][0]] = param.value
-            elif param.name in ('stale_timeout_s', 'valve_keepalive_s'):
-                continue
+        return tuning
+
+    def _validate_parameters(self, params):
+        # Validation only (rclpy has checked the ranges): a combination DriveSettings refuses
+        # is rejected before anything changes.
         try:
-            settings = DriveSettings(geometry=self.settings.geometry,
-                                     control_period_s=self.settings.control_period_s, **tuning)
+            DriveSettings(geometry=self.settings.geometry,
+                          control_period_s=self.settings.control_period_s,
+                          **self._tuning_with(params))
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params):
+        """Apply accepted parameters; only a stiffness parameter changes its stiffness target."""
+        tuning = self._tuning_with(params)
         self._tuning = tuning
-        self.settings = settings
-        self.controller.settings = settings
-        self.monitor.settings = settings
-        for mode, field in (('patient_in_charge', 'patient_stiffness_nm_per_rad'),
-                            ('robot_in_charge', 'robot_stiffness_nm_per_rad')):
-            self.controller.stiffness_targets[mode] = tuning[field]
+        self.settings = DriveSettings(geometry=self.settings.geometry,
+                                      control_period_s=self.settings.control_period_s, **tuning)
+        self.controller.settings = self.settings
+        self.monitor.settings = self.settings
+        stiffness_modes = {'patient_stiffness_nm_per_rad': 'patient_in_charge',
+                           'robot_stiffness_nm_per_rad': 'robot_in_charge'}
         for param in params:
-            if param.name == 'stale_timeout_s':
+            if param.name in stiffness_modes:
+                self.controller.stiffness_targets[stiffness_modes[param.name]] = param.value
+            elif param.name == 'stale_timeout_s':
                 self.stale_timeout_s = param.value
             elif param.name == 'valve_keepalive_s':
                 self.valve_keepalive_s = param.value
-        return SetParametersResult(successful=True)
+            elif param.name == 'valve_link_settle_s':
+                self.valve_link_settle_s = param.value
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -278,6 +349,7 @@ class JointDrive(Node):
         if sample is None:
             self._pressure_problem[line] = '{} undecodable'.format(name)
             self._pressure[line] = (None, self._now_s())
+            self._pressure_wall[line] = time.monotonic()
         else:
             self.on_pressure(line, sample[2])
 
@@ -293,6 +365,7 @@ class JointDrive(Node):
         else:
             self._pressure_problem[line] = None
             self._pressure[line] = (value, self._now_s())
+            self._pressure_wall[line] = time.monotonic()
 
     def _reject_pressure(self, line, value):
         name = PRESSURE_TOPICS[line]
@@ -304,6 +377,7 @@ class JointDrive(Node):
             self.rejections.reject('{}: pressure outside [0, {:.0f}] Pa'.format(
                 name, SENSOR_MAX_PA), '{:.1f} Pa'.format(value))
         self._pressure[line] = (None, self._now_s())
+        self._pressure_wall[line] = time.monotonic()
 
     def _joint_index(self, msg, what):
         """Return the index of this joint in ``msg.name``, or None (rejected or absent)."""
@@ -349,19 +423,38 @@ class JointDrive(Node):
             self._enter_hold('joint_states not finite')
             return
         now = self._now_s()
+        wall = time.monotonic()
         self._last_js_time = now
-        stamp = msg.stamp_s or now
-        if (self._last_cycle_stamp is not None
-                and 0.0 <= stamp - self._last_cycle_stamp < 0.9 / self.control_rate_hz):
-            return
+        self._last_js_wall = wall
+        # An unstamped source (stamp 0) is timed by its arrival on the drive's clock; the
+        # stamps of one source never mix with arrival times.
+        stamped = msg.stamp_s > 0.0
+        stamp = msg.stamp_s if stamped else now
+        last = self._last_cycle_stamp
+        if last is not None:
+            if stamped != self._stamped:
+                self._stream_break('stamped and unstamped samples', wall)
+            elif stamp < last - STAMP_BACK_TOLERANCE_S:
+                self._stream_break('stamps went back {:.3f} s'.format(last - stamp), wall)
+            elif stamp - last < 0.9 / self.control_rate_hz:
+                return
         self._last_cycle_stamp = stamp
-        problem = self._input_problem(now)
+        self._stamped = stamped
+        problem = self._input_problem(now, wall)
         if problem is not None:
             self._enter_hold(problem)
             return
         pa, pb = self._pressure[0][0], self._pressure[1][0]
         out, fault = supervised_step(self.controller, self.monitor, stamp, position, velocity,
                                      pa, pb)
+        if not self._link_confirmed:
+            if self._no_effect_fault():
+                # Until a command has shown in the pressures, a line that does not answer
+                # may be a plant or driver that does not take the commands yet.
+                self._link_failed(now)
+                return
+            if out is not None:
+                self._confirm_link(pa, pb)
         if out is None:
             self._enter_hold('fault: ' + fault)
             return
@@ -386,7 +479,18 @@ class JointDrive(Node):
         summary = self.monitor.summary() if self.monitor.faults else ''
         return state + ' ({})'.format(summary) if summary else state
 
-    def _input_problem(self, now):
+    def _input_problem(self, now, wall):
+        """Return why the drive may not act on this sample (None: it may), in hold words."""
+        if self._stream_conflict is not None:
+            if wall - self._stream_break_wall < INTERLEAVE_WINDOW_S:
+                return self._stream_conflict
+            self.get_logger().info('joint_states from one source again')
+            self._stream_conflict = None
+        problem = self._graph_problem or self._shared_problem
+        if problem is not None:
+            return problem
+        if now == 0.0 and self._stale_clock is not None:
+            return 'no /clock'  # use_sim_time, and simulated time has not started
         for line in (0, 1):
             value, received = self._pressure[line]
             name = PRESSURE_TOPICS[line]
@@ -394,18 +498,139 @@ class JointDrive(Node):
                 return 'no {} yet'.format(name)
             if value is None:
                 return self._pressure_problem[line] or '{} invalid'.format(name)
-            if now - received > self.stale_timeout_s:
+            if now - received > self.stale_timeout_s or (
+                    self.wall_watchdog and wall - self._pressure_wall[line]
+                    > self.stale_timeout_s):
                 return '{} stale'.format(name)
+        if self._valve_subscribers == 0:
+            return 'nobody takes {} (plant or hardware driver not up)'.format(
+                self._valves_topic)
+        if self._link_up_s is None:
+            self._link_up_s = now
+        if now - self._link_up_s < self.valve_link_settle_s:
+            return 'valve link settling'
+        if self._link_retry_at is not None:
+            if now < self._link_retry_at:
+                return 'no response to the valve commands yet (retrying)'
+            self._link_retry_at = None
         return None
 
+    # -- the sources: restarts, second publishers, the valve link -----------------------------
+
+    def _stream_break(self, what, wall):
+        """Handle broken stamps: a restarted source, or (twice within a window) two sources."""
+        if wall - self._stream_break_wall < INTERLEAVE_WINDOW_S:
+            if self._stream_conflict is None:
+                self.get_logger().warning(
+                    'joint_states from two sources ({}); holding until one is left'.format(what))
+            self._stream_conflict = 'conflict: joint_states from two sources ({})'.format(what)
+        else:
+            self.restart_source('joint_states restarted ({})'.format(what))
+        self._stream_break_wall = wall
+
+    def restart_source(self, why):
+        """
+        Treat the plant or hardware driver as new: resynchronise, never fault on the change.
+
+        The reference is dropped (the next cycle re-traps at the measured pressures), the
+        fault monitor forgets its last sample, and the valve link must show again that the
+        commands are applied before a no-response fault can latch.
+        """
+        self.restarts_seen += 1
+        self.controller.hold()
+        self.monitor.interrupt()
+        self._link_confirmed = False
+        self._link_failures = 0
+        self._link_start_pressures = None
+        self.get_logger().info('{}: resynchronising'.format(why))
+
+    def _no_effect_fault(self):
+        faults = self.monitor.faults.values()
+        return bool(faults) and all(f.kind in NO_EFFECT_FAULTS for f in faults)
+
+    def _link_failed(self, now):
+        """Retry a start that saw no effect of its commands; latch only when that persists."""
+        self._link_failures += 1
+        if self._link_failures >= LINK_ATTEMPTS:
+            # As often as this, the commands must be arriving: the fault is real and stays.
+            self._link_confirmed = True
+            reason = self.monitor.hold_reason
+            if reason is not None:
+                self._enter_hold('fault: ' + reason)
+            return
+        self.monitor.reset()
+        self.controller.set_lost_lines(())
+        self._link_retry_at = now + LINK_RETRY_S
+        self._link_start_pressures = None
+        self._enter_hold('no response to the valve commands yet (retrying)')
+
+    def _confirm_link(self, pa, pb):
+        start = self._link_start_pressures
+        if start is None:
+            self._link_start_pressures = (pa, pb)
+        elif abs(pa - start[0]) > LINK_CONFIRM_PA or abs(pb - start[1]) > LINK_CONFIRM_PA:
+            self._link_confirmed = True
+            self._link_failures = 0
+
+    def _on_valves_matched(self, info):
+        count = info.current_count
+        if count and not self._valve_subscribers:
+            self._link_up_s = None  # set at the next sample, on the drive's clock
+        elif not count and self._valve_subscribers:
+            self.restart_source('nobody takes the valve commands any more')
+        self._valve_subscribers = count
+
+    def check_graph(self, check_shared=False):
+        """
+        Look for a second publisher of this drive's topics (see :mod:`exo_pneumatic.authority`).
+
+        :param check_shared: check ``/joint_states`` and ``/exo/mode`` too (a drive on its
+            own; in a stack the fanout checks them once, :meth:`set_shared_problem`).
+        """
+        problem = (authority.conflict(self, self._valves_topic, own=True)
+                   or authority.conflict(self, self._pressure_topics[0], same_name_is_ghost=True)
+                   or authority.conflict(self, self._pressure_topics[1], same_name_is_ghost=True))
+        if check_shared:
+            self.set_shared_problem(shared_conflict(self))
+        self._set_graph_problem(problem)
+
+    def set_shared_problem(self, problem):
+        """Set (or clear, None) a conflict on a topic the drives share."""
+        if problem != self._shared_problem:
+            if problem is None and topics.MODE in self._shared_problem:
+                # The mode may have come from the publisher that left: subscribing anew
+                # delivers the latched mode of the one that stays.
+                self.destroy_subscription(self._mode_subscription)
+                self._mode_subscription = self._subscribe_mode()
+            self._shared_problem = problem
+            self._announce_conflict(problem)
+
+    def _subscribe_mode(self):
+        return self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS,
+                                        event_callbacks=self._graph_events)
+
+    def _set_graph_problem(self, problem):
+        if problem != self._graph_problem:
+            self._graph_problem = problem
+            self._announce_conflict(problem)
+
+    def _announce_conflict(self, problem):
+        if problem is not None:
+            self.get_logger().error(problem + ' -- holding (valves closed)')
+            self._enter_hold(problem)
+        else:
+            self.get_logger().info('one publisher per topic again')
+
     def _on_mode(self, msg):
+        previous = self.controller.mode if self.mode_received else None
         try:
             self.controller.set_mode(msg.data)
         except ValueError as error:
             self.rejections.reject('mode: unknown mode', str(error))
             return
         self.mode_received = True
-        self.get_logger().info('mode: {}'.format(msg.data))
+        if msg.data != previous:  # a re-asserted mode is no news
+            self.get_logger().info('mode: {}'.format(msg.data))
 
     def _on_stiffness_targets(self, mode, msg):
         index = self._joint_index(msg, 'stiffness_targets')
@@ -444,7 +669,9 @@ class JointDrive(Node):
         if self._last_js_time is None:
             return
         now = self._now_s()
-        if now - self._last_js_time > self.stale_timeout_s:
+        if now - self._last_js_time > self.stale_timeout_s or (
+                self.wall_watchdog
+                and time.monotonic() - self._last_js_wall > self.stale_timeout_s):
             self._enter_hold('joint_states stale')
 
     # -- outputs ------------------------------------------------------------------------------
@@ -516,19 +743,49 @@ class JointDrive(Node):
         """
         return self._state
 
+    def command_safe_state(self):
+        """Command both valves closed (the safe state) before the node goes away."""
+        self.controller.hold()
+        self._publish_valves(valves.CLOSED, valves.CLOSED, force=True)
+        self._publish_state('hold: drive stopped')
+
+    def wait_valves_acked(self, timeout_s):
+        """
+        Wait up to ``timeout_s`` for every reliable subscriber to acknowledge the valves.
+
+        :returns: True when all have.
+        """
+        return self._pub_valves.wait_for_all_acked(Duration(seconds=max(timeout_s, 0.0)))
+
     def safe_stop(self, ack_timeout_s=0.5):
         """
-        Command both valves closed (the safe state) before the node goes away.
+        Command both valves closed and wait (bounded) until the plant has them.
 
         :param ack_timeout_s: wait at most this long for reliable subscribers (the plant) to
             acknowledge the command, so that a process exiting next does not lose it, s.
         """
-        self.controller.hold()
-        self._publish_valves(valves.CLOSED, valves.CLOSED, force=True)
-        self._publish_state('hold: drive stopped')
-        self._pub_valves.wait_for_all_acked(Duration(seconds=ack_timeout_s))
+        self.command_safe_state()
+        self.wait_valves_acked(ack_timeout_s)
+
+
+def shared_conflict(node):
+    """Return a conflict on ``/joint_states`` or ``/exo/mode`` that ``node`` sees, or None."""
+    return (authority.conflict(node, topics.JOINT_STATES, same_name_is_ghost=True)
+            or authority.conflict(node, topics.MODE))
+
+
+def _help_factory(context):
+    return JointDrive(joint='right_j5', context=context)
 
 
 def main(args=None):
     """Run one joint drive (``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=...``)."""
-    return spinning.run_node('joint_drive', JointDrive, args=args, on_stop=JointDrive.safe_stop)
+    return spinning.run_node(
+        'joint_drive', JointDrive, args=args, on_stop=JointDrive.safe_stop,
+        description='The pneumatic drive of one joint: takes /joint_states and its line '
+                    'pressures, publishes its valve commands, effort and stiffness. Its '
+                    'safe state is both valves closed. (Parameters shown for right_j5.)',
+        example='ros2 run exo_pneumatic joint_drive --ros-args -p joint:=right_j5 '
+                '--params-file install/exo_pneumatic/share/exo_pneumatic/config/'
+                'exo_pneumatic.yaml',
+        help_factory=_help_factory)

@@ -16,10 +16,20 @@ The targets of each mode are split between the manager and the drives:
 
 Switching is bumpless in the drives: their chamber references ramp from the measured state
 at a bounded torque change per cycle, and a request during a transition retargets the ramp
-from wherever it is (the last request wins, deterministically).
+from wherever it is.
+
+A burst of requests costs one switch: a switch is followed by at least
+``min_switch_interval_s`` without another; requests within it are coalesced, and when it ends
+the last one is applied if it differs from the active mode (the last request wins).  One log
+line per switch and one per coalesced burst.
+
+One authority: a manager that finds another publisher of ``/exo/mode`` on the domain when it
+starts refuses to run (exit status 2, naming it); the drives hold while two publish.
 """
 
 
+
+from exo_pneumatic import authority
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
 from exo_pneumatic.drive_control import MODES
@@ -32,12 +42,19 @@ from exo_pneumatic.params import declare
 from exo_pneumatic.qos import COMMAND_QOS
 from exo_pneumatic.qos import LATCHED_QOS
 from exo_pneumatic.rejections import RejectionLog
-from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 DEFAULT_STIFFNESS_NM_PER_RAD = {PATIENT_IN_CHARGE: 0.0, ROBOT_IN_CHARGE: 15.0}
+
+DISCOVERY_WAIT_S = 1.5
+"""How long ``mode_manager`` looks for another publisher of ``/exo/mode`` before starting, s."""
+
+PENDING_CHECK_PERIOD_S = 0.02
+"""How often a coalesced request is checked for being due, s (steady clock)."""
 
 
 class ModeManager(Node):
@@ -66,14 +83,23 @@ class ModeManager(Node):
                 self, '{}.stiffness_nm_per_rad'.format(mode), DEFAULT_STIFFNESS_NM_PER_RAD[mode],
                 'stiffness every joint is asked for in {} (0 = least), N m/rad'.format(mode),
                 0.0, 100.0)
+        self.min_switch_interval_s = declare(
+            self, 'min_switch_interval_s', 1.0,
+            'a switch is followed by at least this long without another; requests within '
+            'it are coalesced, the last one wins, s', 0.0, 60.0)
         self.rejections = RejectionLog(self.get_logger().warning)
         self._pub_mode = self.create_publisher(String, topics.MODE, LATCHED_QOS)
         self._pub_targets = {mode: self.create_publisher(
             JointState, topics.stiffness_targets(mode), LATCHED_QOS) for mode in MODES}
         self.create_subscription(String, topics.MODE_REQUEST, self._on_request, COMMAND_QOS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.mode = initial
         self.switches = 0
+        self.coalesced = 0
+        self._pending = None
+        self._last_switch_s = -float('inf')
+        self.create_timer(PENDING_CHECK_PERIOD_S, self._apply_pending,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         for mode in MODES:
             self._publish_targets(mode)
         self._pub_mode.publish(String(data=self.mode))
@@ -83,13 +109,14 @@ class ModeManager(Node):
         self._pub_targets[mode].publish(JointState(
             name=self.joint_names, effort=[float(self.stiffness[mode])] * len(self.joint_names)))
 
-    def _on_set_parameters(self, params):
+    def _on_parameters_set(self, params):
         for param in params:
+            if param.name == 'min_switch_interval_s':
+                self.min_switch_interval_s = param.value
             for mode in MODES:
                 if param.name == '{}.stiffness_nm_per_rad'.format(mode):
                     self.stiffness[mode] = float(param.value)
                     self._publish_targets(mode)
-        return SetParametersResult(successful=True)
 
     def _on_request(self, msg):
         try:
@@ -98,12 +125,38 @@ class ModeManager(Node):
             self.rejections.reject('mode_request: unknown mode',
                                    '{!r}; allowed values: {}'.format(msg.data, ', '.join(MODES)))
             return
+        if self._now_s() - self._last_switch_s < self.min_switch_interval_s:
+            if self._pending is None:
+                self.get_logger().info('mode requests within {:g} s of a switch are coalesced; '
+                                       'the last one wins'.format(self.min_switch_interval_s))
+            self._pending = mode
+            self.coalesced += 1
+            return
         if mode == self.mode:
             # A repeated request re-asserts the active mode (no switch): the manager is the
             # authority, so drives that another publisher of /exo/mode misled converge again.
             self._pub_mode.publish(String(data=mode))
             return
         self.request(mode)
+
+    def _now_s(self):
+        # The node's clock: simulated time under use_sim_time, so that the interval holds in
+        # a simulation running faster than real time too.
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    @property
+    def pending(self):
+        """Return the coalesced request that waits for the switch interval to end, or None."""
+        return self._pending
+
+    def _apply_pending(self):
+        if (self._pending is not None
+                and self._now_s() - self._last_switch_s >= self.min_switch_interval_s):
+            mode, self._pending = self._pending, None
+            if mode != self.mode:
+                self.request(mode)
+            else:
+                self._pub_mode.publish(String(data=mode))  # re-asserted, as on a repeat
 
     def request(self, mode):
         """
@@ -114,10 +167,42 @@ class ModeManager(Node):
         validate_mode(mode)
         self.mode = mode
         self.switches += 1
+        self._last_switch_s = self._now_s()
+        self._pending = None
         self._pub_mode.publish(String(data=mode))
         self.get_logger().info('active mode: {}'.format(mode))
 
 
+def other_mode_publishers(context, wait_s):
+    """
+    Look, for up to ``wait_s``, for publishers of ``/exo/mode`` already on the domain.
+
+    :returns: their full node names (empty: none seen).
+    """
+    probe = Node('exo_mode_manager_probe', context=context)
+    try:
+        # Until its node's name has been discovered too, an endpoint has no name to give.
+        return (authority.wait_for_discovery(
+            lambda: authority.named_publishers(probe, topics.MODE), wait_s)
+            or authority.publisher_names(probe, topics.MODE))
+    finally:
+        probe.destroy_node()
+
+
+def _refuse_a_second_authority():
+    others = other_mode_publishers(None, DISCOVERY_WAIT_S)
+    if others:
+        return ('another node publishes {}: {}. One mode authority per domain: stop it '
+                'first.'.format(topics.MODE, ', '.join(others)))
+    return None
+
+
 def main(args=None):
     """Run the mode manager (``ros2 run exo_pneumatic mode_manager``)."""
-    return spinning.run_node('mode_manager', ModeManager, args=args)
+    return spinning.run_node(
+        'mode_manager', ModeManager, args=args, preflight=_refuse_a_second_authority,
+        description='Patient in charge or robot in charge, for every drive at once: takes '
+                    '/exo/mode_request, latches /exo/mode and the stiffness targets. Refuses '
+                    'to start (exit status 2) when another node publishes /exo/mode.',
+        example='ros2 run exo_pneumatic mode_manager --ros-args '
+                '-p initial_mode:=patient_in_charge')

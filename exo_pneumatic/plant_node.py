@@ -371,4 +371,10 @@ class SimPlant(Node):
 
 def main(args=None):
     """Run the simulated plant (``ros2 run exo_pneumatic sim_plant``)."""
-    return spinning.run_node('sim_plant', SimPlant, args=args)
+    return spinning.run_node(
+        'sim_plant', SimPlant, args=args,
+        description='The simulated exoskeleton (valves, cylinders, arm) standing in for the '
+                    'hardware driver: publishes /joint_states and every line pressure, takes '
+                    "the drives' valve commands.",
+        example='ros2 run exo_pneumatic sim_plant --ros-args --params-file '
+                'install/exo_pneumatic/share/exo_pneumatic/config/exo_pneumatic.yaml')

@@ -1,5 +1,5 @@
 """
-Running nodes: an EventsExecutor spin loop and clean stops on SIGINT and SIGTERM.
+Running nodes: an EventsExecutor spin loop and clean stops on SIGINT, SIGTERM and SIGHUP.
 
 ``EventsExecutor().spin()`` hung in the rclpy 7.1.6 wheel (no timer fired, SIGINT ignored), so
 every executable spins with bounded ``spin_until_future_complete`` calls: the executor's C++
@@ -10,8 +10,10 @@ stack, never idle, would keep it forever; so a steady-clock timer completes the 
 
 rclpy's own signal handlers shut the context down before ``finally`` runs, so a drive could no
 longer command its valves closed; the executables therefore init with
-``SignalHandlerOptions.NO`` and turn SIGINT and SIGTERM into ``KeyboardInterrupt`` themselves,
-with the context still valid in ``finally``.
+``SignalHandlerOptions.NO`` and turn SIGINT, SIGTERM and SIGHUP (the terminal closed) into
+``KeyboardInterrupt`` themselves, with the context still valid in ``finally``.  The first
+signal starts the stop; any further signal is only noted, so that a second Ctrl-C cannot
+interrupt the drives while they send their closed valves.
 """
 
 import os
@@ -19,6 +21,7 @@ import signal
 import sys
 import time
 
+from exo_pneumatic import node_help
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
@@ -31,25 +34,35 @@ from rclpy.task import Future
 # A KeyboardInterrupt raised inside a callback that the EventsExecutor's C++ code is running
 # comes out of the executor as a RuntimeError; inside spin() the signal is therefore only
 # noted, and raised as KeyboardInterrupt between two rounds of the executor.
-_state = {'spinning': False, 'signal': None}
+_state = {'spinning': False, 'signal': None, 'stopping': False}
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""The signals that stop an executable cleanly."""
 
 
 def _raise_keyboard_interrupt(signum, frame):
-    if _state['spinning']:
+    if _state['spinning'] or _state['stopping']:
         _state['signal'] = signum
         return
+    _state['stopping'] = True
     raise KeyboardInterrupt('signal {}'.format(signum))
 
 
 def _check_signal():
     signum, _state['signal'] = _state['signal'], None
-    if signum is not None:
+    if signum is not None and not _state['stopping']:
+        _state['stopping'] = True
         raise KeyboardInterrupt('signal {}'.format(signum))
+
+
+def stopping():
+    """Return True once a stop signal has been received (later signals are only noted)."""
+    return _state['stopping']
 
 
 def init(args=None, context=None):
     """
-    ``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM raise KeyboardInterrupt.
+    ``rclpy.init`` without rclpy's signal handlers; a stop signal raises KeyboardInterrupt once.
 
     Discovery stays on this machine unless configured otherwise: an unset
     ``ROS_AUTOMATIC_DISCOVERY_RANGE`` becomes ``LOCALHOST`` (a lab opts in with ``SUBNET``).
@@ -59,8 +72,9 @@ def init(args=None, context=None):
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    _state.update(signal=None, stopping=False)
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _raise_keyboard_interrupt)
 
 
 def make_executor(nodes, context=None):
@@ -110,9 +124,10 @@ def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
         nodes[0].destroy_timer(timer)
 
 
-def run_node(name, factory, args=None, on_stop=None):
+def run_node(name, factory, args=None, on_stop=None, description='', example='',
+             help_factory=None, preflight=None):
     """
-    Run one node the Jazzy way until SIGINT / SIGTERM and return the exit status.
+    Run one node the Jazzy way until a stop signal and return the exit status.
 
     ``init``; build the node; spin it on an EventsExecutor; on ``KeyboardInterrupt`` or
     ``ExternalShutdownException`` fall through; finally ``on_stop(node)`` while the context
@@ -123,10 +138,24 @@ def run_node(name, factory, args=None, on_stop=None):
         parameters: printed on stderr, exit status 2).
     :param args: command-line arguments (``None`` for ``sys.argv``).
     :param on_stop: optional callable taking the node, run before it is destroyed.
+    :param description: what the executable does, for ``--help``.
+    :param example: a command line, for ``--help``.
+    :param help_factory: ``help_factory(context=...)`` builds the node whose parameters
+        ``--help`` lists (default ``factory``).
+    :param preflight: optional callable run after ``init``, before the node is built: a
+        string it returns is printed as the reason not to start (exit status 2).
     """
+    argv = sys.argv if args is None else list(args)
+    if node_help.wants_help(argv):
+        node_help.print_help(name, description, example, help_factory or factory)
+        return 0
     init(args=args)
     node = None
     try:
+        refusal = preflight() if preflight is not None else None
+        if refusal is not None:
+            print('{}: {}'.format(name, refusal), file=sys.stderr)
+            return 2
         node = factory()
         spin(make_executor([node]))
     except (KeyboardInterrupt, ExternalShutdownException):

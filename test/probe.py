@@ -72,6 +72,10 @@ class Probe(Node):
             self._test_publishers[topic] = pub
         return self._test_publishers[topic]
 
+    def drop_publisher(self, topic):
+        """Destroy the test publisher of ``topic`` (it leaves the graph)."""
+        self.destroy_publisher(self._test_publishers.pop(topic))
+
     def publish_mode(self, mode):
         """Publish ``mode`` on ``/exo/mode`` as the mode manager would (latched)."""
         self.publisher(String, topics.MODE, LATCHED_QOS).publish(String(data=mode))

@@ -45,11 +45,13 @@ class FakePlant:
             self.executor.spin_once(timeout_sec=0.005)
 
     def send(self, position=0.0, pa=150e3, pb=100e3, names=None, positions=None,
-             velocities=None):
+             velocities=None, stamped=True):
         """Publish one cycle and spin until the drive's cycle count or state changes."""
         self.time_s += 0.005
         stamp = self.drive.get_clock().now().to_msg()
         stamp.sec, stamp.nanosec = int(self.time_s), int((self.time_s % 1.0) * 1e9)
+        if not stamped:
+            stamp.sec, stamp.nanosec = 0, 0
         for pub, value in ((self.pa, pa), (self.pb, pb)):
             msg = FluidPressure(fluid_pressure=float(value))
             msg.header.stamp = stamp
@@ -242,3 +244,77 @@ def test_undecodable_messages_are_rejected_and_hold(fake, data):
     while not fake.drive.state.startswith('ok') and time.monotonic() < deadline:
         fake.send()
     assert fake.drive.state == 'ok: patient_in_charge'
+
+
+# -- parameters set at run time ----------------------------------------------------------------
+
+
+def test_a_tuning_parameter_set_keeps_the_stiffness_targets_of_the_mode_manager(ros_context):
+    drive = JointDrive(joint='right_j5', context=ros_context)
+    try:
+        # The mode manager asked for 22 N m/rad in robot_in_charge (its latched targets).
+        drive.controller.set_stiffness_target('robot_in_charge', 22.0)
+        result = drive.set_parameters([Parameter('tolerance_pa', value=2000.0)])
+        assert result[0].successful
+        assert drive.settings.tolerance_pa == 2000.0
+        assert drive.controller.stiffness_targets['robot_in_charge'] == 22.0
+        # Setting the drive's own stiffness parameter does change it.
+        result = drive.set_parameters([Parameter('robot_stiffness_nm_per_rad', value=9.0)])
+        assert result[0].successful
+        assert drive.controller.stiffness_targets['robot_in_charge'] == 9.0
+        assert drive.controller.stiffness_targets['patient_in_charge'] == 0.0
+        # Outside its declared range: refused, nothing changes.
+        result = drive.set_parameters([Parameter('tolerance_pa', value=1e9)])
+        assert not result[0].successful
+        assert drive.settings.tolerance_pa == 2000.0
+    finally:
+        drive.destroy_node()
+
+
+# -- the source of /joint_states ---------------------------------------------------------------
+
+
+def test_stamped_and_unstamped_samples_never_mix(fake):
+    drive = fake.drive
+    restarts = drive.restarts_seen
+    # One unstamped sample in a stamped stream: a break (taken as a restart, once) ...
+    fake.send(stamped=False)
+    assert drive.restarts_seen == restarts + 1
+    # ... and the stamped stream again within a second: two sources, the drive holds.
+    fake.send()
+    assert drive.state == ('hold: conflict: joint_states from two sources (stamped and '
+                           'unstamped samples)'), drive.state
+    fake.spin(0.1)
+    assert fake.last_valves() == (0, 0)
+    # One source again for a second: it resumes.
+    deadline = time.monotonic() + 5.0
+    while not drive.state.startswith('ok') and time.monotonic() < deadline:
+        fake.send()
+    assert drive.state == 'ok: patient_in_charge'
+
+
+def test_an_unstamped_source_is_timed_by_arrival(fake):
+    drive = fake.drive
+    restarts = drive.restarts_seen
+    cycles = drive.cycles
+    # The source switches to unstamped samples (one break), then stays unstamped: paced by
+    # their arrival, the samples run cycles (the fake plant does not answer the valves, so
+    # the drive also retries starts in between).
+    for _ in range(40):
+        fake.send(stamped=False)
+        fake.spin(0.005)
+        assert 'conflict' not in drive.state, drive.state
+    assert drive.restarts_seen == restarts + 1
+    assert drive.cycles > cycles, (drive.cycles, cycles, drive.state)
+
+
+def test_stamps_going_back_once_are_a_restart_and_resynchronise(fake):
+    drive = fake.drive
+    restarts = drive.restarts_seen
+    fake.time_s = 0.0  # the source restarted: stamps from 0 again
+    fake.send()
+    assert drive.restarts_seen == restarts + 1
+    cycles = drive.cycles
+    for _ in range(10):
+        fake.send()
+    assert drive.state == 'ok: patient_in_charge' and drive.cycles > cycles

@@ -115,9 +115,8 @@ def test_arbitrary_messages_kill_no_node_and_break_no_limit(ros_context):
         # valve commands, which the drives rightly see as stuck valves), let the queues
         # drain, then reset as an operator would: garbage pressures and foreign valve
         # commands may have latched faults (a hold).
-        for topic, publisher in publishers.items():
-            probe.destroy_publisher(publisher)
-            probe._test_publishers.pop(topic, None)
+        for topic in publishers:
+            probe.drop_publisher(topic)
         assert stack.run_for(1.0)
         for joint in JOINTS:
             client = probe.create_client(Trigger, topics.joint_topic(joint, 'reset_faults'))

@@ -46,10 +46,11 @@ TRANSPARENCY_RATIO = 3.0
 """Interaction torque RMS, robot_in_charge over patient_in_charge, same patient motion."""
 
 
-def make_stack(context, joints, mode=PATIENT, subscriptions=None):
+def make_stack(context, joints, mode=PATIENT, subscriptions=None, manager_params=None):
     """Return (stack, probe): plant, drives and mode manager starting in ``mode``."""
     stack = Stack(context=context, joints=joints, realtime=False,
-                  drive_params={'initial_mode': mode}, manager_params={'initial_mode': mode})
+                  drive_params={'initial_mode': mode},
+                  manager_params=dict(manager_params or {}, initial_mode=mode))
     subs = {topics.MODE: String, topics.INTERACTION_TORQUE: JointState}
     subs.update(subscriptions or {})
     probe = Probe(context, subs)
@@ -150,21 +151,26 @@ def test_valid_and_invalid_mode_requests(ros_context, capfd):
         stack.shutdown()
 
 
-def test_a_repeated_request_reasserts_the_mode_over_a_rogue_publisher(ros_context):
+def test_a_second_mode_publisher_makes_the_drive_hold_until_it_is_gone(ros_context):
     stack, probe = make_stack(ros_context, ['right_j5'])
     manager = stack.mode_manager
     drive = stack.drives['right_j5']
     try:
         request(probe, ROBOT)
-        assert stack.spin_until(lambda: drive.controller.mode == ROBOT, 5.0)
-        # Another node publishes /exo/mode: the drive follows it, the manager does not.
+        assert stack.spin_until(lambda: drive.state == 'ok: ' + ROBOT, 10.0)
+        # Another node publishes /exo/mode: the drive holds, naming both, and follows neither.
         rogue = probe.publisher(String, topics.MODE, LATCHED_QOS)
         rogue.publish(String(data=PATIENT))
-        assert stack.spin_until(lambda: drive.controller.mode == PATIENT, 5.0)
-        assert manager.mode == ROBOT
-        # Asking the manager for the mode it already has brings the drive back.
+        assert stack.spin_until(lambda: drive.state.startswith('hold: conflict'), 5.0)
+        assert drive.state == ('hold: conflict: 2 publishers of /exo/mode: /mode_manager, '
+                               '/probe'), drive.state
+        assert stack.run_for(0.5)
+        assert drive.state.startswith('hold: conflict') and manager.mode == ROBOT
+        # The rogue gone, the drive resumes; a request re-asserts the manager's mode.
+        probe.drop_publisher(topics.MODE)
+        assert stack.spin_until(lambda: drive.state.startswith('ok'), 10.0), drive.state
         request(probe, ROBOT)
-        assert stack.spin_until(lambda: drive.controller.mode == ROBOT, 5.0)
+        assert stack.spin_until(lambda: drive.state == 'ok: ' + ROBOT, 10.0), drive.state
         assert manager.mode == ROBOT and manager.switches == 1
     finally:
         stack.shutdown()
@@ -224,20 +230,28 @@ def test_restarted_mode_manager_republishes_its_mode_and_drives_follow(ros_conte
 
 @pytest.mark.parametrize('sequence', [(ROBOT, PATIENT), (ROBOT, PATIENT, ROBOT),
                                       (ROBOT, PATIENT, ROBOT, PATIENT)])
-def test_requests_during_a_transition_end_in_the_last_requested_mode(ros_context, sequence):
+def test_a_burst_of_requests_costs_one_switch_and_the_last_one_wins(ros_context, sequence):
     stack, probe = make_stack(ros_context, ['right_j5'])
     drive = stack.drives['right_j5']
+    manager = stack.mode_manager
     try:
         assert stack.run_for(3.0)
         for mode in sequence:  # a few cycles apart: well inside the ramp of the previous one
             request(probe, mode)
+            assert stack.spin_until(lambda: manager.switches + manager.coalesced > 0, 5.0)
             assert stack.run_for(3.0 / RATE_HZ)
         last = sequence[-1]
-        assert stack.spin_until(lambda: latched_mode(probe) == last, 5.0)
+        # The first request switches at once; the others, within min_switch_interval_s of
+        # it, are coalesced, and the last one is applied when the interval ends.
+        assert stack.spin_until(lambda: latched_mode(probe) == last and manager.mode == last
+                                and manager.pending is None, 5.0)
         assert stack.run_for(4.0)
-        assert stack.mode_manager.mode == last
-        assert stack.mode_manager.switches == len(sequence)
-        assert [m.data for _, m in probe.messages[topics.MODE]] == [PATIENT] + list(sequence)
+        published = [m.data for _, m in probe.messages[topics.MODE]]
+        changes = [mode for i, mode in enumerate(published) if i == 0 or mode != published[i - 1]]
+        expected = [PATIENT, sequence[0]] + ([last] if last != sequence[0] else [])
+        assert changes == expected, published
+        assert manager.switches == len(expected) - 1
+        assert manager.coalesced == len(sequence) - 1
         assert drive.controller.mode == last and drive.state == 'ok: ' + last
         # the drive's reference arrived at the last mode's target: its stiffness
         k = drive.last_output.stiffness_nm_per_rad
@@ -453,3 +467,43 @@ def test_set_position_follows_the_patient_over_a_large_motion(motion_runs, joint
     assert np.ptp(robot[joint]['set_position']) == 0.0  # the robot's set position stays
     # against the stiff robot the patient gets only part of the way: K_h / (K_h + K_robot)
     assert np.min(robot[joint]['q']) > robot['rest'][joint] - 0.75 * MOTION_SWING_RAD
+
+
+# -- a burst of mode requests ------------------------------------------------------------------
+
+TOGGLE_JOINTS = ['right_j3', 'right_j4', 'right_j5']
+
+
+def test_toggling_at_50_hz_costs_a_few_switches_and_stays_within_the_switch_bound(
+        ros_context, capfd):
+    # The manager on simulated time: its switch interval holds in the lockstep plant's time,
+    # as in real time.
+    stack, probe = make_stack(ros_context, TOGGLE_JOINTS, manager_params={'use_sim_time': True})
+    manager = stack.mode_manager
+    try:
+        assert stack.run_for(4.0)  # past the startup brake, the drives settled
+        start = stack.plant.plant.time_s
+        capfd.readouterr()
+        requests = 0
+        # 5 s of requests alternating every 20 ms of simulated time: 250 requests.
+        while stack.plant.plant.time_s < start + 5.0:
+            request(probe, (ROBOT, PATIENT)[requests % 2])
+            requests += 1
+            assert stack.run_for(0.02)
+        assert stack.run_for(SWITCH_WINDOW_S)
+        logged = capfd.readouterr().err.count('\n')
+        worst = {}
+        for joint in TOGGLE_JOINTS:
+            _, q = series(probe, joint, since_s=start)
+            worst[joint] = float(np.max(np.abs(q - q[0])))
+        print('{} requests: {} switches, {} coalesced, {} log lines, excursion {}'.format(
+            requests, manager.switches, manager.coalesced, logged,
+            {j: round(v, 3) for j, v in worst.items()}))
+        # A switch at most every min_switch_interval_s (1 s), the last request wins.
+        assert 1 <= manager.switches <= 6
+        assert manager.switches + manager.coalesced + 1 >= requests - 5
+        assert max(worst.values()) <= MAX_SWITCH_EXCURSION_RAD, worst
+        # The drives log a line per switch, the manager one per switch and one per burst.
+        assert logged <= (len(TOGGLE_JOINTS) + 2) * (manager.switches + 1) + 5, logged
+    finally:
+        stack.shutdown()

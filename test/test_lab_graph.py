@@ -1,0 +1,252 @@
+"""
+A lab's shared ROS graph, in real processes: start orders, restarts, second authorities.
+
+Each scenario runs the executables as a lab does (``sim_plant`` and ``bringup --no-plant``
+in two processes, default parameters, loopback discovery on the test's domain) and measures
+from an independent observer what the arm did: no latched fault, no joint moving more than
+``BOUND_RAD`` from where it was, the drives back to ``ok`` (docs/reliability.md lists each
+scenario with its figure).
+"""
+
+import signal
+import time
+
+from exo_pneumatic import topics
+from exo_pneumatic.joints import arm_joints
+from exo_pneumatic.joints import JOINT_NAMES
+from exo_pneumatic.qos import COMMAND_QOS
+from exo_pneumatic.qos import STATE_QOS
+import lab_graph
+from lab_graph import start
+from lab_graph import stop
+import pytest
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_msgs.msg import UInt8MultiArray
+
+BOUND_RAD = 0.1
+"""No joint moves more than this in any scenario, rad."""
+
+RIGHT = arm_joints(['right'])
+PLANT_RIGHT = ['-p', 'joint_names:=[{}]'.format(', '.join(RIGHT))]
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def lab():
+    """Yield an observer of all twelve joints on a private context."""
+    lab = lab_graph.Lab(JOINT_NAMES)
+    try:
+        yield lab
+    finally:
+        lab.close()
+
+
+def _report(lab, since_s=-1.0):
+    excursion = lab.observer.excursion_rad(since_s)
+    print('largest excursion: {:.3f} rad ({})'.format(
+        max(excursion.values()), max(excursion, key=excursion.get)))
+    return excursion
+
+
+def _no_fault_and_held(lab, since_s=-1.0, joints=JOINT_NAMES):
+    assert lab.observer.latched_faults() == {}
+    excursion = _report(lab, since_s)
+    assert set(joints) <= set(excursion)
+    assert max(excursion[j] for j in joints) < BOUND_RAD, excursion
+
+
+def _states(lab, joints=JOINT_NAMES):
+    return '\n'.join('{}: {}'.format(j, lab.observer.state(j)) for j in joints)
+
+
+def _stop_all(procs):
+    for proc in reversed(procs):
+        if proc.poll() is None:
+            stop(proc)
+
+
+@pytest.mark.parametrize('order', ['drives_first', 'plant_first'])
+def test_start_order_does_not_matter(lab, order):
+    procs = []
+    try:
+        first, second = (('bringup', '--no-plant'), ('sim_plant',))
+        if order == 'plant_first':
+            first, second = second, first
+        procs.append(start(*first))
+        lab.spin_for(3.0)
+        procs.append(start(*second))
+        assert lab.spin_until(lab.all_ok, 40.0), {
+            j: lab.observer.state(j) for j in JOINT_NAMES}
+        lab.spin_for(4.0)  # past the plant's startup brake
+        _no_fault_and_held(lab)
+    finally:
+        _stop_all(procs)
+
+
+def test_plant_restarted_under_running_drives(lab):
+    drives = start('bringup', '--no-plant')
+    plant = start('sim_plant')
+    try:
+        assert lab.spin_until(lab.all_ok, 40.0), _states(lab)
+        lab.spin_for(4.0)
+        assert stop(plant)[0] == 0
+        # The drives hold without their plant (valves closed, nothing to act on) ...
+        assert lab.spin_until(lambda: all(
+            (lab.observer.state(j) or '').startswith('hold') for j in JOINT_NAMES), 10.0)
+        restarted = time.monotonic()
+        plant = start('sim_plant')
+        # ... and take the new one as a fresh start: resynchronised, no fault.
+        assert lab.spin_until(lambda: lab.all_ok() and lab.observer.samples[-1][0] > restarted,
+                              40.0), {j: lab.observer.state(j) for j in JOINT_NAMES}
+        lab.spin_for(4.0)
+        _no_fault_and_held(lab, since_s=restarted)
+    finally:
+        _stop_all([drives, plant])
+
+
+def test_drives_restarted_under_a_running_plant(lab):
+    plant = start('sim_plant')
+    drives = start('bringup', '--no-plant')
+    try:
+        assert lab.spin_until(lab.all_ok, 40.0), _states(lab)
+        lab.spin_for(4.0)
+        assert stop(drives)[0] == 0
+        lab.spin_for(1.0)  # the plant closes the valves of silent drives: the arm is held
+        drives = start('bringup', '--no-plant')
+        restarted = time.monotonic()
+        assert lab.spin_until(
+            lambda: lab.all_ok() and any(t > restarted for t, _ in lab.observer.states[
+                JOINT_NAMES[0]]), 40.0)
+        lab.spin_for(2.0)
+        _no_fault_and_held(lab)
+    finally:
+        _stop_all([drives, plant])
+
+
+def test_a_second_stack_is_refused_and_the_first_is_untouched(lab):
+    first = start('bringup', '--arms', 'right')
+    try:
+        assert lab.spin_until(lambda: lab.all_ok(RIGHT), 40.0)
+        lab.spin_for(4.0)
+        code, output = lab_graph.finish(start('bringup', '--arms', 'right'))
+        assert code == 2, output
+        assert 'a stack already runs' in output and '/sim_plant' in output, output
+        assert '/right_j5_drive' in output and '/mode_manager' in output, output
+        code, output = lab_graph.finish(start('mode_manager'))
+        assert code == 2, output
+        assert 'another node publishes /exo/mode: /mode_manager' in output, output
+        lab.spin_for(1.0)
+        assert lab.all_ok(RIGHT)
+        _no_fault_and_held(lab, joints=RIGHT)
+    finally:
+        stop(first)
+
+
+def test_a_foreign_joint_states_publisher_makes_the_drives_hold(lab):
+    stack = start('bringup', '--arms', 'right')
+    try:
+        assert lab.spin_until(lambda: lab.all_ok(RIGHT), 40.0)
+        request = lab.observer.create_publisher(String, topics.MODE_REQUEST, COMMAND_QOS)
+        assert lab.spin_until(lambda: request.get_subscription_count() > 0, 10.0)
+        request.publish(String(data='robot_in_charge'))
+        assert lab.spin_until(lambda: all(
+            lab.observer.state(j) == 'ok: robot_in_charge' for j in RIGHT), 20.0)
+        lab.spin_for(4.0)  # the stiffness ramp has ended
+        before = time.monotonic()
+        # Zeros with our joint names at 200 Hz, as joint_state_publisher sends.
+        other = Node('joint_state_publisher', context=lab.context)
+        pub = other.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+        lab.executor.add_node(other)
+        zeros = JointState(name=list(RIGHT), position=[0.0] * len(RIGHT),
+                           velocity=[0.0] * len(RIGHT))
+        timer = other.create_timer(0.005, lambda: pub.publish(zeros))
+        assert lab.spin_until(lambda: all(
+            'joint_state_publisher' in (lab.observer.state(j) or '') for j in RIGHT), 10.0), {
+                j: lab.observer.state(j) for j in RIGHT}
+        lab.spin_for(3.0)
+        excursion = lab.observer.excursion_rad(before)
+        print('foreign publisher: excursion {:.3f} rad'.format(max(
+            excursion[j] for j in RIGHT)))
+        other.destroy_timer(timer)
+        lab.executor.remove_node(other)
+        other.destroy_node()
+        assert lab.spin_until(lambda: lab.all_ok(RIGHT), 15.0), {
+            j: lab.observer.state(j) for j in RIGHT}
+        assert max(excursion[j] for j in RIGHT) < BOUND_RAD, excursion
+        assert lab.observer.latched_faults() == {}
+    finally:
+        stop(stack)
+
+
+@pytest.mark.parametrize('signals', [
+    (signal.SIGINT,), (signal.SIGTERM,), (signal.SIGHUP,), (signal.SIGINT, signal.SIGINT)],
+    ids=['SIGINT', 'SIGTERM', 'SIGHUP', 'double-SIGINT'])
+def test_every_stop_signal_leaves_every_valve_closed_within_a_second(lab, signals):
+    plant = start('sim_plant')
+    drives = start('bringup', '--no-plant')
+    valves = {j: [] for j in JOINT_NAMES}
+    for joint in JOINT_NAMES:
+        lab.observer.create_subscription(
+            UInt8MultiArray, topics.joint_topic(joint, 'valves'),
+            lambda msg, joint=joint: valves[joint].append(tuple(msg.data)), COMMAND_QOS)
+    try:
+        assert lab.spin_until(lab.all_ok, 40.0), _states(lab)
+        lab.spin_for(1.0)
+        sent = time.monotonic()
+        for signum in signals:
+            drives.send_signal(signum)
+            time.sleep(0.03)
+        code, output = stop(drives, signals[-1])
+        took_s = time.monotonic() - sent
+        print('stop took {:.2f} s'.format(took_s))
+        assert code == 0, output
+        assert 'Traceback' not in output, output
+        assert took_s < 1.0 + 1.0  # the stop itself, plus the interpreter's exit
+        lab.spin_for(0.5)
+        assert all(valves[j] and valves[j][-1] == (0, 0) for j in JOINT_NAMES), {
+            j: valves[j][-3:] for j in JOINT_NAMES}
+        assert {lab.observer.state(j) for j in JOINT_NAMES} == {'hold: drive stopped'}
+    finally:
+        _stop_all([plant, drives])
+
+
+# -- simulated time -----------------------------------------------------------------------------
+
+
+def test_sim_time_drive_holds_without_clock_and_when_the_clock_stops(lab):
+    from exo_pneumatic.drive_node import JointDrive
+    from rclpy.parameter import Parameter
+    joint = 'right_j5'
+    drive = JointDrive(joint=joint, context=lab.context,
+                       parameter_overrides=[Parameter('use_sim_time', value=True)])
+    lab.executor.add_node(drive)
+    # The plant without /clock: samples arrive, simulated time does not start.
+    plant = start('sim_plant', ros_args=['-p', 'joint_names:=[{}]'.format(joint),
+                                         '-p', 'publish_clock:=false'])
+    try:
+        assert lab.spin_until(lambda: drive.joint_states_received > 200, 30.0)
+        lab.spin_for(1.0)
+        assert drive.state == 'hold: no /clock', drive.state
+        assert drive.cycles == 0 and not drive.monitor.faults
+        assert stop(plant)[0] == 0
+        # With /clock: the drive runs on simulated time ...
+        plant = start('sim_plant', ros_args=['-p', 'joint_names:=[{}]'.format(joint)])
+        assert lab.spin_until(lambda: drive.state == 'ok: patient_in_charge', 30.0), drive.state
+        lab.spin_for(1.0)
+        # ... and when the plant dies, /clock stops with it: simulated time stands still,
+        # the wall clock judges the inputs stale.
+        plant.kill()
+        killed = time.monotonic()
+        assert lab.spin_until(lambda: drive.state.startswith('hold'), 5.0), drive.state
+        took_s = time.monotonic() - killed
+        print('plant killed: drive holds after {:.3f} s ({})'.format(took_s, drive.state))
+        assert 'stale' in drive.state
+        assert took_s < drive.stale_timeout_s + 0.2
+        assert lab.observer.latched_faults() == {} and not drive.monitor.faults
+    finally:
+        _stop_all([plant])
+        lab.executor.remove_node(drive)
+        drive.destroy_node()
