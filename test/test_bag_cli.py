@@ -5,7 +5,10 @@ Bags are filled with messages serialized by rosbags' CDR serializer, so the tool
 (rclpy) is checked against an independent encoder.
 """
 
+import builtins
 import csv
+import errno
+import io
 import os
 import shutil
 
@@ -257,3 +260,142 @@ def test_split_bag_by_rosbag2_layout_without_metadata(tmp_path, capsys):
     assert run(capsys, 'export', path, '--topic', '/exo/left_j5/effort', '--csv',
                out_csv)[0] == 0
     assert [float(r['data']) for r in read_csv(out_csv)] == [float(i) for i in range(N)]
+
+
+# -- recover rewrites only a damaged MCAP file, never one it could not read --------------------
+def snapshot(directory):
+    """Return {name: bytes} of every file in ``directory``."""
+    return {name: (directory / name).read_bytes() for name in sorted(os.listdir(directory))}
+
+
+def killed_copy(bag, tmp_path):
+    """Return a copy of ``bag`` as a hard kill leaves it: no summary, no metadata.yaml."""
+    killed = tmp_path / 'killed'
+    shutil.copytree(bag, killed)
+    os.remove(killed / 'metadata.yaml')
+    path = killed / 'session_0.mcap'
+    from mcap.reader import make_reader
+    with open(path, 'rb') as stream:
+        last = make_reader(stream).get_summary().chunk_indexes[-1]
+    with open(path, 'r+b') as stream:
+        stream.truncate(last.chunk_start_offset + last.chunk_length // 2)
+    return killed
+
+
+class FailingFile(io.FileIO):
+    """A file whose reads fail with ``error`` from byte ``offset`` on (a failing disk)."""
+
+    def __init__(self, path, error, offset):
+        super().__init__(path, 'rb')
+        self.error = error
+        self.offset = offset
+
+    def readinto(self, buffer):
+        if self.tell() + len(buffer) > self.offset:
+            raise OSError(self.error, os.strerror(self.error), self.name)
+        return super().readinto(buffer)
+
+
+def fail_reads(monkeypatch, path, error, offset=0):
+    """Make every ``open(path, 'rb')`` of this process fail like a disk or a permission."""
+    real_open = builtins.open
+    path = os.path.abspath(path)
+
+    def fake_open(file, mode='r', *args, **kwargs):
+        if isinstance(file, (str, os.PathLike)) and os.path.abspath(file) == path \
+                and mode == 'rb':
+            if error == errno.EACCES:
+                raise PermissionError(error, os.strerror(error), str(file))
+            return io.BufferedReader(FailingFile(path, error, offset), buffer_size=512)
+        return real_open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, 'open', fake_open)
+
+
+@pytest.mark.parametrize('damaged', [False, True], ids=['intact', 'killed'])
+def test_recover_does_not_rewrite_a_file_it_cannot_read(bag, capsys, tmp_path, monkeypatch,
+                                                        damaged):
+    from pathlib import Path
+    bag = killed_copy(bag, tmp_path) if damaged else Path(bag)
+    before = snapshot(bag)
+    size = os.path.getsize(bag / 'session_0.mcap')
+    fail_reads(monkeypatch, bag / 'session_0.mcap', errno.EIO, offset=size // 2)
+    status, out, err = run(capsys, 'recover', str(bag))
+    monkeypatch.undo()
+    assert snapshot(bag) == before  # no temporary file left, no byte changed
+    assert status == 2, out
+    assert 'cannot read' in err and 'session_0.mcap' in err and 'Input/output error' in err
+    assert 'nothing was rewritten' in err
+    assert out == ''
+
+
+@pytest.mark.parametrize('damaged', [False, True], ids=['intact', 'killed'])
+def test_recover_reports_a_permission_error_as_such(bag, capsys, tmp_path, monkeypatch,
+                                                    damaged):
+    from pathlib import Path
+    bag = killed_copy(bag, tmp_path) if damaged else Path(bag)
+    before = snapshot(bag)
+    fail_reads(monkeypatch, bag / 'session_0.mcap', errno.EACCES)
+    status, out, err = run(capsys, 'recover', str(bag))
+    monkeypatch.undo()
+    assert snapshot(bag) == before
+    assert status == 2, out
+    assert 'cannot read' in err and 'Permission denied' in err and 'session_0.mcap' in err
+    assert 'nothing was rewritten' in err
+
+
+def test_recover_reports_a_listed_file_that_is_missing(tmp_path, capsys):
+    path = tmp_path / 'split'
+    with BagWriter(str(path), max_bag_duration_s=0.1) as writer:
+        writer.add_topic('/exo/left_j5/effort', 'std_msgs/msg/Float64')
+        for i in range(N):
+            writer.write('/exo/left_j5/effort', TYPESTORE.serialize_cdr(
+                float64(float(i)), 'std_msgs/msg/Float64'), time_of(i, 0))
+    os.remove(path / 'split_1.mcap')
+    before = snapshot(path)
+    status, out, err = run(capsys, 'recover', str(path))
+    assert status == 2, out
+    assert 'split_1.mcap' in err and 'missing' in err
+    assert snapshot(path) == before  # metadata.yaml still lists the file
+
+
+def test_recover_refuses_a_file_that_is_not_mcap(tmp_path, capsys):
+    path = tmp_path / 'notes'
+    path.mkdir()
+    (path / 'notes_0.mcap').write_bytes(b'not an mcap file, a lab notebook\n' * 10)
+    before = snapshot(path)
+    status, out, err = run(capsys, 'recover', str(path))
+    assert status == 2, out
+    assert 'notes_0.mcap' in err and 'not an MCAP file' in err
+    assert snapshot(path) == before
+
+
+@pytest.mark.parametrize('fault', ['no_summary', 'drops_messages', 'raises'])
+def test_recover_verifies_the_rewrite_before_replacing(bag, capsys, tmp_path, monkeypatch,
+                                                       fault):
+    killed = killed_copy(bag, tmp_path)
+    before = snapshot(killed)
+    from exo_pneumatic.bag import mcap_records
+    add_message = mcap_records.McapWriter.add_message
+    calls = []
+
+    def every_other_message(self, *args, **kwargs):  # a writer bug that loses data silently
+        calls.append(1)
+        return add_message(self, *args, **kwargs) if len(calls) % 2 else False
+
+    def unfinished(self):  # a writer bug that leaves the file without summary and footer
+        self.flush()
+
+    def disk_full(self):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    if fault == 'drops_messages':
+        monkeypatch.setattr(mcap_records.McapWriter, 'add_message', every_other_message)
+    else:
+        monkeypatch.setattr(mcap_records.McapWriter, 'finish',
+                            unfinished if fault == 'no_summary' else disk_full)
+    status, out, err = run(capsys, 'recover', str(killed))
+    monkeypatch.undo()
+    assert status == 2, out
+    assert 'session_0.mcap' in err and 'nothing was rewritten' in err, err
+    assert snapshot(killed) == before

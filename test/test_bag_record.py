@@ -316,8 +316,13 @@ def test_hard_killed_recorder_is_recovered(ros_context, tmp_path):
         graph.close()
     assert not os.path.exists(os.path.join(bag, 'metadata.yaml'))
     assert not has_summary(path)
+    # The dead recorder's lock file stays, not held: the bag is recoverable.
+    from exo_pneumatic.bag import lock as bag_lock
+    assert bag_lock.probe(bag) == dict(bag_lock.probe(bag), pid=proc.pid, held=False)
     result = recover(bag)
     assert result['repaired'] == ['killed_0.mcap']
+    assert result['stale_lock']['pid'] == proc.pid
+    assert sorted(os.listdir(bag)) == ['killed_0.mcap', 'metadata.yaml']
     found, _ = read_rosbags(bag)
     got = values_of(found['/exo/left_j2/effort'], 'data')
     assert got == [i * 0.5 for i in range(600)][:len(got)]
@@ -358,3 +363,79 @@ def test_context_shutdown_finalises_the_bag(ros_context, tmp_path):
     assert has_summary(str(bag / 'shutdown_0.mcap'))
     assert bag_metadata.read_metadata(str(bag))['message_count'] == 0
     recorder.destroy_node()
+
+
+# -- a live recording is never recovered; every stop signal finalises ---------------------------
+def read_mcap_count(path):
+    """Return the number of messages mcap's seeking reader finds in one finalised file."""
+    with open(path, 'rb') as stream:
+        reader = mcap_reader.make_reader(stream, validate_crcs=True)
+        assert reader.get_summary() is not None
+        return sum(1 for _ in reader.iter_messages())
+
+
+def test_recover_refuses_a_bag_that_is_being_recorded(ros_context, tmp_path, capfd):
+    from exo_pneumatic.bag import bag_cli
+    from std_msgs.msg import Float64
+
+    bag = str(tmp_path / 'live')
+    proc = start_recorder(bag, 'chunk_size_bytes:=2048', 'chunk_max_age_s:=0.2',
+                          "topics:=['/exo/*']")
+    graph = Graph(ros_context)
+    path = os.path.join(bag, 'live_0.mcap')
+    sent = []
+
+    def publish(effort):
+        effort.publish(Float64(data=float(len(sent))))
+        sent.append(float(len(sent)))
+
+    try:
+        wait_for_path(path, proc)
+        effort = graph.publisher(Float64, '/exo/left_j2/effort', depth=5000)
+        graph.wait_matched(effort, 20)
+        for _ in range(300):
+            publish(effort)
+        from rclpy.duration import Duration
+        assert effort.wait_for_all_acked(Duration(seconds=10))
+        inode = os.stat(path).st_ino
+        with open(path, 'rb') as stream:
+            before = stream.read()
+        recovering = subprocess.Popen(
+            [sys.executable, '-m', 'exo_pneumatic', 'bag', 'recover', bag],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while True:  # the publisher stays live while `bag recover` runs
+            publish(effort)
+            try:
+                out, err = recovering.communicate(timeout=0.005)
+                break
+            except subprocess.TimeoutExpired:
+                if time.monotonic() > deadline:
+                    recovering.kill()
+                    pytest.fail('bag recover did not return within 60 s')
+        assert recovering.returncode == 2, out + err
+        assert 'being recorded' in err and 'PID {}'.format(proc.pid) in err, err
+        assert 'recovered' not in out
+        assert os.stat(path).st_ino == inode  # not replaced
+        with open(path, 'rb') as stream:
+            assert stream.read(len(before)) == before  # not rewritten, only appended to
+        assert sorted(os.listdir(bag)) == ['live_0.mcap', 'recording.lock']
+        # `bag info` says the bag is live, and does not send the operator to `bag recover`.
+        assert bag_cli.main(['info', bag]) == 2
+        err = capfd.readouterr().err
+        assert 'being recorded by PID {}'.format(proc.pid) in err and 'run `bag' not in err
+        for _ in range(200):
+            publish(effort)
+        assert effort.wait_for_all_acked(Duration(seconds=10))
+        proc.send_signal(signal.SIGINT)
+        output = proc.communicate(timeout=20)[0].decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert proc.returncode == 0, output
+    assert sorted(os.listdir(bag)) == ['live_0.mcap', 'metadata.yaml']  # the lock is gone
+    assert read_mcap_count(path) == len(sent) == bag_metadata.read_metadata(bag)[
+        'message_count']
+    assert values_of(read_rosbags(bag)[0]['/exo/left_j2/effort'], 'data') == sent

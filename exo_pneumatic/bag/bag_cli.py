@@ -13,7 +13,8 @@ first message) and the flattened fields (see :func:`exo_pneumatic.bag.reader.fla
 ``plot`` writes PNG time series of joint positions / efforts (``/joint_states``), chamber
 pressures (``/exo/*/pressure_a|b``), effort (``/exo/*/effort``) and stiffness
 (``/exo/*/stiffness``), whichever exist. ``recover`` makes a hard-killed recording readable
-(see :func:`exo_pneumatic.bag.writer.recover`). Errors go to stderr with exit status 2.
+(see :func:`exo_pneumatic.bag.writer.recover`); it refuses a bag a live recorder is writing.
+Errors go to stderr with exit status 2.
 """
 
 import argparse
@@ -23,10 +24,13 @@ import os
 import sys
 import time
 
+from exo_pneumatic.bag.lock import BagLockedError
 from exo_pneumatic.bag.reader import bag_summary
 from exo_pneumatic.bag.reader import BagError
 from exo_pneumatic.bag.reader import flatten
 from exo_pneumatic.bag.reader import iter_messages
+from exo_pneumatic.bag.writer import recover
+from exo_pneumatic.bag.writer import RecoveryError
 
 PLOT_GROUPS = (
     # (file stem, title, y label, topic patterns, scale)
@@ -247,16 +251,18 @@ def main(argv=None):
             for name in written:
                 print('wrote {}'.format(name))
         else:
-            from exo_pneumatic.bag.writer import recover
             result = recover(args.bag)
-            print('recovered {}: {} messages{}'.format(
+            stale = result['stale_lock']
+            print('recovered {}: {} messages{}{}'.format(
                 args.bag, result['metadata']['message_count'],
-                '; rewrote ' + ', '.join(result['repaired']) if result['repaired'] else ''))
+                '; rewrote ' + ', '.join(result['repaired']) if result['repaired'] else '',
+                '; removed the stale lock of PID {} (started {})'.format(
+                    stale.get('pid', '?'), stale.get('started', '?')) if stale else ''))
     except ImportError as error:
         print('bag: {} needs the Python package {!r} (pip install {}): {}'.format(
             args.command, error.name, error.name, error), file=sys.stderr)
         return 2
-    except (BagError, OSError, ValueError) as error:
+    except (BagError, BagLockedError, RecoveryError, OSError, ValueError) as error:
         print('bag: {}'.format(error), file=sys.stderr)
         return 2
     return 0

@@ -159,12 +159,21 @@ def metadata_yaml(info):
 
 
 def write_metadata(bag_dir, info):
-    """Write ``bag_dir/metadata.yaml`` atomically (temporary file, then rename)."""
+    """Write ``bag_dir/metadata.yaml`` atomically (temporary file, fsync, then rename)."""
     path = os.path.join(bag_dir, METADATA_FILE)
     temporary = path + '.tmp'
-    with open(temporary, 'w', encoding='utf-8') as stream:
-        stream.write(metadata_yaml(info))
-    os.replace(temporary, path)
+    try:
+        with open(temporary, 'w', encoding='utf-8') as stream:
+            stream.write(metadata_yaml(info))
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        try:
+            os.unlink(temporary)
+        except OSError:
+            pass
+        raise
 
 
 def read_metadata(bag_dir):

@@ -61,15 +61,43 @@ def bag_files(path):
     return files
 
 
+def _live_recording(path):
+    """Return a BagError if a live process is writing the bag of file ``path``, else None."""
+    from exo_pneumatic.bag import lock as bag_lock
+    bag_dir = os.path.dirname(os.path.abspath(path))
+    try:
+        info = bag_lock.probe(bag_dir)
+    except OSError:
+        return None
+    if info is None or not info['held']:
+        return None
+    return BagError('{} has no summary yet: {}'.format(
+        path, bag_lock.BagLockedError(bag_dir, info)))
+
+
 def _summary(path):
-    from mcap.reader import make_reader
-    from exo_pneumatic.bag.writer import _read_errors
+    from exo_pneumatic.bag.writer import _corrupt_errors
+    from exo_pneumatic.bag.writer import _MIN_FINISHED_SIZE
+    from exo_pneumatic.bag.writer import _seeking_reader
+    summary = damage = None
     try:
         with open(path, 'rb') as stream:
-            summary = make_reader(stream).get_summary()
-    except _read_errors() as error:
+            size = os.fstat(stream.fileno()).st_size
+            if size < _MIN_FINISHED_SIZE:
+                damage = 'only {} bytes'.format(size)
+            else:
+                summary = _seeking_reader(stream, size).get_summary()
+    except OSError as error:
+        raise BagError('cannot read {}: {}'.format(path, error.strerror or error))
+    except _corrupt_errors() as error:
+        damage = error
+    if summary is None:
+        live = _live_recording(path)
+        if live is not None:
+            raise live
+    if damage is not None:
         raise BagError('{} is not a readable MCAP file ({}); try `bag recover`'.format(
-            path, error))
+            path, damage))
     if summary is None:
         raise BagError('{} has no summary section (recorder killed?); run `bag recover` on '
                        'its directory'.format(path))

@@ -12,7 +12,8 @@ No rclpy. Public API::
     writer.message_counts                                  # {'/joint_states': 1}
 
 The directory holds ``<name>_0.mcap`` (``_1``, ``_2`` ... when split by
-``max_bag_size_bytes`` / ``max_bag_duration_s``) and ``metadata.yaml``
+``max_bag_size_bytes`` / ``max_bag_duration_s``), ``recording.lock`` while the bag is written
+(:mod:`exo_pneumatic.bag.lock`), and ``metadata.yaml``
 (``rosbag2_bagfile_information`` version 9, ``storage_identifier: mcap``). Each MCAP file has
 profile ``ros2``, one schema per type (encoding ``ros2msg``, the full definition text rosbag2
 writes, see :mod:`exo_pneumatic.bag.msgdefs`), one channel per topic (message encoding ``cdr``,
@@ -28,7 +29,8 @@ Each finished chunk goes straight to the operating system (the stream is unbuffe
 hard-killed writer (SIGKILL, power kept) loses at most the chunk it was filling: up to
 ``chunk_size_bytes`` of data or ``chunk_max_age_s`` seconds, whichever comes first.
 :func:`recover` rewrites such a file (no summary section) from its intact chunks and rebuilds
-``metadata.yaml``; it also rebuilds a missing ``metadata.yaml`` of intact files.
+``metadata.yaml``; it also rebuilds a missing ``metadata.yaml`` of intact files. It refuses a
+bag whose lock a live writer holds, and replaces a file only by a rewrite it has read back.
 """
 
 import os
@@ -36,6 +38,7 @@ import threading
 import time
 
 from exo_pneumatic import __version__
+from exo_pneumatic.bag import lock as bag_lock
 from exo_pneumatic.bag import mcap_records
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag import msgdefs
@@ -182,6 +185,11 @@ class BagWriter:
     :param custom_data: str -> str dict stored as ``custom_data`` in ``metadata.yaml``.
     :raises ValueError: for an invalid option.
     :raises FileExistsError: when ``bag_dir`` exists and is not empty.
+    :raises exo_pneumatic.bag.lock.BagLockedError: when another writer starts in the same
+        directory at the same moment.
+
+    While the writer is open, ``bag_dir/recording.lock`` exists and is locked (see
+    :mod:`exo_pneumatic.bag.lock`); :meth:`close` removes it once the bag is finalised.
     """
 
     def __init__(self, bag_dir, compression='zstd', chunk_size_bytes=DEFAULT_CHUNK_SIZE_BYTES,
@@ -218,7 +226,13 @@ class BagWriter:
         self._closed_files = []
         self._file = None
         self._closed = False
-        self._open_file()
+        # Marks the bag as in progress until close(): `bag recover` and `session` leave it be.
+        self._lock_file = bag_lock.create(bag_dir)
+        try:
+            self._open_file()
+        except BaseException:
+            self._lock_file.release()
+            raise
 
     # -- public API -------------------------------------------------------------------------
     @property
@@ -349,13 +363,24 @@ class BagWriter:
                 self._file.flush()
 
     def close(self):
-        """Finish the current file (summary section) and write ``metadata.yaml``; idempotent."""
+        """
+        Finish the current file (summary section), write ``metadata.yaml``, drop the lock.
+
+        Idempotent. When finishing fails (disk full ...), the lock file stays, not held.
+        """
         with self._lock:
             if self._closed:
                 return
             self._closed = True
-            self._finish_file()
-            bag_metadata.write_metadata(self.bag_dir, self._info())
+            finalised = False
+            try:
+                self._finish_file()
+                bag_metadata.write_metadata(self.bag_dir, self._info())
+                finalised = True
+            finally:
+                # A bag that could not be finalised keeps its (now stale) lock file: the mark
+                # that it needs `bag recover`.
+                self._lock_file.release(remove=finalised)
 
     def __enter__(self):
         """Return the writer (context manager use)."""
@@ -399,11 +424,17 @@ class BagWriter:
 
 
 # -- recovery ---------------------------------------------------------------------------------
-def _read_errors():
+class RecoveryError(Exception):
+    """:func:`recover` could not repair a bag; the message says what, and nothing was replaced."""
+
+
+def _corrupt_errors():
+    """Return the exceptions by which mcap's readers report damaged (not unreadable) data."""
     import struct
 
     from mcap.exceptions import McapError
-    errors = [McapError, ValueError, EOFError, RuntimeError, struct.error, OSError]
+    errors = [McapError, ValueError, EOFError, RuntimeError, struct.error, OverflowError,
+              IndexError, KeyError]
     try:
         import zstandard
         errors.append(zstandard.ZstdError)
@@ -412,18 +443,82 @@ def _read_errors():
     return tuple(errors)
 
 
+# The smallest file with a summary section: magic, header, data end, footer, magic.
+_MIN_FINISHED_SIZE = 2 * len(mcap_records.MAGIC) + 9 + 4 + 13 + 29
+
+
+def _seeking_reader(stream, size):
+    from mcap.reader import SeekingReader
+    # No record is larger than the file: a garbage length is an error, never a huge read.
+    return SeekingReader(stream, validate_crcs=True, record_size_limit=max(size, 1))
+
+
+def _file_state(path):
+    """
+    Return ``'intact'`` (readable summary section) or ``'damaged'`` (truncated or corrupt).
+
+    :raises OSError: when the file cannot be opened or read (never taken for damage).
+    :raises RecoveryError: when the file does not start with the MCAP magic.
+    """
+    with open(path, 'rb') as stream:
+        size = os.fstat(stream.fileno()).st_size
+        if stream.read(len(mcap_records.MAGIC)) != mcap_records.MAGIC:
+            raise RecoveryError('{} is not an MCAP file (no MCAP magic at its start); nothing '
+                                'was rewritten'.format(path))
+        if size < _MIN_FINISHED_SIZE:
+            return 'damaged'
+        stream.seek(0)
+        try:
+            summary = _seeking_reader(stream, size).get_summary()
+        except _corrupt_errors():
+            return 'damaged'
+    return 'intact' if summary is not None else 'damaged'
+
+
 def has_summary(path):
-    """Return whether the MCAP file at ``path`` ends with a readable summary section."""
-    from mcap.reader import make_reader
+    """
+    Return whether the MCAP file at ``path`` ends with a readable summary section.
+
+    :raises OSError: when the file cannot be opened or read.
+    """
     try:
-        with open(path, 'rb') as stream:
-            return make_reader(stream).get_summary() is not None
-    except _read_errors():
+        return _file_state(path) == 'intact'
+    except RecoveryError:
         return False
 
 
-def _salvage(path):
-    """Rewrite a truncated MCAP file from its intact records; return messages kept."""
+def _cannot(what, name, error):
+    return RecoveryError('cannot {} {}: {}; nothing was rewritten'.format(
+        what, name, error.strerror or error))
+
+
+def _salvage(path, temporary):
+    """
+    Write the intact records of a damaged MCAP file to ``temporary``; return messages kept.
+
+    :raises RecoveryError: when ``path`` cannot be read, ``temporary`` written, or ``path``
+        holds no MCAP header.
+    """
+    try:
+        source = open(path, 'rb')
+    except OSError as error:
+        raise _cannot('read', path, error) from error
+    with source:
+        try:
+            target = open(temporary, 'wb')
+        except OSError as error:
+            raise _cannot('write', temporary, error) from error
+        with target:
+            kept = _copy_records(path, source, target)
+            try:
+                target.flush()
+                os.fsync(target.fileno())
+            except OSError as error:
+                raise _cannot('write', temporary, error) from error
+    return kept
+
+
+def _copy_records(path, source, target):
     from mcap.records import Channel
     from mcap.records import Chunk
     from mcap.records import Header
@@ -433,21 +528,28 @@ def _salvage(path):
     from mcap.stream_reader import breakup_chunk
     from mcap.stream_reader import StreamReader
 
-    temporary = path + '.recovering'
+    corrupt = _corrupt_errors()
     kept = 0
-    with open(path, 'rb') as source, open(temporary, 'wb') as target:
+    try:
+        size = os.fstat(source.fileno()).st_size
         writer = None
         schema_ids = {}
         channel_ids = {}
-        records = StreamReader(source, emit_chunks=True).records
-        while True:
-            try:
-                record = next(records)
-                inner = breakup_chunk(record) if isinstance(record, Chunk) else [record]
-            except StopIteration:
-                break
-            except _read_errors():
-                break
+        records = StreamReader(source, emit_chunks=True, record_size_limit=max(size, 1)).records
+    except OSError as error:
+        raise _cannot('read', path, error) from error
+    while True:
+        try:
+            record = next(records)
+            inner = breakup_chunk(record, validate_crc=True) if isinstance(
+                record, Chunk) else [record]
+        except StopIteration:
+            break
+        except corrupt:  # where the writer was cut off (an OSError is no such thing)
+            break
+        except OSError as error:
+            raise _cannot('read', path, error) from error
+        try:
             for item in inner:
                 if isinstance(item, Header):
                     writer = mcap_records.McapWriter(target, compression='zstd')
@@ -467,11 +569,45 @@ def _salvage(path):
                     kept += 1
                 elif isinstance(item, Metadata) and item.name != 'rosbag2':
                     writer.add_metadata(item.name, dict(item.metadata))
-        if writer is None:
-            raise ValueError('{} is not an MCAP file (no header)'.format(path))
+        except OSError as error:
+            raise _cannot('write', target.name, error) from error
+    if writer is None:
+        raise RecoveryError('{} is not an MCAP file (no readable header); nothing was '
+                            'rewritten'.format(path))
+    try:
         writer.finish()
-    os.replace(temporary, path)
+    except OSError as error:
+        raise _cannot('write', target.name, error) from error
     return kept
+
+
+def _verify(temporary, kept):
+    """
+    Read a rewrite back completely with mcap's own reader; raise unless it holds ``kept``.
+
+    :raises ValueError: when the file is unreadable or its message count differs.
+    """
+    with open(temporary, 'rb') as stream:
+        size = os.fstat(stream.fileno()).st_size
+        reader = _seeking_reader(stream, size)
+        try:
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                raise ValueError('no summary section or statistics')
+            count = sum(1 for _ in reader.iter_messages())
+        except _corrupt_errors() as error:
+            raise ValueError('mcap cannot read it back: {}'.format(error)) from error
+    if not count == summary.statistics.message_count == kept:
+        raise ValueError('{} messages read back, {} in its statistics, {} recovered'.format(
+            count, summary.statistics.message_count, kept))
+
+
+def _fsync_directory(path):
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _file_contents(path):
@@ -509,46 +645,143 @@ def _file_order(name):
     return (head, int(tail)) if tail.isdigit() else (stem, -1)
 
 
+def _listed_files(bag_dir):
+    """Return (custom_data, listed file names) of a bag's metadata.yaml, or ({}, None)."""
+    import yaml
+    try:
+        info = bag_metadata.read_metadata(bag_dir)
+    except FileNotFoundError:
+        return {}, None
+    except (ValueError, KeyError, TypeError, yaml.YAMLError):
+        return {}, None  # unparsable metadata: what recover rebuilds
+    except OSError as error:
+        raise RecoveryError('cannot read {}: {}; nothing was rewritten'.format(
+            os.path.join(bag_dir, bag_metadata.METADATA_FILE), error)) from error
+    storage = info.get('storage_identifier', '')
+    if storage != 'mcap':
+        raise RecoveryError('bag {} has storage {!r}, not mcap; nothing was rewritten'.format(
+            bag_dir, storage))
+    return info.get('custom_data') or {}, list(info.get('relative_file_paths') or [])
+
+
 def recover(bag_dir, custom_data=None):
     """
     Make a bag directory readable after a hard kill, and (re)write its ``metadata.yaml``.
 
     Every ``*.mcap`` file without a summary section (the writer was killed) is rewritten from
     its intact chunks with mcap's non-seeking reader; the chunk that was being filled when the
-    writer died is lost. Then ``metadata.yaml`` is rebuilt from the files' summaries (counts,
-    times, topics, QoS and type hashes from the channel metadata).
+    writer died is lost. A rewrite goes to ``<file>.recovering`` in the same directory, is
+    fsynced and read back completely with mcap's seeking reader (CRCs checked, message count
+    equal to what was recovered), and only then, once every damaged file has such a rewrite,
+    replaces its file (``os.replace``). Then ``metadata.yaml`` is rebuilt from the files'
+    summaries (counts, times, topics, QoS and type hashes from the channel metadata).
+
+    The bag is locked meanwhile (:func:`exo_pneumatic.bag.lock.take`): a bag whose lock a live
+    recorder holds is refused; a stale lock (the recorder was killed) is taken over and removed
+    at the end. Only a truncated or corrupt file is rewritten: a file that cannot be read
+    (permission, I/O error), a file listed in ``metadata.yaml`` but missing, or a file that is
+    not MCAP stops the recovery with nothing replaced.
 
     :param bag_dir: the bag directory.
     :param custom_data: ``custom_data`` for the new metadata; kept from an old
         ``metadata.yaml`` when ``None``.
     :returns: dict with ``metadata`` (the new ``rosbag2_bagfile_information``), ``repaired``
-        (file names rewritten) and ``messages`` (message count per topic).
+        (file names rewritten), ``messages`` (message count per topic) and ``stale_lock``
+        (the fields of the dead writer's lock file, or ``None``).
     :raises FileNotFoundError: when ``bag_dir`` is missing or holds no ``.mcap`` file.
+    :raises exo_pneumatic.bag.lock.BagLockedError: when a live process is writing the bag.
+    :raises RecoveryError: when a file cannot be read, rewritten or verified, or is missing;
+        no file was replaced and ``metadata.yaml`` was not rewritten.
     """
     if not os.path.isdir(bag_dir):
         raise FileNotFoundError('bag directory {} does not exist'.format(bag_dir))
+    try:
+        lock = bag_lock.take(bag_dir)
+    except OSError as error:
+        raise RecoveryError('cannot lock bag {}: {}; nothing was rewritten'.format(
+            bag_dir, error)) from error
+    done = False
+    try:
+        result = _recover_locked(bag_dir, custom_data)
+        done = True
+    finally:
+        # A stale lock stays until the bag is repaired; one we created goes in any case.
+        lock.release(remove=done or lock.created)
+    result['stale_lock'] = lock.previous or None
+    return result
+
+
+def _recover_locked(bag_dir, custom_data):
     names = sorted((n for n in os.listdir(bag_dir) if n.endswith('.mcap')), key=_file_order)
     if not names:
         raise FileNotFoundError('no .mcap file in {}'.format(bag_dir))
+    old_custom_data, listed = _listed_files(bag_dir)
+    missing = [name for name in listed or [] if name not in names]
+    if missing:
+        raise RecoveryError(
+            'bag {}: {} listed in metadata.yaml but missing; nothing was rewritten (remove '
+            'metadata.yaml to rebuild it from the files present)'.format(
+                bag_dir, ', '.join(missing)))
     if custom_data is None:
-        try:
-            custom_data = bag_metadata.read_metadata(bag_dir).get('custom_data') or {}
-        except (OSError, ValueError):
-            custom_data = {}
-    repaired = []
-    files = []
-    topics = {}
+        custom_data = old_custom_data
+    states = {}
     for name in names:
         path = os.path.join(bag_dir, name)
-        if not has_summary(path):
-            _salvage(path)
-            repaired.append(name)
-        info, file_topics = _file_contents(path)
-        files.append(info)
-        for topic, (metadata, count) in file_topics.items():
-            previous = topics.get(topic)
-            topics[topic] = (metadata, count + (previous[1] if previous else 0))
-    info = _bag_info(files, list(topics.values()), custom_data)
-    bag_metadata.write_metadata(bag_dir, info)
-    return {'metadata': info, 'repaired': repaired,
+        try:
+            states[name] = _file_state(path)
+        except OSError as error:
+            raise _cannot('read', path, error) from error
+    rewrites = {}
+    files = []
+    topics = {}
+    try:
+        for name in names:
+            path = os.path.join(bag_dir, name)
+            source = path
+            if states[name] == 'damaged':
+                temporary = path + '.recovering'
+                rewrites[name] = temporary
+                kept = _salvage(path, temporary)
+                try:
+                    _verify(temporary, kept)
+                except (OSError, ValueError) as error:
+                    raise RecoveryError('the rewrite of {} failed its check ({}); nothing was '
+                                        'rewritten'.format(path, error)) from error
+                source = temporary
+            try:
+                info, file_topics = _file_contents(source)
+            except OSError as error:
+                raise _cannot('read', source, error) from error
+            info['path'] = name
+            files.append(info)
+            for topic, (metadata, count) in file_topics.items():
+                previous = topics.get(topic)
+                topics[topic] = (metadata, count + (previous[1] if previous else 0))
+    except BaseException:
+        for temporary in rewrites.values():
+            try:
+                os.unlink(temporary)
+            except OSError:
+                pass
+        raise
+    replaced = []
+    try:
+        for name, temporary in rewrites.items():
+            os.replace(temporary, os.path.join(bag_dir, name))
+            replaced.append(name)
+        if rewrites:
+            _fsync_directory(bag_dir)
+        info = _bag_info(files, list(topics.values()), custom_data)
+        bag_metadata.write_metadata(bag_dir, info)
+    except OSError as error:
+        for name, temporary in rewrites.items():
+            if name not in replaced:
+                try:
+                    os.unlink(temporary)
+                except OSError:
+                    pass
+        raise RecoveryError('bag {}: {} (replaced by verified rewrites so far: {}); '
+                            'metadata.yaml not rewritten'.format(
+                                bag_dir, error, ', '.join(replaced) or 'none')) from error
+    return {'metadata': info, 'repaired': list(rewrites),
             'messages': {topic: count for topic, (_, count) in topics.items()}}
