@@ -439,3 +439,130 @@ def test_recover_refuses_a_bag_that_is_being_recorded(ros_context, tmp_path, cap
     assert read_mcap_count(path) == len(sent) == bag_metadata.read_metadata(bag)[
         'message_count']
     assert values_of(read_rosbags(bag)[0]['/exo/left_j2/effort'], 'data') == sent
+
+
+@pytest.mark.parametrize('signals, n', [
+    ([signal.SIGHUP], 2000), ([signal.SIGINT, signal.SIGINT], 2000),
+    ([signal.SIGTERM, signal.SIGHUP], 2000), ([signal.SIGINT, 'until exit'], 200)],
+    ids=['SIGHUP', 'SIGINT-SIGINT', 'SIGTERM-SIGHUP', 'SIGINT-every-10ms'])
+def test_record_finalises_on_hangup_and_on_a_second_signal(ros_context, tmp_path, signals, n):
+    # 'until exit': Ctrl-C hammered every 10 ms, through finalisation and the interpreter's
+    # exit (where Python resets its handlers to the default action).
+    from sensor_msgs.msg import JointState
+
+    bag = str(tmp_path / 'hup')
+    proc = start_recorder(bag, "topics:=['/joint_states']")
+    graph = Graph(ros_context)
+    try:
+        wait_for_path(os.path.join(bag, 'hup_0.mcap'), proc)
+        if n:
+            joints = graph.publisher(JointState, '/joint_states', depth=n)
+            graph.wait_matched(joints, 20)
+            publish_and_ack(graph, [
+                (joints, lambda i: JointState(name=JOINTS, position=[i * 1e-3] * 12)),
+            ], n)
+        start = time.monotonic()
+        proc.send_signal(signals[0])
+        for signum in signals[1:]:
+            if signum == 'until exit':
+                deadline = time.monotonic() + 20
+                while proc.poll() is None and time.monotonic() < deadline:
+                    proc.send_signal(signal.SIGINT)
+                    try:
+                        proc.wait(timeout=0.01)
+                    except subprocess.TimeoutExpired:
+                        pass
+            else:
+                time.sleep(0.03)  # the operator's second key press, during finalisation
+                proc.send_signal(signum)
+        output = proc.communicate(timeout=20)[0].decode()
+        elapsed_s = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert proc.returncode == 0, output
+    assert 'Traceback' not in output, output
+    assert sorted(os.listdir(bag)) == ['hup_0.mcap', 'metadata.yaml'], output
+    assert read_mcap_count(os.path.join(bag, 'hup_0.mcap')) == n
+    assert bag_metadata.read_metadata(bag)['message_count'] == n
+    assert [m.position[0] for m in read_rosbags(bag)[0].get('/joint_states', [])] == [
+        i * 1e-3 for i in range(n)]
+    print('finalised {} messages, exit {:.3f} s after {}'.format(
+        n, elapsed_s, '+'.join(str(s) if isinstance(s, str) else signal.Signals(s).name
+                               for s in signals)))
+
+
+def test_record_finalises_when_its_terminal_is_closed(ros_context, tmp_path):
+    from std_msgs.msg import Float64
+
+    bag = str(tmp_path / 'tty')
+    master, slave = os.openpty()
+    # The recorder becomes a session leader with the pty as controlling terminal, as a shell
+    # in a terminal window is: closing the master hangs it up (SIGHUP, then EIO on writes).
+    wrapper = ('import fcntl, os, sys, termios; os.setsid(); '
+               'fcntl.ioctl(0, termios.TIOCSCTTY, 0); os.execv(sys.executable, sys.argv[1:])')
+    proc = subprocess.Popen(
+        [sys.executable, '-c', wrapper, sys.executable, '-m', 'exo_pneumatic', 'record',
+         '--ros-args', '-p', 'output:={}'.format(bag), '-p', 'discovery_period_s:=0.05',
+         '-p', "topics:=['/exo/*']"], stdin=slave, stdout=slave, stderr=slave)
+    os.close(slave)
+    graph = Graph(ros_context)
+    try:
+        wait_for_path(os.path.join(bag, 'tty_0.mcap'), proc)
+        effort = graph.publisher(Float64, '/exo/left_j5/effort', depth=1000)
+        graph.wait_matched(effort, 20)
+        publish_and_ack(graph, [(effort, lambda i: Float64(data=i * 0.25))], 1000)
+        os.set_blocking(master, False)
+        try:
+            os.read(master, 1 << 16)  # the log lines so far
+        except OSError:
+            pass
+        start = time.monotonic()
+        os.close(master)
+        proc.wait(timeout=20)
+        elapsed_s = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert proc.returncode == 0
+    assert sorted(os.listdir(bag)) == ['metadata.yaml', 'tty_0.mcap']
+    assert read_mcap_count(os.path.join(bag, 'tty_0.mcap')) == 1000
+    assert values_of(read_rosbags(bag)[0]['/exo/left_j5/effort'], 'data') == [
+        i * 0.25 for i in range(1000)]
+    print('terminal closed: finalised 1000 messages, exit {:.3f} s'.format(elapsed_s))
+
+
+def test_record_help_prints_usage_and_touches_nothing(tmp_path):
+    for flag in ('--help', '-h'):
+        try:
+            done = subprocess.run(
+                [sys.executable, '-m', 'exo_pneumatic', 'record', flag], cwd=str(tmp_path),
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                timeout=30)
+        except subprocess.TimeoutExpired:
+            pytest.fail('record {} did not exit within 30 s (it recorded?)'.format(flag))
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.startswith('usage: record'), done.stdout
+        for text in ('--ros-args', 'output', 'topics', 'compression', 'max_bag_size_bytes',
+                     'example'):
+            assert text in done.stdout, text
+        assert os.listdir(tmp_path) == [], os.listdir(tmp_path)
+
+
+def test_record_help_does_not_initialise_ros(monkeypatch, capsys, tmp_path):
+    from exo_pneumatic.bag import record_node
+
+    def refuse(*args, **kwargs):
+        raise AssertionError('rclpy.init called for --help')
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(rclpy, 'init', refuse)
+    assert record_node.main(['record', '--help']) == 0
+    assert 'usage: record' in capsys.readouterr().out
+    assert record_node.main(['record', 'stray_argument']) == 2
+    assert 'stray_argument' in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []

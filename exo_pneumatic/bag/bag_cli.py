@@ -209,21 +209,48 @@ def plot_bag(path, out_dir):
     return written
 
 
+EXAMPLES = """examples:
+  bag info out/session/bag
+  bag export out/session/bag --topic /joint_states --csv joints.csv
+  bag plot out/session/bag --out plots/
+  bag recover rosbag2_2025_06_01-14_03_07   # after the recorder was killed (SIGKILL, power)
+
+Errors go to stderr with exit status 2. No ROS parameters; the ROS graph is not used."""
+
+RECOVER_HELP = """Rewrite the .mcap files of a recording that was killed before it
+could finalise (no summary section) from their intact chunks; rebuild metadata.yaml.
+
+Refused (exit status 2, nothing changed) when a live recorder holds the bag's
+recording.lock, when a file cannot be read (permission, I/O error), when a file
+listed in metadata.yaml is missing, or when a file is not MCAP. A rewrite
+replaces its file only once it has been read back completely. A stale
+recording.lock (the recorder was killed) is removed once the bag is repaired."""
+
+
 def _parser():
     parser = argparse.ArgumentParser(
-        prog='bag', description='Inspect, export, plot and recover rosbag2 MCAP bags.')
+        prog='bag', description='Inspect, export, plot and recover rosbag2 MCAP bags.',
+        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest='command', required=True)
-    info = commands.add_parser('info', help='duration, start, counts and types per topic')
+    raw = argparse.RawDescriptionHelpFormatter
+    info = commands.add_parser('info', help='duration, start, counts and types per topic',
+                               epilog='example: bag info out/session/bag', formatter_class=raw)
     info.add_argument('bag', help='bag directory (or one .mcap file)')
-    export = commands.add_parser('export', help='one topic as CSV (flattened fields)')
+    export = commands.add_parser(
+        'export', help='one topic as CSV (flattened fields)', formatter_class=raw,
+        epilog='example: bag export out/session/bag --topic /joint_states --csv joints.csv')
     export.add_argument('bag', help='bag directory (or one .mcap file)')
     export.add_argument('--topic', required=True, help='topic to export')
     export.add_argument('--csv', required=True, help='output CSV file')
-    plot = commands.add_parser('plot', help='PNG time series of positions, pressures, ...')
+    plot = commands.add_parser('plot', help='PNG time series of positions, pressures, ...',
+                               epilog='example: bag plot out/session/bag --out plots/',
+                               formatter_class=raw)
     plot.add_argument('bag', help='bag directory (or one .mcap file)')
     plot.add_argument('--out', required=True, help='output directory for the PNG files')
     recover_cmd = commands.add_parser(
-        'recover', help='rewrite files of a killed recording and rebuild metadata.yaml')
+        'recover', help='rewrite files of a killed recording and rebuild metadata.yaml',
+        description=RECOVER_HELP, epilog='example: bag recover rosbag2_2025_06_01-14_03_07',
+        formatter_class=raw)
     recover_cmd.add_argument('bag', help='bag directory')
     return parser
 

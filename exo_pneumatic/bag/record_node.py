@@ -5,6 +5,12 @@ Executable ``record``::
 
     exo-pneumatic record --ros-args -p output:=/tmp/run1 -p topics:="['/joint_states', '/exo/*']"
 
+It records until SIGINT (Ctrl-C), SIGTERM or SIGHUP (its terminal closed), then finalises the bag
+and exits with status 0; further signals during finalisation are ignored. ``record -h`` prints
+the usage and the parameters and exits without touching the ROS graph or the disk. While the bag
+is written, ``<output>/recording.lock`` holds the recorder's PID (see
+:mod:`exo_pneumatic.bag.lock`), and ``bag recover`` refuses the bag.
+
 In-process API (any executor, next to other nodes)::
 
     from exo_pneumatic.bag.record_node import Recorder
@@ -38,10 +44,13 @@ recorded), like ``ros2 bag record``. A message's log time is the time the record
 A subscription is not changed when publishers with other QoS appear later.
 """
 
+import argparse
 import fnmatch
+import os
 import re
 import signal
 import sys
+import textwrap
 import time
 
 from exo_pneumatic.bag import metadata as bag_metadata
@@ -71,6 +80,53 @@ PARAMETERS = {
     'discovery_period_s': 0.5,
     'queue_depth': 5000,
 }
+
+
+PARAMETER_HELP = {
+    'topics': 'string array: exact names, fnmatch patterns (* also matches /) or '
+              're:<regex> (full match)',
+    'output': 'string: bag directory to create (must not exist, or be empty); empty = '
+              'rosbag2_<date>-<time> in the current directory',
+    'compression': 'string: chunk compression, zstd | lz4 | none',
+    'chunk_size_bytes': 'int: uncompressed chunk size at which a chunk is written',
+    'chunk_max_age_s': 'double: a chunk is written at the latest this long after its first '
+                       'message (bounds what a hard kill loses); 0 = by size only',
+    'max_bag_size_bytes': 'int: start a new .mcap file at this size; 0 = never',
+    'max_bag_duration_s': 'double: start a new .mcap file after this long; 0 = never',
+    'discovery_period_s': 'double: how often the graph is polled for new topics',
+    'queue_depth': 'int: keep-last depth of each subscription',
+}
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def build_parser():
+    """Return the argument parser of ``record`` (it takes no options but ``-h``)."""
+    width = max(len(name) for name in PARAMETERS) + 4
+    lines = ['ROS parameters (--ros-args -p NAME:=VALUE):']
+    for name, default in PARAMETERS.items():
+        lines.append(textwrap.fill(
+            '{} (default {!r})'.format(PARAMETER_HELP[name], default), 79,
+            initial_indent='  ' + name.ljust(width - 2), subsequent_indent=' ' * width))
+    lines += [
+        '',
+        'examples:',
+        '  exo-pneumatic record --ros-args -p output:=/tmp/run1 \\',
+        '      -p topics:="[\'/joint_states\', \'/exo/*\']"',
+        '  ros2 run exo_pneumatic record --ros-args -p compression:=lz4 \\',
+        '      -p max_bag_duration_s:=600.0',
+        '',
+        textwrap.fill(
+            'While recording, <output>/recording.lock holds the PID of the recorder, and `bag '
+            'recover` refuses the bag. Ctrl-C (SIGINT), SIGTERM or SIGHUP (terminal closed) '
+            'finalise the bag, exit status 0; further signals during finalisation are '
+            'ignored. After a SIGKILL or a power loss: `bag recover <output>`.', 79),
+    ]
+    return argparse.ArgumentParser(
+        prog='record', usage='%(prog)s [-h] [--ros-args -p NAME:=VALUE ...]',
+        description='Record ROS 2 topics, as the CDR bytes received, into a rosbag2 (Jazzy) '
+                    'MCAP bag directory.',
+        epilog='\n'.join(lines), formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
 def compile_patterns(patterns):
@@ -261,13 +317,21 @@ class Recorder(Node):
 
 
 class _StopFlag:
-    """A signal handler that only records that a stop was requested."""
+    """A signal handler that only records that a stop was requested (and how often)."""
 
     def __init__(self):
         self.signal = None
+        self.count = 0
 
     def __call__(self, signum, frame):
-        self.signal = signum
+        self.count += 1
+        if self.signal is None:
+            self.signal = signum
+        elif self.count == 2:
+            try:  # os.write: a print() here could re-enter a print the signal interrupted
+                os.write(2, b'record: finalising the bag, further signals are ignored\n')
+            except OSError:  # the terminal is gone (SIGHUP)
+                pass
 
 
 def drain(executor, recorder, timeout_s=2.0):
@@ -288,31 +352,51 @@ def drain(executor, recorder, timeout_s=2.0):
         executor.spin_once(timeout_sec=0.05)
 
 
-def main(args=None):
-    """Run the recorder until SIGINT / SIGTERM / shutdown, then finalise the bag."""
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+def main(args=None, restore_signals=False):
+    """
+    Run the recorder until SIGINT / SIGTERM / SIGHUP / shutdown, then finalise the bag.
+
+    :param args: the command line, program name first (default ``sys.argv``).
+    :param restore_signals: give the previous signal handlers back on return (for callers
+        that go on running); by default SIGINT, SIGTERM and SIGHUP are ignored from the
+        return on, so that a signal during the interpreter's exit, after the bag is
+        finalised, cannot end the process with a traceback or a killed status.
+    :returns: 0, or 2 for an invalid command line or parameter.
+    """
+    argv = list(sys.argv if args is None else args)
+    from rclpy.utilities import remove_ros_args
+    try:
+        build_parser().parse_args(remove_ros_args(argv)[1:])
+    except SystemExit as exit_:  # -h, or a usage error (already printed)
+        return exit_.code if isinstance(exit_.code, int) else 2
+    # Installed before anything else: from here on, every stop signal ends in a finalised bag.
     # Stop from the spin loop, never from inside a write: an exception raised by a signal
     # handler in the middle of a chunk write would leave a file without its summary.
     stop = _StopFlag()
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, stop) for sig in STOP_SIGNALS}
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
     recorder = None
     executor = None
     status = 0
     try:
-        recorder = Recorder()
-        executor = EventsExecutor()
-        executor.add_node(recorder)
-        while rclpy.ok() and stop.signal is None:
-            executor.spin_once(timeout_sec=0.1)
-        if rclpy.ok():
-            drain(executor, recorder)
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        if stop.signal is None:
+            recorder = Recorder()
+            executor = EventsExecutor()
+            executor.add_node(recorder)
+            while rclpy.ok() and stop.signal is None:
+                executor.spin_once(timeout_sec=0.1)
+            if rclpy.ok():
+                drain(executor, recorder)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, ValueError, TypeError, rclpy.exceptions.ParameterException) as error:
-        print('record: {}'.format(error), file=sys.stderr)
         status = 2
+        try:
+            print('record: {}'.format(error), file=sys.stderr)
+        except OSError:
+            pass
     finally:
         if recorder is not None:
             recorder.close()
@@ -322,5 +406,8 @@ def main(args=None):
             recorder.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            # The bag is finalised. The interpreter's exit resets Python-level handlers to
+            # the default action (death by the signal) but leaves SIG_IGN alone, so a late
+            # signal is ignored rather than turning a clean exit into a kill.
+            signal.signal(sig, handler if restore_signals else signal.SIG_IGN)
     return status
