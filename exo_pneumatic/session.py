@@ -24,7 +24,6 @@ torque step and excursion) is printed, written to ``summary.json`` and plotted; 
 import argparse
 import math
 import os
-import shutil
 import sys
 import time
 
@@ -32,6 +31,7 @@ from exo_pneumatic import cdr
 from exo_pneumatic import session_report
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
+from exo_pneumatic.bag.lock import BagLockedError
 from exo_pneumatic.bringup import Stack
 from exo_pneumatic.bringup import with_default_params_file
 from exo_pneumatic.drive_control import MODES
@@ -394,8 +394,9 @@ def build_parser():
     parser.add_argument('--arms', nargs='+', choices=('left', 'right'),
                         default=['left', 'right'], help='which arms to run (default both)')
     parser.add_argument('--out', default=os.path.join('out', 'session'), metavar='DIR',
-                        help='output folder (default out/session; its bag/, summary.json and '
-                             'PNGs are overwritten)')
+                        help='output folder (default out/session; its summary.json and PNGs '
+                             'are overwritten, its bag/ too if it is a finalised bag and '
+                             'nothing else)')
     parser.add_argument('--realtime', action='store_true',
                         help='run the plant on the wall clock (default: lockstep, as fast '
                              'as possible)')
@@ -407,11 +408,18 @@ def build_parser():
 
 
 def _prepare_out(out_dir):
+    """
+    Create ``out_dir`` and delete the outputs of a previous session in it.
+
+    ``<out_dir>/bag`` is deleted only when it is a finalised rosbag2 MCAP bag and nothing more
+    (:func:`exo_pneumatic.bag.writer.remove_bag`).
+
+    :raises exo_pneumatic.bag.writer.NotABagError: when ``<out_dir>/bag`` is anything else.
+    :raises exo_pneumatic.bag.lock.BagLockedError: when a live process is writing it.
+    """
+    from exo_pneumatic.bag.writer import remove_bag
     os.makedirs(out_dir, exist_ok=True)
-    for name in ('bag',):
-        path = os.path.join(out_dir, name)
-        if os.path.isdir(path):
-            shutil.rmtree(path)
+    remove_bag(os.path.join(out_dir, 'bag'))
     ours = {name + '.png' for name, _ in session_report.PLOTS} | {'summary.json', 'session.csv'}
     for name in os.listdir(out_dir):
         if name in ours:
@@ -540,7 +548,7 @@ def main(argv=None):
     except RuntimeError as error:
         print('session: {}'.format(error), file=sys.stderr)
         return 1
-    except (ValueError, FileExistsError) as error:
+    except (ValueError, FileExistsError, BagLockedError) as error:
         print('session: error: {}'.format(error), file=sys.stderr)
         return 2
     finally:

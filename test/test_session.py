@@ -249,3 +249,111 @@ def test_session_bag_holds_the_session(session_run):
     assert counts['/exo/interaction_torque'] >= 0.95 * summary['cycles']
     for leaf in ('pressure_a', 'pressure_b', 'valves', 'effort', 'stiffness'):
         assert counts['/exo/right_j5/' + leaf] >= 0.95 * summary['cycles'], leaf
+
+
+# -- the session deletes only a bag it recognises ---------------------------------------------
+
+
+def finalised_bag(path, n=5):
+    """Write a small finalised bag at ``path`` with the package's writer; return its files."""
+    from exo_pneumatic.bag.writer import BagWriter
+    with BagWriter(str(path)) as writer:
+        writer.add_topic('/exo/left_j5/effort', 'std_msgs/msg/Float64')
+        for i in range(n):
+            writer.write('/exo/left_j5/effort', bytes(4) + bytes(8), 1_750_000_000 * 10 ** 9 + i)
+    return sorted(os.listdir(path))
+
+
+def test_prepare_out_replaces_a_finalised_bag_and_the_reports(tmp_path):
+    out = tmp_path / 'out'
+    assert finalised_bag(out / 'bag') == ['bag_0.mcap', 'metadata.yaml']
+    (out / 'summary.json').write_text('{}')
+    (out / 'notes.txt').write_text('mine')
+    session._prepare_out(str(out))
+    assert sorted(os.listdir(out)) == ['notes.txt']
+
+
+def _alien_metadata(bag):
+    bag.mkdir(parents=True)
+    (bag / 'metadata.yaml').write_text(
+        'rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: sqlite3\n'
+        '  relative_file_paths:\n    - bag_0.db3\n')
+    (bag / 'bag_0.db3').write_bytes(b'SQLite format 3\x00')
+
+
+def _extra_file(bag):
+    finalised_bag(bag)
+    (bag / 'calibration.yaml').write_text('offset_rad: 0.01\n')
+
+
+def _not_a_bag(bag):
+    bag.mkdir(parents=True)
+    (bag / 'patient_042.csv').write_text('t,q\n0,0\n')
+
+
+def _killed_recording(bag):
+    finalised_bag(bag)
+    os.remove(bag / 'metadata.yaml')  # what a hard kill leaves: no metadata.yaml yet
+
+
+def _listed_file_is_not_mcap(bag):
+    finalised_bag(bag)
+    (bag / 'bag_0.mcap').write_bytes(b'a text file that someone renamed\n')
+
+
+def _symlink(bag):
+    finalised_bag(bag.parent / 'elsewhere')
+    bag.symlink_to(bag.parent / 'elsewhere', target_is_directory=True)
+
+
+def _a_file(bag):
+    bag.parent.mkdir(parents=True)
+    bag.write_text('not a directory')
+
+
+@pytest.mark.parametrize('make, message', [
+    (_alien_metadata, "storage 'sqlite3'"),
+    (_extra_file, 'calibration.yaml'),
+    (_not_a_bag, 'no metadata.yaml'),
+    (_killed_recording, 'no metadata.yaml'),
+    (_listed_file_is_not_mcap, 'not an MCAP file'),
+    (_symlink, 'symbolic link'),
+    (_a_file, 'not a directory'),
+], ids=['sqlite3', 'extra-file', 'csv-folder', 'killed-recording', 'renamed-file',
+        'symlink', 'file'])
+def test_prepare_out_refuses_what_is_not_its_bag(tmp_path, make, message):
+    out = tmp_path / 'out'
+    bag = out / 'bag'
+    make(bag)
+    before = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob('*'))
+    error = None
+    try:
+        session._prepare_out(str(out))
+    except ValueError as caught:
+        error = caught
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob('*')) == before
+    assert type(error).__name__ == 'NotABagError', error
+    assert str(bag) in str(error) and message in str(error), str(error)
+
+
+def test_prepare_out_refuses_a_bag_being_recorded(tmp_path):
+    from exo_pneumatic.bag.lock import BagLockedError
+    from exo_pneumatic.bag.writer import BagWriter
+    out = tmp_path / 'out'
+    writer = BagWriter(str(out / 'bag'))
+    try:
+        writer.add_topic('/exo/left_j5/effort', 'std_msgs/msg/Float64')
+        with pytest.raises(BagLockedError, match='PID {}'.format(os.getpid())):
+            session._prepare_out(str(out))
+        assert sorted(os.listdir(out / 'bag')) == ['bag_0.mcap', 'recording.lock']
+    finally:
+        writer.close()
+
+
+def test_session_with_a_foreign_bag_folder_exits_2_and_deletes_nothing(tmp_path, capsys):
+    out = tmp_path / 'out'
+    _not_a_bag(out / 'bag')
+    assert session.main(['--duration', '6', '--arms', 'right', '--out', str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(out / 'bag') in err and 'not deleted' in err, err
+    assert os.listdir(out / 'bag') == ['patient_042.csv']

@@ -31,9 +31,11 @@ hard-killed writer (SIGKILL, power kept) loses at most the chunk it was filling:
 :func:`recover` rewrites such a file (no summary section) from its intact chunks and rebuilds
 ``metadata.yaml``; it also rebuilds a missing ``metadata.yaml`` of intact files. It refuses a
 bag whose lock a live writer holds, and replaces a file only by a rewrite it has read back.
+:func:`remove_bag` deletes a finalised bag directory and nothing else.
 """
 
 import os
+import shutil
 import threading
 import time
 
@@ -785,3 +787,80 @@ def _recover_locked(bag_dir, custom_data):
                                 bag_dir, error, ', '.join(replaced) or 'none')) from error
     return {'metadata': info, 'repaired': list(rewrites),
             'messages': {topic: count for topic, (_, count) in topics.items()}}
+
+
+# -- deleting a bag ---------------------------------------------------------------------------
+class NotABagError(ValueError):
+    """The directory is not recognisably a finalised rosbag2 MCAP bag; nothing was deleted."""
+
+
+def check_bag_dir(bag_dir):
+    """
+    Check that ``bag_dir`` is a finalised rosbag2 MCAP bag and nothing more.
+
+    It is when it is a real directory (not a symbolic link) whose ``metadata.yaml`` is rosbag2
+    metadata with ``storage_identifier: mcap``, and every entry in it is ``metadata.yaml`` or a
+    file listed in ``relative_file_paths`` that starts with the MCAP magic.
+
+    :param bag_dir: the directory.
+    :returns: the entries of the directory.
+    :raises NotABagError: when it is anything else (the message names the path and why).
+    :raises exo_pneumatic.bag.lock.BagLockedError: when a live process is writing it.
+    """
+    import yaml
+
+    def refuse(why):
+        return NotABagError('{} is not a finalised rosbag2 MCAP bag ({}); not deleted'.format(
+            bag_dir, why))
+
+    if os.path.islink(bag_dir):
+        raise refuse('it is a symbolic link')
+    if not os.path.isdir(bag_dir):
+        raise refuse('not a directory')
+    held = bag_lock.probe(bag_dir)
+    if held is not None and held['held']:
+        raise bag_lock.BagLockedError(bag_dir, held)
+    entries = sorted(os.listdir(bag_dir))
+    try:
+        info = bag_metadata.read_metadata(bag_dir)
+    except FileNotFoundError:
+        raise refuse('no metadata.yaml{}'.format(
+            '; a killed recording? `bag recover` it, or move it away' if any(
+                name.endswith('.mcap') for name in entries) else ''))
+    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as error:
+        raise refuse('unreadable metadata.yaml: {}'.format(error))
+    storage = info.get('storage_identifier')
+    if storage != 'mcap':
+        raise refuse('metadata.yaml names storage {!r}, not mcap'.format(storage))
+    listed = {str(name) for name in info.get('relative_file_paths') or []}
+    unexpected = [name for name in entries
+                  if name != bag_metadata.METADATA_FILE and name not in listed]
+    if unexpected:
+        raise refuse('it also holds {}'.format(', '.join(unexpected)))
+    for name in entries:
+        path = os.path.join(bag_dir, name)
+        if os.path.islink(path) or not os.path.isfile(path):
+            raise refuse('{} is not a regular file'.format(name))
+        if name != bag_metadata.METADATA_FILE:
+            with open(path, 'rb') as stream:
+                if stream.read(len(mcap_records.MAGIC)) != mcap_records.MAGIC:
+                    raise refuse('{} is not an MCAP file'.format(name))
+    return entries
+
+
+def remove_bag(bag_dir):
+    """
+    Delete the finalised bag ``bag_dir`` (see :func:`check_bag_dir`); an empty one stays.
+
+    :param bag_dir: the directory; nothing happens when it does not exist.
+    :returns: whether something was deleted.
+    :raises NotABagError: when it is not recognisably a finalised bag (nothing deleted).
+    :raises exo_pneumatic.bag.lock.BagLockedError: when a live process is writing it.
+    """
+    if not os.path.lexists(bag_dir):
+        return False
+    if os.path.isdir(bag_dir) and not os.path.islink(bag_dir) and not os.listdir(bag_dir):
+        return False
+    check_bag_dir(bag_dir)
+    shutil.rmtree(bag_dir)
+    return True
