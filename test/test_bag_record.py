@@ -379,9 +379,9 @@ def test_recover_refuses_a_bag_that_is_being_recorded(ros_context, tmp_path, cap
     from std_msgs.msg import Float64
 
     bag = str(tmp_path / 'live')
+    graph = Graph(ros_context)  # first: a failure here must not orphan the recorder
     proc = start_recorder(bag, 'chunk_size_bytes:=2048', 'chunk_max_age_s:=0.2',
                           "topics:=['/exo/*']")
-    graph = Graph(ros_context)
     path = os.path.join(bag, 'live_0.mcap')
     sent = []
 
@@ -451,8 +451,8 @@ def test_record_finalises_on_hangup_and_on_a_second_signal(ros_context, tmp_path
     from sensor_msgs.msg import JointState
 
     bag = str(tmp_path / 'hup')
-    proc = start_recorder(bag, "topics:=['/joint_states']")
     graph = Graph(ros_context)
+    proc = start_recorder(bag, "topics:=['/joint_states']")
     try:
         wait_for_path(os.path.join(bag, 'hup_0.mcap'), proc)
         if n:
@@ -498,6 +498,7 @@ def test_record_finalises_when_its_terminal_is_closed(ros_context, tmp_path):
     from std_msgs.msg import Float64
 
     bag = str(tmp_path / 'tty')
+    graph = Graph(ros_context)
     master, slave = os.openpty()
     # The recorder becomes a session leader with the pty as controlling terminal, as a shell
     # in a terminal window is: closing the master hangs it up (SIGHUP, then EIO on writes).
@@ -508,7 +509,6 @@ def test_record_finalises_when_its_terminal_is_closed(ros_context, tmp_path):
          '--ros-args', '-p', 'output:={}'.format(bag), '-p', 'discovery_period_s:=0.05',
          '-p', "topics:=['/exo/*']"], stdin=slave, stdout=slave, stderr=slave)
     os.close(slave)
-    graph = Graph(ros_context)
     try:
         wait_for_path(os.path.join(bag, 'tty_0.mcap'), proc)
         effort = graph.publisher(Float64, '/exo/left_j5/effort', depth=1000)
