@@ -316,8 +316,13 @@ def test_hard_killed_recorder_is_recovered(ros_context, tmp_path):
         graph.close()
     assert not os.path.exists(os.path.join(bag, 'metadata.yaml'))
     assert not has_summary(path)
+    # The dead recorder's lock file stays, not held: the bag is recoverable.
+    from exo_pneumatic.bag import lock as bag_lock
+    assert bag_lock.probe(bag) == dict(bag_lock.probe(bag), pid=proc.pid, held=False)
     result = recover(bag)
     assert result['repaired'] == ['killed_0.mcap']
+    assert result['stale_lock']['pid'] == proc.pid
+    assert sorted(os.listdir(bag)) == ['killed_0.mcap', 'metadata.yaml']
     found, _ = read_rosbags(bag)
     got = values_of(found['/exo/left_j2/effort'], 'data')
     assert got == [i * 0.5 for i in range(600)][:len(got)]
@@ -358,3 +363,206 @@ def test_context_shutdown_finalises_the_bag(ros_context, tmp_path):
     assert has_summary(str(bag / 'shutdown_0.mcap'))
     assert bag_metadata.read_metadata(str(bag))['message_count'] == 0
     recorder.destroy_node()
+
+
+# -- a live recording is never recovered; every stop signal finalises ---------------------------
+def read_mcap_count(path):
+    """Return the number of messages mcap's seeking reader finds in one finalised file."""
+    with open(path, 'rb') as stream:
+        reader = mcap_reader.make_reader(stream, validate_crcs=True)
+        assert reader.get_summary() is not None
+        return sum(1 for _ in reader.iter_messages())
+
+
+def test_recover_refuses_a_bag_that_is_being_recorded(ros_context, tmp_path, capfd):
+    from exo_pneumatic.bag import bag_cli
+    from std_msgs.msg import Float64
+
+    bag = str(tmp_path / 'live')
+    graph = Graph(ros_context)  # first: a failure here must not orphan the recorder
+    proc = start_recorder(bag, 'chunk_size_bytes:=2048', 'chunk_max_age_s:=0.2',
+                          "topics:=['/exo/*']")
+    path = os.path.join(bag, 'live_0.mcap')
+    sent = []
+
+    def publish(effort):
+        effort.publish(Float64(data=float(len(sent))))
+        sent.append(float(len(sent)))
+
+    try:
+        wait_for_path(path, proc)
+        effort = graph.publisher(Float64, '/exo/left_j2/effort', depth=5000)
+        graph.wait_matched(effort, 20)
+        for _ in range(300):
+            publish(effort)
+        from rclpy.duration import Duration
+        assert effort.wait_for_all_acked(Duration(seconds=10))
+        inode = os.stat(path).st_ino
+        with open(path, 'rb') as stream:
+            before = stream.read()
+        recovering = subprocess.Popen(
+            [sys.executable, '-m', 'exo_pneumatic', 'bag', 'recover', bag],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while True:  # the publisher stays live while `bag recover` runs
+            publish(effort)
+            try:
+                out, err = recovering.communicate(timeout=0.005)
+                break
+            except subprocess.TimeoutExpired:
+                if time.monotonic() > deadline:
+                    recovering.kill()
+                    pytest.fail('bag recover did not return within 60 s')
+        assert recovering.returncode == 2, out + err
+        assert 'being recorded' in err and 'PID {}'.format(proc.pid) in err, err
+        assert 'recovered' not in out
+        assert os.stat(path).st_ino == inode  # not replaced
+        with open(path, 'rb') as stream:
+            assert stream.read(len(before)) == before  # not rewritten, only appended to
+        assert sorted(os.listdir(bag)) == ['live_0.mcap', 'recording.lock']
+        # `bag info` says the bag is live, and does not send the operator to `bag recover`.
+        assert bag_cli.main(['info', bag]) == 2
+        err = capfd.readouterr().err
+        assert 'being recorded by PID {}'.format(proc.pid) in err and 'run `bag' not in err
+        for _ in range(200):
+            publish(effort)
+        assert effort.wait_for_all_acked(Duration(seconds=10))
+        proc.send_signal(signal.SIGINT)
+        output = proc.communicate(timeout=20)[0].decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert proc.returncode == 0, output
+    assert sorted(os.listdir(bag)) == ['live_0.mcap', 'metadata.yaml']  # the lock is gone
+    assert read_mcap_count(path) == len(sent) == bag_metadata.read_metadata(bag)[
+        'message_count']
+    assert values_of(read_rosbags(bag)[0]['/exo/left_j2/effort'], 'data') == sent
+
+
+@pytest.mark.parametrize('signals, n', [
+    ([signal.SIGHUP], 2000), ([signal.SIGINT, signal.SIGINT], 2000),
+    ([signal.SIGTERM, signal.SIGHUP], 2000), ([signal.SIGINT, 'until exit'], 200)],
+    ids=['SIGHUP', 'SIGINT-SIGINT', 'SIGTERM-SIGHUP', 'SIGINT-every-10ms'])
+def test_record_finalises_on_hangup_and_on_a_second_signal(ros_context, tmp_path, signals, n):
+    # 'until exit': Ctrl-C hammered every 10 ms, through finalisation and the interpreter's
+    # exit (where Python resets its handlers to the default action).
+    from sensor_msgs.msg import JointState
+
+    bag = str(tmp_path / 'hup')
+    graph = Graph(ros_context)
+    proc = start_recorder(bag, "topics:=['/joint_states']")
+    try:
+        wait_for_path(os.path.join(bag, 'hup_0.mcap'), proc)
+        if n:
+            joints = graph.publisher(JointState, '/joint_states', depth=n)
+            graph.wait_matched(joints, 20)
+            publish_and_ack(graph, [
+                (joints, lambda i: JointState(name=JOINTS, position=[i * 1e-3] * 12)),
+            ], n)
+        start = time.monotonic()
+        proc.send_signal(signals[0])
+        for signum in signals[1:]:
+            if signum == 'until exit':
+                deadline = time.monotonic() + 20
+                while proc.poll() is None and time.monotonic() < deadline:
+                    proc.send_signal(signal.SIGINT)
+                    try:
+                        proc.wait(timeout=0.01)
+                    except subprocess.TimeoutExpired:
+                        pass
+            else:
+                time.sleep(0.03)  # the operator's second key press, during finalisation
+                proc.send_signal(signum)
+        output = proc.communicate(timeout=20)[0].decode()
+        elapsed_s = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert proc.returncode == 0, output
+    assert 'Traceback' not in output, output
+    assert sorted(os.listdir(bag)) == ['hup_0.mcap', 'metadata.yaml'], output
+    assert read_mcap_count(os.path.join(bag, 'hup_0.mcap')) == n
+    assert bag_metadata.read_metadata(bag)['message_count'] == n
+    assert [m.position[0] for m in read_rosbags(bag)[0].get('/joint_states', [])] == [
+        i * 1e-3 for i in range(n)]
+    print('finalised {} messages, exit {:.3f} s after {}'.format(
+        n, elapsed_s, '+'.join(str(s) if isinstance(s, str) else signal.Signals(s).name
+                               for s in signals)))
+
+
+def test_record_finalises_when_its_terminal_is_closed(ros_context, tmp_path):
+    from std_msgs.msg import Float64
+
+    bag = str(tmp_path / 'tty')
+    graph = Graph(ros_context)
+    master, slave = os.openpty()
+    # The recorder becomes a session leader with the pty as controlling terminal, as a shell
+    # in a terminal window is: closing the master hangs it up (SIGHUP, then EIO on writes).
+    wrapper = ('import fcntl, os, sys, termios; os.setsid(); '
+               'fcntl.ioctl(0, termios.TIOCSCTTY, 0); os.execv(sys.executable, sys.argv[1:])')
+    proc = subprocess.Popen(
+        [sys.executable, '-c', wrapper, sys.executable, '-m', 'exo_pneumatic', 'record',
+         '--ros-args', '-p', 'output:={}'.format(bag), '-p', 'discovery_period_s:=0.05',
+         '-p', "topics:=['/exo/*']"], stdin=slave, stdout=slave, stderr=slave)
+    os.close(slave)
+    try:
+        wait_for_path(os.path.join(bag, 'tty_0.mcap'), proc)
+        effort = graph.publisher(Float64, '/exo/left_j5/effort', depth=1000)
+        graph.wait_matched(effort, 20)
+        publish_and_ack(graph, [(effort, lambda i: Float64(data=i * 0.25))], 1000)
+        os.set_blocking(master, False)
+        try:
+            os.read(master, 1 << 16)  # the log lines so far
+        except OSError:
+            pass
+        start = time.monotonic()
+        os.close(master)
+        proc.wait(timeout=20)
+        elapsed_s = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        graph.close()
+    assert proc.returncode == 0
+    assert sorted(os.listdir(bag)) == ['metadata.yaml', 'tty_0.mcap']
+    assert read_mcap_count(os.path.join(bag, 'tty_0.mcap')) == 1000
+    assert values_of(read_rosbags(bag)[0]['/exo/left_j5/effort'], 'data') == [
+        i * 0.25 for i in range(1000)]
+    print('terminal closed: finalised 1000 messages, exit {:.3f} s'.format(elapsed_s))
+
+
+def test_record_help_prints_usage_and_touches_nothing(tmp_path):
+    for flag in ('--help', '-h'):
+        try:
+            done = subprocess.run(
+                [sys.executable, '-m', 'exo_pneumatic', 'record', flag], cwd=str(tmp_path),
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                timeout=30)
+        except subprocess.TimeoutExpired:
+            pytest.fail('record {} did not exit within 30 s (it recorded?)'.format(flag))
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.startswith('usage: record'), done.stdout
+        for text in ('--ros-args', 'output', 'topics', 'compression', 'max_bag_size_bytes',
+                     'example'):
+            assert text in done.stdout, text
+        assert os.listdir(tmp_path) == [], os.listdir(tmp_path)
+
+
+def test_record_help_does_not_initialise_ros(monkeypatch, capsys, tmp_path):
+    from exo_pneumatic.bag import record_node
+
+    def refuse(*args, **kwargs):
+        raise AssertionError('rclpy.init called for --help')
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(rclpy, 'init', refuse)
+    assert record_node.main(['record', '--help']) == 0
+    assert 'usage: record' in capsys.readouterr().out
+    assert record_node.main(['record', 'stray_argument']) == 2
+    assert 'stray_argument' in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []
