@@ -44,7 +44,7 @@ PARAMS_FILE_NAME = 'exo_pneumatic.yaml'
 STOP_ACK_TIMEOUT_S = 0.5
 """A stopping stack waits at most this long, in all, for its closed valves to be taken, s."""
 
-DISCOVERY_WAIT_S = 1.5
+DISCOVERY_WAIT_S = 2.5
 """How long bringup looks for a stack already running on the domain before starting, s."""
 
 
@@ -387,4 +387,6 @@ def main(args=None):
         if stack is not None:
             stack.shutdown()
         rclpy.try_shutdown()
+        if spinning.stopping():
+            spinning.ignore_stop_signals()
     return 0

@@ -49,6 +49,8 @@ from exo_pneumatic.qos import SENSOR_QOS
 from exo_pneumatic.qos import STATE_QOS
 from exo_pneumatic.rejections import RejectionLog
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -287,10 +289,14 @@ class JointDrive(Node):
         self._aux_phase = JOINT_NAMES.index(self.joint) % self.aux_divider
         self._index_seen = None
         self._publish_state('hold: waiting for /joint_states and pressures')
-        self._watchdog = (None if composed else
-                          self.create_timer(self.stale_timeout_s / 2.0, self.check_watchdog))
+        # Steady clock: under use_sim_time a node-clock timer would stop with /clock, exactly
+        # when the watchdog is needed.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._watchdog = (None if composed else self.create_timer(
+            self.stale_timeout_s / 2.0, self.check_watchdog, clock=steady))
         self._graph_timer = (None if composed else self.create_timer(
-            self.graph_check_period_s, lambda: self.check_graph(check_shared=True)))
+            self.graph_check_period_s, lambda: self.check_graph(check_shared=True),
+            clock=steady))
         self._diagnostics_timer = (None if composed else self.create_timer(
             self.diagnostics_period_s, self.publish_diagnostics))
 

@@ -50,7 +50,7 @@ from std_msgs.msg import String
 
 DEFAULT_STIFFNESS_NM_PER_RAD = {PATIENT_IN_CHARGE: 0.0, ROBOT_IN_CHARGE: 15.0}
 
-DISCOVERY_WAIT_S = 1.5
+DISCOVERY_WAIT_S = 2.5
 """How long ``mode_manager`` looks for another publisher of ``/exo/mode`` before starting, s."""
 
 PENDING_CHECK_PERIOD_S = 0.02

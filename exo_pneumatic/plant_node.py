@@ -159,9 +159,10 @@ class SimPlant(Node):
         self.patient_damping = declare(self, 'human_damping_nms_per_rad', 2.0,
                                        'simulated patient: damping', 0.0, 100.0)
         self.startup_brake_s = declare(self, 'startup_brake_s', 3.0,
-                                       'joints are braked (held) for this much simulated time '
-                                       'at start, while the drives build their pressures, s',
-                                       0.0, 60.0, read_only=True)
+                                       'a joint is braked (held) for this much simulated time '
+                                       'from the start and from the first valve command of its '
+                                       'drive, whichever is later, while the drive builds its '
+                                       'pressures, s', 0.0, 60.0, read_only=True)
         self.publish_clock = declare(self, 'publish_clock', True, 'publish /clock',
                                      read_only=True)
         joints = [plant_params(spec, geometry) for spec in self.specs]
@@ -205,6 +206,8 @@ class SimPlant(Node):
 
         n = len(self.joint_names)
         self._valve_time = [-math.inf] * n
+        self._first_command_s = [None] * n
+        self._brakes_on = self.startup_brake_s > 0.0
         self._awaiting = set()
         self._published_at = None
         self.cycles = 0
@@ -274,6 +277,8 @@ class SimPlant(Node):
             self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
         else:
             self.plant.set_valves(i, data[0], data[1])
+            if self._first_command_s[i] is None:
+                self._first_command_s[i] = self.plant.time_s
         self._valve_time[i] = self.plant.time_s
         self._awaiting.discard(i)
         if not self.realtime and self.started and not self._awaiting:
@@ -334,18 +339,34 @@ class SimPlant(Node):
                 if now - sent > self.valve_timeout_s:
                     self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
             self.plant.advance(1.0 / self.rate_hz)
-            if self.startup_brake_s > 0.0 and self.plant.time_s >= self.startup_brake_s - 1e-9:
-                self.release_brakes()
+            if self._brakes_on:
+                self._release_due_brakes()
         self.started = True
         self.publish_cycle()
 
+    def _release_due_brakes(self):
+        # A joint's brake holds for startup_brake_s from the start and from the first command
+        # of its drive, whichever is later: a plant started before its drives keeps the arm
+        # held until they are there and have had the time to build their pressures.
+        now = self.plant.time_s + 1e-9
+        due = [i for i, first in enumerate(self._first_command_s)
+               if first is not None and now >= max(first, 0.0) + self.startup_brake_s]
+        due = [i for i in due if self.plant.braked[i]]
+        if due:
+            for i in due:
+                self.plant.set_brake(i, False)
+            self.get_logger().info('startup brake released at t = {:.2f} s: {}'.format(
+                self.plant.time_s, ', '.join(self.joint_names[i] for i in due)))
+        self._brakes_on = bool(self.plant.braked.any())
+
     def release_brakes(self):
-        """Release every joint's startup brake (once)."""
+        """Release every joint's startup brake now."""
         if self.plant.braked.any():
             for i in range(len(self.joint_names)):
                 self.plant.set_brake(i, False)
             self.get_logger().info('startup brakes released at t = {:.2f} s'.format(
                 self.plant.time_s))
+        self._brakes_on = False
 
     def publish_cycle(self):
         """Publish pressures, ``/joint_states``, the interaction torque and ``/clock``."""

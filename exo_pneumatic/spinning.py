@@ -55,6 +55,18 @@ def _check_signal():
         raise KeyboardInterrupt('signal {}'.format(signum))
 
 
+def ignore_stop_signals():
+    """
+    Ignore stop signals from now on (the stop is done, the process is exiting).
+
+    The interpreter's exit resets Python-level handlers to the default action (death by the
+    signal) but leaves ``SIG_IGN`` alone: a late Ctrl-C then cannot turn a clean exit into a
+    killed status.
+    """
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+
+
 def stopping():
     """Return True once a stop signal has been received (later signals are only noted)."""
     return _state['stopping']
@@ -169,4 +181,6 @@ def run_node(name, factory, args=None, on_stop=None, description='', example='',
                 on_stop(node)
             node.destroy_node()
         rclpy.try_shutdown()
+        if stopping():
+            ignore_stop_signals()
     return 0

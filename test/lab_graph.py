@@ -142,6 +142,22 @@ class Lab:
             self.executor.spin_once(timeout_sec=0.02)
         return True
 
+    def stop(self, proc, signals=(signal.SIGINT,), gap_s=0.03, timeout_s=15.0):
+        """
+        Send ``signals`` (``gap_s`` apart), spinning the observer until ``proc`` exits.
+
+        :returns: ``(returncode, output)``; returncode None when it had to be killed.
+        """
+        for i, signum in enumerate(signals):
+            if i:
+                self.spin_for(gap_s)
+            proc.send_signal(signum)
+        exited = self.spin_until(lambda: proc.poll() is not None, timeout_s)
+        if not exited:
+            proc.kill()
+        output, _ = proc.communicate(timeout=10)
+        return (proc.returncode if exited else None), output
+
     def all_ok(self, joints=None):
         """Return True when every drive of ``joints`` reports ``ok: ...``."""
         return all((self.observer.state(j) or '').startswith('ok')

@@ -162,7 +162,8 @@ def test_a_foreign_joint_states_publisher_makes_the_drives_hold(lab):
         lab.executor.add_node(other)
         zeros = JointState(name=list(RIGHT), position=[0.0] * len(RIGHT),
                            velocity=[0.0] * len(RIGHT))
-        timer = other.create_timer(0.005, lambda: pub.publish(zeros))
+        active = [True]
+        timer = other.create_timer(0.005, lambda: active[0] and pub.publish(zeros))
         assert lab.spin_until(lambda: all(
             'joint_state_publisher' in (lab.observer.state(j) or '') for j in RIGHT), 10.0), {
                 j: lab.observer.state(j) for j in RIGHT}
@@ -170,6 +171,8 @@ def test_a_foreign_joint_states_publisher_makes_the_drives_hold(lab):
         excursion = lab.observer.excursion_rad(before)
         print('foreign publisher: excursion {:.3f} rad'.format(max(
             excursion[j] for j in RIGHT)))
+        active[0] = False
+        lab.spin_for(0.1)  # timer events already queued find the flag down
         other.destroy_timer(timer)
         lab.executor.remove_node(other)
         other.destroy_node()
@@ -187,27 +190,28 @@ def test_a_foreign_joint_states_publisher_makes_the_drives_hold(lab):
 def test_every_stop_signal_leaves_every_valve_closed_within_a_second(lab, signals):
     plant = start('sim_plant')
     drives = start('bringup', '--no-plant')
-    valves = {j: [] for j in JOINT_NAMES}
+    valves = {j: [] for j in JOINT_NAMES}  # joint -> [(wall receive s, codes)]
     for joint in JOINT_NAMES:
         lab.observer.create_subscription(
             UInt8MultiArray, topics.joint_topic(joint, 'valves'),
-            lambda msg, joint=joint: valves[joint].append(tuple(msg.data)), COMMAND_QOS)
+            lambda msg, joint=joint: valves[joint].append((time.monotonic(), tuple(msg.data))),
+            COMMAND_QOS)
     try:
         assert lab.spin_until(lab.all_ok, 40.0), _states(lab)
         lab.spin_for(1.0)
         sent = time.monotonic()
-        for signum in signals:
-            drives.send_signal(signum)
-            time.sleep(0.03)
-        code, output = stop(drives, signals[-1])
-        took_s = time.monotonic() - sent
-        print('stop took {:.2f} s'.format(took_s))
+        code, output = lab.stop(drives, signals)
+        exited_s = time.monotonic() - sent
         assert code == 0, output
         assert 'Traceback' not in output, output
-        assert took_s < 1.0 + 1.0  # the stop itself, plus the interpreter's exit
         lab.spin_for(0.5)
-        assert all(valves[j] and valves[j][-1] == (0, 0) for j in JOINT_NAMES), {
+        assert all(valves[j] and valves[j][-1][1] == (0, 0) for j in JOINT_NAMES), {
             j: valves[j][-3:] for j in JOINT_NAMES}
+        # The closed valves of the last of the twelve drives arrived within a second.
+        closed_s = max(valves[j][-1][0] for j in JOINT_NAMES) - sent
+        print('all valves closed {:.3f} s after the signal; process gone after {:.2f} s'.format(
+            closed_s, exited_s))
+        assert closed_s < 1.0
         assert {lab.observer.state(j) for j in JOINT_NAMES} == {'hold: drive stopped'}
     finally:
         _stop_all([plant, drives])

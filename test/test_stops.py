@@ -154,7 +154,8 @@ EXECUTABLES = {
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM, signal.SIGHUP],
+                         ids=['SIGINT', 'SIGTERM', 'SIGHUP'])
 @pytest.mark.parametrize('exe', sorted(EXECUTABLES))
 def test_signal_stops_cleanly(ros_context, exe, signum):
     bringup = exe.startswith('bringup')
