@@ -5,8 +5,9 @@ One status per joint, named ``exo_pneumatic/<joint>`` with ``hardware_id`` the j
 rqt_robot_monitor, Foxglove and PlotJuggler group them.  Level:
 
 * ERROR: a fault the drive holds or degrades for (stuck valve, lost supply or vacuum, frozen,
-  jumping or out-of-limits sensor), a leak it cannot keep up with, or a hold on invalid input
-  (a NaN pressure or position, mismatched arrays, ...);
+  jumping or out-of-limits sensor), a leak it cannot keep up with, a hold on invalid input
+  (a NaN pressure or position, mismatched arrays, ...), or a conflict (a second publisher of
+  a topic the drive depends on: the message names the nodes);
 * WARN: a compensated leak, or a hold on stale input (nothing arrives: the watchdog);
 * OK otherwise, including the start-up wait for the first inputs.
 
@@ -23,8 +24,9 @@ from exo_pneumatic import fault_monitor
 
 VALVE_NAMES = ('closed', 'supply', 'vacuum', 'atmosphere')
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
-INVALID = ('not finite', 'out of range', 'malformed', 'invalid')
-"""Words of a hold reason that mean invalid input (ERROR), not merely stale input (WARN)."""
+INVALID = ('not finite', 'out of range', 'malformed', 'invalid', 'conflict')
+"""Words of a hold reason that mean invalid input or a second authority on a topic (ERROR),
+not merely stale input (WARN)."""
 QUIET_HOLDS = ('hold: waiting', 'hold: drive stopped')
 """Holds that are part of normal operation (start-up, stop): OK."""
 
@@ -71,7 +73,7 @@ def drive_status(drive):
     ]
     valves = drive.last_valves
     for k, line in enumerate('ab'):
-        pressure = drive._pressure[k][0]
+        pressure = drive.pressures_pa[k]
         target = getattr(out, 'target_{}_pa'.format('pa' if k == 0 else 'pb')) if out else None
         if k in lost:
             chamber = 'lost'

@@ -740,6 +740,11 @@ class JointDrive(Node):
                     self.get_logger().warning('safe state (valves closed): ' + state[6:])
 
     @property
+    def pressures_pa(self):
+        """Return the last valid pressure of lines a and b, Pa (None: none, or invalid)."""
+        return self._pressure[0][0], self._pressure[1][0]
+
+    @property
     def state(self):
         """
         Return the drive state last published on ``drive_state``.

@@ -28,7 +28,6 @@ starts refuses to run (exit status 2, naming it); the drives hold while two publ
 """
 
 
-
 from exo_pneumatic import authority
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
