@@ -232,6 +232,8 @@ class Stack:
             if manager_params is not None:
                 manager = dict(manager_params)
                 manager.setdefault('joint_names', list(self.joints))
+                # In lockstep the switch interval and the dead-man run on simulated time too.
+                manager.setdefault('use_sim_time', not realtime)
                 self.mode_manager = ModeManager(context=context,
                                                 parameter_overrides=_overrides(manager))
                 self.nodes.append(self.mode_manager)

@@ -57,6 +57,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
@@ -250,6 +251,8 @@ class JointDrive(Node):
                 raw=True, event_callbacks=graph_events)
         self._graph_events = graph_events
         self._mode_subscription = self._subscribe_mode()
+        self.stopped = False
+        self.create_subscription(Bool, topics.STOPPED, self._on_stopped, LATCHED_QOS)
         for mode in MODES:
             self.create_subscription(
                 JointState, topics.stiffness_targets(mode),
@@ -487,6 +490,8 @@ class JointDrive(Node):
 
     def _input_problem(self, now, wall):
         """Return why the drive may not act on this sample (None: it may), in hold words."""
+        if self.stopped:
+            return 'stopped'
         if self._stream_conflict is not None:
             if wall - self._stream_break_wall < INTERLEAVE_WINDOW_S:
                 return self._stream_conflict
@@ -626,6 +631,14 @@ class JointDrive(Node):
             self._enter_hold(problem)
         else:
             self.get_logger().info('one publisher per topic again')
+
+    def _on_stopped(self, msg):
+        if bool(msg.data) != self.stopped:
+            self.stopped = bool(msg.data)
+            if self.stopped:
+                self._enter_hold('stopped')  # at once, not at the next sample
+            else:
+                self.get_logger().info('resumed: resynchronising to the measured pressures')
 
     def _on_mode(self, msg):
         previous = self.controller.mode if self.mode_received else None

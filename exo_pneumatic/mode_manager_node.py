@@ -25,6 +25,20 @@ line per switch and one per coalesced burst.
 
 One authority: a manager that finds another publisher of ``/exo/mode`` on the domain when it
 starts refuses to run (exit status 2, naming it); the drives hold while two publish.
+
+Services (``std_srvs/Trigger``; the answer says whether it was done and, when not, why):
+
+* ``/exo/set_mode/patient_in_charge`` and ``/exo/set_mode/robot_in_charge``: as a request on
+  ``/exo/mode_request``; robot_in_charge is refused while the exoskeleton is stopped, while
+  the dead-man input is enabled and not held, or while a drive holds with a latched fault,
+  is degraded or sees a conflict (the answer names the joint and its state);
+* ``/exo/stop``: every drive to its safe state (both valves closed), latched on
+  ``/exo/stopped`` (``std_msgs/Bool``) so that a drive started later holds too, until
+* ``/exo/resume``: the drives resynchronise to the measured pressures (bumpless) and run on.
+
+Dead-man (``deadman_timeout_s`` > 0): in robot_in_charge an operator must keep publishing
+``true`` on ``/exo/deadman`` (``std_msgs/Bool``); when no ``true`` has come for the timeout (or
+a ``false`` comes) the manager falls back to patient_in_charge, bumplessly, and says so.
 """
 
 
@@ -40,12 +54,13 @@ from exo_pneumatic.joints import validate_joint_name
 from exo_pneumatic.params import declare
 from exo_pneumatic.qos import COMMAND_QOS
 from exo_pneumatic.qos import LATCHED_QOS
+from exo_pneumatic.qos import SENSOR_QOS
 from exo_pneumatic.rejections import RejectionLog
-from rclpy.clock import Clock
-from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 DEFAULT_STIFFNESS_NM_PER_RAD = {PATIENT_IN_CHARGE: 0.0, ROBOT_IN_CHARGE: 15.0}
 
@@ -53,7 +68,7 @@ DISCOVERY_WAIT_S = 2.5
 """How long ``mode_manager`` looks for another publisher of ``/exo/mode`` before starting, s."""
 
 PENDING_CHECK_PERIOD_S = 0.02
-"""How often a coalesced request is checked for being due, s (steady clock)."""
+"""How often a coalesced request and the dead-man are checked, s (node clock)."""
 
 
 class ModeManager(Node):
@@ -86,8 +101,28 @@ class ModeManager(Node):
             self, 'min_switch_interval_s', 1.0,
             'a switch is followed by at least this long without another; requests within '
             'it are coalesced, the last one wins, s', 0.0, 60.0)
+        self.deadman_timeout_s = declare(
+            self, 'deadman_timeout_s', 0.0,
+            'robot_in_charge needs a true on /exo/deadman at least this often, else the manager '
+            'falls back to patient_in_charge, s (0 = no dead-man)', 0.0, 60.0)
         self.rejections = RejectionLog(self.get_logger().warning)
         self._pub_mode = self.create_publisher(String, topics.MODE, LATCHED_QOS)
+        self._pub_stopped = self.create_publisher(Bool, topics.STOPPED, LATCHED_QOS)
+        self.stopped = False
+        self._deadman_s = None
+        self.drive_states = {}
+        for joint in self.joint_names:
+            self.create_subscription(
+                String, topics.joint_topic(joint, 'drive_state'),
+                lambda msg, joint=joint: self.drive_states.__setitem__(joint, msg.data),
+                LATCHED_QOS)
+        self.create_subscription(Bool, topics.DEADMAN, self._on_deadman, SENSOR_QOS)
+        for mode in MODES:
+            self.create_service(Trigger, topics.set_mode_service(mode),
+                                lambda request, response, mode=mode:
+                                self._on_set_mode(mode, response))
+        self.create_service(Trigger, topics.STOP_SERVICE, self._on_stop)
+        self.create_service(Trigger, topics.RESUME_SERVICE, self._on_resume)
         self._pub_targets = {mode: self.create_publisher(
             JointState, topics.stiffness_targets(mode), LATCHED_QOS) for mode in MODES}
         self.create_subscription(String, topics.MODE_REQUEST, self._on_request, COMMAND_QOS)
@@ -95,13 +130,15 @@ class ModeManager(Node):
         self.mode = initial
         self.switches = 0
         self.coalesced = 0
+        self.deadman_fallbacks = 0
         self._pending = None
         self._last_switch_s = -float('inf')
-        self.create_timer(PENDING_CHECK_PERIOD_S, self._apply_pending,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # The node clock, as the switch interval and the dead-man timeout.
+        self.create_timer(PENDING_CHECK_PERIOD_S, self._apply_pending)
         for mode in MODES:
             self._publish_targets(mode)
         self._pub_mode.publish(String(data=self.mode))
+        self._pub_stopped.publish(Bool(data=False))
         self.get_logger().info('active mode: {}'.format(self.mode))
 
     def _publish_targets(self, mode):
@@ -112,6 +149,8 @@ class ModeManager(Node):
         for param in params:
             if param.name == 'min_switch_interval_s':
                 self.min_switch_interval_s = param.value
+            elif param.name == 'deadman_timeout_s':
+                self.deadman_timeout_s = param.value
             for mode in MODES:
                 if param.name == '{}.stiffness_nm_per_rad'.format(mode):
                     self.stiffness[mode] = float(param.value)
@@ -124,19 +163,92 @@ class ModeManager(Node):
             self.rejections.reject('mode_request: unknown mode',
                                    '{!r}; allowed values: {}'.format(msg.data, ', '.join(MODES)))
             return
+        refusal = self.refusal(mode)
+        if refusal is not None:
+            self.rejections.reject('mode_request: refused', '{}: {}'.format(mode, refusal))
+            return
+        self._take(mode)
+
+    def refusal(self, mode):
+        """Return why a switch to ``mode`` is refused now, or None."""
+        if mode != ROBOT_IN_CHARGE:
+            return None  # patient_in_charge is the way back: never refused
+        if self.stopped:
+            return 'the exoskeleton is stopped: call {} first'.format(topics.RESUME_SERVICE)
+        if self.deadman_timeout_s > 0.0 and not self._deadman_held():
+            return 'the dead-man input {} is not held'.format(topics.DEADMAN)
+        for joint in self.joint_names:
+            state = self.drive_states.get(joint, '')
+            if state.startswith(('hold: fault', 'degraded', 'hold: conflict')):
+                return '{} {}'.format(joint, state)
+        return None
+
+    def _take(self, mode):
+        """Apply ``mode`` now, or coalesce it within the switch interval; return what happened."""
         if self._now_s() - self._last_switch_s < self.min_switch_interval_s:
             if self._pending is None:
                 self.get_logger().info('mode requests within {:g} s of a switch are coalesced; '
                                        'the last one wins'.format(self.min_switch_interval_s))
             self._pending = mode
             self.coalesced += 1
-            return
+            return 'queued: applied when the switch interval ends'
         if mode == self.mode:
             # A repeated request re-asserts the active mode (no switch): the manager is the
             # authority, so drives that another publisher of /exo/mode misled converge again.
             self._pub_mode.publish(String(data=mode))
-            return
+            return 'already in {}'.format(mode)
         self.request(mode)
+        return 'switched to {}'.format(mode)
+
+    # -- services and the dead-man ------------------------------------------------------------
+
+    def _on_set_mode(self, mode, response):
+        refusal = self.refusal(mode)
+        response.success = refusal is None
+        response.message = 'refused: ' + refusal if refusal else self._take(mode)
+        if refusal:
+            self.get_logger().warning('set_mode {} refused: {}'.format(mode, refusal))
+        return response
+
+    def _on_stop(self, request, response):
+        if not self.stopped:
+            self.stopped = True
+            self._pub_stopped.publish(Bool(data=True))
+            self.get_logger().warning('stop: every drive holds with its valves closed until '
+                                      '{}'.format(topics.RESUME_SERVICE))
+        response.success = True
+        response.message = 'stopped: every drive holds with its valves closed'
+        return response
+
+    def _on_resume(self, request, response):
+        if self.stopped:
+            self.stopped = False
+            self._pub_stopped.publish(Bool(data=False))
+            self.get_logger().info('resume: the drives resynchronise and run on')
+            response.message = 'resumed in {}'.format(self.mode)
+        else:
+            response.message = 'not stopped'
+        response.success = True
+        return response
+
+    def _on_deadman(self, msg):
+        if msg.data:
+            self._deadman_s = self._now_s()
+        else:
+            self._deadman_s = None
+            self._check_deadman()
+
+    def _deadman_held(self):
+        return (self._deadman_s is not None
+                and self._now_s() - self._deadman_s <= self.deadman_timeout_s)
+
+    def _check_deadman(self):
+        if (self.deadman_timeout_s > 0.0 and self.mode == ROBOT_IN_CHARGE
+                and not self._deadman_held()):
+            self.get_logger().warning('dead-man {} lapsed: falling back to {}'.format(
+                topics.DEADMAN, PATIENT_IN_CHARGE))
+            self.deadman_fallbacks += 1
+            self.request(PATIENT_IN_CHARGE)
 
     def _now_s(self):
         # The node's clock: simulated time under use_sim_time, so that the interval holds in
@@ -149,6 +261,9 @@ class ModeManager(Node):
         return self._pending
 
     def _apply_pending(self):
+        self._check_deadman()
+        if self._pending is not None and self.refusal(self._pending) is not None:
+            self._pending = None
         if (self._pending is not None
                 and self._now_s() - self._last_switch_s >= self.min_switch_interval_s):
             mode, self._pending = self._pending, None

@@ -9,6 +9,16 @@ PATIENT_TARGET = '/exo/patient_target'
 INTERACTION_TORQUE = '/exo/interaction_torque'
 DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
+STOPPED = '/exo/stopped'
+"""Latched ``std_msgs/Bool``: True while ``/exo/stop`` holds every drive (until resume)."""
+DEADMAN = '/exo/deadman'
+STOP_SERVICE = '/exo/stop'
+RESUME_SERVICE = '/exo/resume'
+
+
+def set_mode_service(mode):
+    """Return the ``std_srvs/Trigger`` service that switches to ``mode``."""
+    return '/exo/set_mode/' + mode
 
 
 def stiffness_targets(mode):

@@ -507,3 +507,125 @@ def test_toggling_at_50_hz_costs_a_few_switches_and_stays_within_the_switch_boun
         assert logged <= (len(TOGGLE_JOINTS) + 2) * (manager.switches + 1) + 5, logged
     finally:
         stack.shutdown()
+
+
+# -- services: set_mode, stop and resume, the dead-man -------------------------------------------
+
+
+def call(stack, probe, service, timeout_s=10.0):
+    """Call a ``std_srvs/Trigger`` service of the stack; return the response."""
+    from std_srvs.srv import Trigger
+    client = probe.create_client(Trigger, service)
+    try:
+        assert stack.spin_until(client.service_is_ready, timeout_s), service
+        future = client.call_async(Trigger.Request())
+        assert stack.spin_until(future.done, timeout_s), service
+        return future.result()
+    finally:
+        probe.destroy_client(client)
+
+
+def test_set_mode_services_answer_whether_the_switch_was_accepted(ros_context):
+    joints = ['right_j4', 'right_j5']
+    stack, probe = make_stack(ros_context, joints)
+    try:
+        assert stack.run_for(3.5)
+        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        assert answer.success and answer.message == 'switched to robot_in_charge'
+        assert stack.spin_until(lambda: all(
+            d.state == 'ok: ' + ROBOT for d in stack.drives.values()), 10.0)
+        assert stack.run_for(1.5)  # past the switch interval
+        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        assert answer.success and answer.message == 'already in robot_in_charge'
+        answer = call(stack, probe, topics.set_mode_service(PATIENT))
+        assert answer.success and answer.message == 'switched to patient_in_charge'
+        assert stack.run_for(1.5)
+        # A latched fault on right_j5: robot_in_charge is refused, naming the joint.
+        stack.plant.set_parameters([Parameter('fault.right_j5.sensor_a',
+                                              value='out_of_range:700000')])
+        drive = stack.drives['right_j5']
+        assert stack.spin_until(lambda: drive.state.startswith('hold: fault'), 10.0)
+        assert stack.run_for(0.2)
+        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        assert not answer.success
+        assert answer.message.startswith('refused: right_j5 hold: fault'), answer.message
+        assert stack.mode_manager.mode == PATIENT
+        # patient_in_charge, the way back, is never refused.
+        answer = call(stack, probe, topics.set_mode_service(PATIENT))
+        assert answer.success
+    finally:
+        stack.shutdown()
+
+
+def test_stop_holds_every_drive_until_resume_and_the_arm_stays(ros_context):
+    joints = ['right_j3', 'right_j4', 'right_j5']
+    stack, probe = make_stack(ros_context, joints)
+    try:
+        assert stack.run_for(3.5)
+        request(probe, ROBOT)
+        assert stack.run_for(4.0)
+        start = stack.plant.plant.time_s
+        answer = call(stack, probe, topics.STOP_SERVICE)
+        assert answer.success
+        assert stack.spin_until(lambda: all(
+            d.state == 'hold: stopped' for d in stack.drives.values()), 5.0)
+        assert stack.run_for(2.0)
+        assert all(d.last_valves == (0, 0) for d in stack.drives.values())
+        assert all(d.state == 'hold: stopped' for d in stack.drives.values())
+        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        assert not answer.success and 'stopped' in answer.message
+        answer = call(stack, probe, topics.RESUME_SERVICE)
+        assert answer.success and answer.message == 'resumed in robot_in_charge'
+        assert stack.spin_until(lambda: all(
+            d.state == 'ok: ' + ROBOT for d in stack.drives.values()), 10.0)
+        assert stack.run_for(2.0)
+        worst = {}
+        steps = []
+        for joint in joints:
+            _, q = series(probe, joint, since_s=start)
+            worst[joint] = float(np.max(np.abs(q - q[0])))
+            _, effort = series(probe, joint, field='effort', since_s=start)
+            steps.append(float(np.max(np.abs(np.diff(effort)))))
+        print('stop and resume: excursion {}, largest torque step {:.3f} N m'.format(
+            {j: round(v, 4) for j, v in worst.items()}, max(steps)))
+        assert max(worst.values()) <= MAX_SWITCH_EXCURSION_RAD
+        assert max(steps) <= MAX_TORQUE_STEP_NM
+    finally:
+        stack.shutdown()
+
+
+def test_deadman_lapse_falls_back_to_patient_in_charge(ros_context):
+    from std_msgs.msg import Bool
+    stack, probe = make_stack(ros_context, ['right_j5'], manager_params={
+        'use_sim_time': True, 'deadman_timeout_s': 0.5})
+    manager = stack.mode_manager
+    drive = stack.drives['right_j5']
+    heartbeat = probe.publisher(Bool, topics.DEADMAN)
+    try:
+        assert stack.run_for(3.5)
+        # Not held: robot_in_charge refused.
+        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        assert not answer.success and 'dead-man' in answer.message, answer.message
+        # Held (a true every 0.1 s): accepted, and kept while it is held.
+        for _ in range(5):
+            heartbeat.publish(Bool(data=True))
+            assert stack.run_for(0.1)
+        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        assert answer.success, answer.message
+        for _ in range(30):
+            heartbeat.publish(Bool(data=True))
+            assert stack.run_for(0.1)
+        assert manager.mode == ROBOT and drive.controller.mode == ROBOT
+        # Released: within the timeout (plus a cycle) the manager falls back, bumplessly.
+        released = stack.plant.plant.time_s
+        assert stack.spin_until(lambda: manager.mode == PATIENT, 10.0)
+        fallback_after_s = stack.plant.plant.time_s - released
+        assert stack.run_for(2.0)
+        print('dead-man released: patient_in_charge after {:.3f} s'.format(fallback_after_s))
+        assert fallback_after_s <= 0.5 + 0.05
+        assert manager.deadman_fallbacks == 1
+        assert drive.state == 'ok: ' + PATIENT
+        _, effort = series(probe, 'right_j5', field='effort', since_s=released)
+        assert float(np.max(np.abs(np.diff(effort)))) <= MAX_TORQUE_STEP_NM
+    finally:
+        stack.shutdown()
