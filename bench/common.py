@@ -169,7 +169,7 @@ def run_child(module, args, timeout_s, env=None):
 
 def spin_for(executor, context, seconds, timeout_sec=0.1):
     """Spin ``executor`` for ``seconds`` of wall time, as the package's executables spin."""
-    from exo_pneumatic import spinning
+    from exo_pneumatic.ros import spinning
     spinning.spin(executor, context=context, timeout_sec=timeout_sec, duration_s=seconds)
 
 

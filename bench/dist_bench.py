@@ -45,7 +45,7 @@ def start_processes(layout, rate_hz, brake_s, log_dir):
 
     :returns: list of ``(name, Popen)``.
     """
-    from exo_pneumatic.joints import JOINT_NAMES
+    from exo_pneumatic.model.joints import JOINT_NAMES
     cmds = [('sim_plant', _plant_cmd(rate_hz, brake_s))]
     if layout == 'two':
         cmds.append(('drives', [sys.executable, os.path.join(common.BENCH_DIR, 'drives_proc.py'),
@@ -92,9 +92,9 @@ def count_holds(log_dir, what='safe state'):
 
 def build_probe(context, tracker):
     """Return the probe node: ``/joint_states`` and the efforts feed ``tracker``."""
-    from exo_pneumatic import topics
-    from exo_pneumatic.joints import JOINT_NAMES
-    from exo_pneumatic.qos import STATE_QOS
+    from exo_pneumatic.ros import topics
+    from exo_pneumatic.model.joints import JOINT_NAMES
+    from exo_pneumatic.ros.qos import STATE_QOS
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
@@ -121,8 +121,8 @@ def build_probe(context, tracker):
 
 def run_case(args):
     """Run one measurement and return its result dict."""
-    from exo_pneumatic import spinning
-    from exo_pneumatic.joints import JOINT_NAMES
+    from exo_pneumatic.ros import spinning
+    from exo_pneumatic.model.joints import JOINT_NAMES
     import rclpy
     from rclpy.context import Context
     context = Context()

@@ -21,8 +21,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     common.setup_environment(args.domain)
 
-    from exo_pneumatic import spinning
-    from exo_pneumatic.bringup import Stack
+    from exo_pneumatic.ros import spinning
+    from exo_pneumatic.ros.bringup import Stack
     import rclpy
     from rclpy.executors import ExternalShutdownException
 

@@ -38,7 +38,7 @@ def _key(stamp):
 def _key_of(msg):
     """Return the stamp key of a JointState, or of its serialised bytes."""
     if isinstance(msg, bytes):
-        from exo_pneumatic import cdr
+        from exo_pneumatic.ros import cdr
         sec, nanosec = cdr.Reader(msg).stamp()
         return sec * 1000000000 + nanosec
     return _key(msg.header.stamp)
@@ -53,10 +53,10 @@ def build_floor(context, rate_hz, pingpong, raw=False):
     :param pingpong: publish on the relays' answers instead of a timer.
     :param raw: serialised messages instead of rclpy message objects.
     """
-    from exo_pneumatic import cdr
-    from exo_pneumatic import spinning
-    from exo_pneumatic.qos import SENSOR_QOS
-    from exo_pneumatic.qos import STATE_QOS
+    from exo_pneumatic.ros import cdr
+    from exo_pneumatic.ros import spinning
+    from exo_pneumatic.ros.qos import SENSOR_QOS
+    from exo_pneumatic.ros.qos import STATE_QOS
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 

@@ -44,7 +44,7 @@ def _time_per_call(func, min_s, repeats=3):
 
 def chamber_figures(min_s):
     """Return evaluations per second for arrays of 12 and 10^6, and µs per scalar call."""
-    from exo_pneumatic import chamber
+    from exo_pneumatic.model import chamber
     import numpy as np
     out = {}
     rng = np.random.default_rng(0)
@@ -71,7 +71,7 @@ def chamber_figures(min_s):
 
 def solver_figures(min_s):
     """Return µs per ``solver.solve`` call (a mix of torques and stiffness requests)."""
-    from exo_pneumatic import solver
+    from exo_pneumatic.model import solver
     requests = [(q, k) for q in (-12.0, -3.0, 0.0, 4.8928, 5.0, 11.3, 20.0)
                 for k in (0.0, 3.0, 15.0)]
 
@@ -83,8 +83,8 @@ def solver_figures(min_s):
 
 def plant_figures(sim_s):
     """Return the real-time factor of the 12-joint plant at 1 kHz, lines closed and open."""
-    from exo_pneumatic.plant_model import JointPlantParams
-    from exo_pneumatic.plant_model import PneumaticPlant
+    from exo_pneumatic.plant.plant_model import JointPlantParams
+    from exo_pneumatic.plant.plant_model import PneumaticPlant
     out = {}
     for case in ('closed', 'open'):
         wall = math.inf
@@ -103,8 +103,8 @@ def plant_figures(sim_s):
 
 def loop_figures(sim_s):
     """Return the real-time factor of :class:`ClosedLoop` (12 drives + plant, 200 Hz)."""
-    from exo_pneumatic.joints import JOINT_NAMES
-    from exo_pneumatic.loop import ClosedLoop
+    from exo_pneumatic.model.joints import JOINT_NAMES
+    from exo_pneumatic.sim.loop import ClosedLoop
     loop = ClosedLoop(JOINT_NAMES, rate_hz=200.0, startup_brake_s=0.5)
     loop.run(1.0)  # past the brake: the drives build their pressures
     wall = math.inf
@@ -118,8 +118,8 @@ def loop_figures(sim_s):
 
 def drive_step_figure(min_s):
     """Return µs per ``DriveController.step`` (a settled patient_in_charge drive)."""
-    from exo_pneumatic.drive_control import DriveController
-    from exo_pneumatic.joints import default_spec
+    from exo_pneumatic.control.drive_control import DriveController
+    from exo_pneumatic.model.joints import default_spec
     controller = DriveController(default_spec('right_j5'))
     state = {'t': 0.0}
     controller.step(0.0, 0.0, 0.0, 100e3, 100e3)

@@ -25,8 +25,8 @@ import common  # noqa: E402, I100
 
 common.setup_environment(int(os.environ.get('EXO_BENCH_DOMAIN_ID', 82)))
 
-from exo_pneumatic import topics  # noqa: E402, I100
-from exo_pneumatic.bringup import Stack  # noqa: E402
+from exo_pneumatic.ros import topics  # noqa: E402, I100
+from exo_pneumatic.ros.bringup import Stack  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.node import Node  # noqa: E402

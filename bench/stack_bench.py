@@ -25,7 +25,7 @@ import common
 
 def _stamp_key(data):
     """Return the header stamp (s) of a serialised JointState, as the drives compute it."""
-    from exo_pneumatic import cdr
+    from exo_pneumatic.ros import cdr
     sec, nanosec = cdr.Reader(data).stamp()
     return sec + 1e-9 * nanosec
 
@@ -72,9 +72,9 @@ class _EveryNth(common.PublishProxy):
 
 def _aggregate_pressures(stack, drives):
     """Replace the 24 pressure topics by one JointState (position = p_a, velocity = p_b)."""
-    from exo_pneumatic import cdr
-    from exo_pneumatic.qos import SENSOR_QOS
-    from exo_pneumatic.qos import STATE_QOS
+    from exo_pneumatic.ros import cdr
+    from exo_pneumatic.ros.qos import SENSOR_QOS
+    from exo_pneumatic.ros.qos import STATE_QOS
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     plant = stack.plant
@@ -131,8 +131,8 @@ def build_stack(context, rate_hz, realtime, brake_s, manager=True, variants=()):
     :param manager: also run the mode manager.
     :param variants: optimisation experiments (:data:`VARIANTS` keys).
     """
-    from exo_pneumatic.bringup import Stack
-    from exo_pneumatic.joints import JOINT_NAMES
+    from exo_pneumatic.ros.bringup import Stack
+    from exo_pneumatic.model.joints import JOINT_NAMES
     # A whole number of steps of at most 1 ms per cycle (the plant checks it).
     step_s = 1.0 / (rate_hz * math.ceil(1000.0 / rate_hz - 1e-9))
     plant_params = {'rate_hz': float(rate_hz), 'step_s': step_s,

@@ -7,12 +7,12 @@ This module imports nothing, so that setup.py can read it before the package is 
 """
 
 EXECUTABLES = {
-    'paper': 'exo_pneumatic.paper_cli:main',
-    'joint_drive': 'exo_pneumatic.drive_node:main',
-    'sim_plant': 'exo_pneumatic.plant_node:main',
-    'mode_manager': 'exo_pneumatic.mode_manager_node:main',
-    'bringup': 'exo_pneumatic.bringup:main',
-    'session': 'exo_pneumatic.session:main',
+    'paper': 'exo_pneumatic.paper.paper_cli:main',
+    'joint_drive': 'exo_pneumatic.ros.drive_node:main',
+    'sim_plant': 'exo_pneumatic.ros.plant_node:main',
+    'mode_manager': 'exo_pneumatic.ros.mode_manager_node:main',
+    'bringup': 'exo_pneumatic.ros.bringup:main',
+    'session': 'exo_pneumatic.session.session:main',
     'record': 'exo_pneumatic.bag.record_node:main',
     'bag': 'exo_pneumatic.bag.bag_cli:main',
 }

@@ -3,7 +3,7 @@
 import math
 import struct
 
-from exo_pneumatic import cdr
+from exo_pneumatic.ros import cdr
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st

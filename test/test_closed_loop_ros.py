@@ -7,14 +7,14 @@ with the model computed independently by the test (solver, gravity model).
 
 import math
 
-from exo_pneumatic import topics
-from exo_pneumatic.bringup import Stack
-from exo_pneumatic.geometry import PAPER_GEOMETRY
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.solver import solve
-from exo_pneumatic.solver import stiffness_range_nm_per_rad
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.model.solver import solve
+from exo_pneumatic.model.solver import stiffness_range_nm_per_rad
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.bringup import Stack
 from probe import Probe
 import pytest
 from sensor_msgs.msg import FluidPressure
@@ -236,7 +236,7 @@ def test_a_composed_drive_holds_when_joint_states_stop(ros_context):
 
 def test_drives_without_plant_run_against_a_separate_plant_node(ros_context):
     # bringup --no-plant: the drives composed alone, the plant (hardware) elsewhere.
-    from exo_pneumatic.plant_node import SimPlant
+    from exo_pneumatic.ros.plant_node import SimPlant
     from rclpy.parameter import Parameter
     stack = Stack(context=ros_context, joints=['right_j5'], realtime=True, with_plant=False,
                   manager_params={})
@@ -260,7 +260,7 @@ def test_drives_without_plant_run_against_a_separate_plant_node(ros_context):
     (200.0, 1e-3, True), (500.0, 1e-3, True), (2000.0, 5e-4, True), (300.0, 1.0 / 1200, True),
     (300.0, 1e-3, False), (700.0, 1e-3, False), (200.0, 0.01, False), (1.0, 0.003, False)])
 def test_the_plant_period_is_a_whole_number_of_steps(rate_hz, step_s, ok):
-    from exo_pneumatic.plant_node import check_step
+    from exo_pneumatic.ros.plant_node import check_step
     if ok:
         check_step(rate_hz, step_s)
     else:
@@ -269,7 +269,7 @@ def test_the_plant_period_is_a_whole_number_of_steps(rate_hz, step_s, ok):
 
 
 def test_a_plant_with_a_fractional_period_is_refused(ros_context):
-    from exo_pneumatic.plant_node import SimPlant
+    from exo_pneumatic.ros.plant_node import SimPlant
     from rclpy.parameter import Parameter
     with pytest.raises(ValueError, match=r'step_s 0\.000833333'):
         SimPlant(context=ros_context, parameter_overrides=[

@@ -3,11 +3,11 @@
 import math
 import os
 
-from exo_pneumatic.drive_node import TUNING
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.params import JOINT_FIELDS
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.ros.drive_node import TUNING
+from exo_pneumatic.ros.params import JOINT_FIELDS
 import pytest
 import yaml
 

@@ -159,7 +159,7 @@ def test_imported_modules_reads_absolute_top_level_names():
 
 def test_every_package_module_is_scanned():
     sources = package_sources()
-    assert os.path.join(PACKAGE, 'geometry.py') in sources
+    assert os.path.join(PACKAGE, 'model', 'geometry.py') in sources
     assert os.path.join(PACKAGE, 'cli.py') in sources
     assert len(sources) == len(glob.glob(os.path.join(REPO, PACKAGE, '**', '*.py'),
                                          recursive=True))

@@ -15,8 +15,8 @@ import os
 import re
 import sys
 
-from exo_pneumatic import topics
 from exo_pneumatic.executables import EXECUTABLES
+from exo_pneumatic.ros import topics
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -2,19 +2,19 @@
 
 import math
 
-from exo_pneumatic import valves
-from exo_pneumatic.chamber import torque_at_pressures_nm
-from exo_pneumatic.drive_control import DriveController
-from exo_pneumatic.drive_control import DriveSettings
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
-from exo_pneumatic.drive_control import validate_mode
-from exo_pneumatic.fault_monitor import FaultMonitor
-from exo_pneumatic.fault_monitor import supervised_step
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.loop import ClosedLoop
-from exo_pneumatic.solver import solve
+from exo_pneumatic.control.drive_control import DriveController
+from exo_pneumatic.control.drive_control import DriveSettings
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.control.drive_control import validate_mode
+from exo_pneumatic.control.fault_monitor import FaultMonitor
+from exo_pneumatic.control.fault_monitor import supervised_step
+from exo_pneumatic.model.chamber import torque_at_pressures_nm
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.model.solver import solve
+from exo_pneumatic.plant import valves
+from exo_pneumatic.sim.loop import ClosedLoop
 import pytest
 
 P_ATM = 100e3

@@ -10,10 +10,10 @@ import math
 import struct
 import time
 
-from exo_pneumatic import topics
-from exo_pneumatic.drive_node import JointDrive
-from exo_pneumatic.qos import LATCHED_QOS
-from exo_pneumatic.spinning import make_executor
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.drive_node import JointDrive
+from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.ros.spinning import make_executor
 from probe import Probe
 import pytest
 from rclpy.parameter import Parameter

@@ -11,25 +11,25 @@ simulated time from the injection; the bounds are the ones documented in docs/re
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
-from exo_pneumatic import topics
-from exo_pneumatic.bringup import Stack
-from exo_pneumatic.diagnostics import status_level
-from exo_pneumatic.drive_control import DriveSettings
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
-from exo_pneumatic.fault_monitor import COMPENSATE
-from exo_pneumatic.fault_monitor import DEGRADE
-from exo_pneumatic.fault_monitor import ERROR
-from exo_pneumatic.fault_monitor import FaultConfig
-from exo_pneumatic.fault_monitor import FaultMonitor
-from exo_pneumatic.fault_monitor import HOLD
-from exo_pneumatic.fault_monitor import supervised_step
-from exo_pneumatic.fault_monitor import WARN
-from exo_pneumatic.geometry import PAPER_GEOMETRY
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.loop import ClosedLoop
-from exo_pneumatic.plant_node import parse_sensor_fault
-from exo_pneumatic.plant_node import SimPlant
+from exo_pneumatic.control.drive_control import DriveSettings
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.control.fault_monitor import COMPENSATE
+from exo_pneumatic.control.fault_monitor import DEGRADE
+from exo_pneumatic.control.fault_monitor import ERROR
+from exo_pneumatic.control.fault_monitor import FaultConfig
+from exo_pneumatic.control.fault_monitor import FaultMonitor
+from exo_pneumatic.control.fault_monitor import HOLD
+from exo_pneumatic.control.fault_monitor import supervised_step
+from exo_pneumatic.control.fault_monitor import WARN
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.diagnostics import status_level
+from exo_pneumatic.ros.plant_node import parse_sensor_fault
+from exo_pneumatic.ros.plant_node import SimPlant
+from exo_pneumatic.sim.loop import ClosedLoop
 from probe import Probe
 import pytest
 from rclpy.parameter import Parameter

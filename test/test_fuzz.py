@@ -9,11 +9,11 @@ frozen clock here, so a second line for a cause would be a flood).
 
 import math
 
-from exo_pneumatic import cdr
-from exo_pneumatic import topics
-from exo_pneumatic.bringup import Stack
-from exo_pneumatic.qos import LATCHED_QOS
-from exo_pneumatic.rejections import RejectionLog
+from exo_pneumatic.ros import cdr
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.ros.rejections import RejectionLog
 from hypothesis import given
 from hypothesis import HealthCheck
 from hypothesis import settings

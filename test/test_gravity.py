@@ -3,8 +3,8 @@
 import dataclasses
 import math
 
-from exo_pneumatic import gravity
-from exo_pneumatic.geometry import DriveGeometry
+from exo_pneumatic.model import gravity
+from exo_pneumatic.model.geometry import DriveGeometry
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st

@@ -9,11 +9,11 @@ asserted are the ones documented in docs/session.md.
 
 import math
 
-from exo_pneumatic import topics
-from exo_pneumatic.bringup import Stack
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.mode_manager_node import ModeManager
-from exo_pneumatic.qos import LATCHED_QOS
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.mode_manager_node import ModeManager
+from exo_pneumatic.ros.qos import LATCHED_QOS
 import numpy as np
 from probe import Probe
 import pytest

@@ -6,8 +6,8 @@ import json
 import sys
 
 from exo_pneumatic import cli
-from exo_pneumatic import figures
-from exo_pneumatic import paper_cli
+from exo_pneumatic.paper import figures
+from exo_pneumatic.paper import paper_cli
 import pytest
 
 C = (804e-6 + 725e-6) * 0.032

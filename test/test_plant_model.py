@@ -2,19 +2,19 @@
 
 import math
 
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.plant_model import JointPlantParams
-from exo_pneumatic.plant_model import PneumaticPlant
-from exo_pneumatic.plant_model import ValveSupply
-from exo_pneumatic.valves import ATMOSPHERE
-from exo_pneumatic.valves import CLOSED
-from exo_pneumatic.valves import Orifice
-from exo_pneumatic.valves import signed_flow_kg_s
-from exo_pneumatic.valves import SUPPLY
-from exo_pneumatic.valves import VACUUM
-from exo_pneumatic.valves import validate_code
-from exo_pneumatic.valves import VALVE_NAMES
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.plant.plant_model import JointPlantParams
+from exo_pneumatic.plant.plant_model import PneumaticPlant
+from exo_pneumatic.plant.plant_model import ValveSupply
+from exo_pneumatic.plant.valves import ATMOSPHERE
+from exo_pneumatic.plant.valves import CLOSED
+from exo_pneumatic.plant.valves import Orifice
+from exo_pneumatic.plant.valves import signed_flow_kg_s
+from exo_pneumatic.plant.valves import SUPPLY
+from exo_pneumatic.plant.valves import VACUUM
+from exo_pneumatic.plant.valves import validate_code
+from exo_pneumatic.plant.valves import VALVE_NAMES
 import numpy as np
 import pytest
 
@@ -640,7 +640,7 @@ def test_single_joint_valve_updates_match_a_full_rebuild():
 
 def test_per_line_flows_match_the_vectorised_flows(monkeypatch):
     """The few flowing lines are computed one by one: to the bit what the arrays give."""
-    from exo_pneumatic import plant_model
+    from exo_pneumatic.plant import plant_model
     trace, pl = run_commanded(5)
     monkeypatch.setattr(plant_model, '_SCALAR_LINES', -1)
     vector_trace, vector = run_commanded(5)

@@ -2,9 +2,9 @@
 
 import dataclasses
 
-from exo_pneumatic import profiles
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model import profiles
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import pytest
 
 P_ATM = 100e3

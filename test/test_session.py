@@ -11,9 +11,9 @@ import os
 import subprocess
 import sys
 
-from exo_pneumatic import session
-from exo_pneumatic import session_report
-from exo_pneumatic.joints import arm_joints
+from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.session import session
+from exo_pneumatic.session import session_report
 import numpy as np
 import pytest
 

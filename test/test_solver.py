@@ -3,10 +3,10 @@
 import math
 import time
 
-from exo_pneumatic import chamber
-from exo_pneumatic import solver
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model import chamber
+from exo_pneumatic.model import solver
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st

@@ -15,17 +15,17 @@ from collections.abc import Iterable
 from collections.abc import Mapping
 from typing import Any
 
-from exo_pneumatic.drive_control import DriveController
-from exo_pneumatic.drive_control import DriveOutput
-from exo_pneumatic.drive_control import DriveSettings
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.joints import JointSpec
-from exo_pneumatic.plant_model import JointPlantParams
-from exo_pneumatic.plant_model import PneumaticPlant
-from exo_pneumatic.plant_model import ValveSupply
+from exo_pneumatic.control.drive_control import DriveController
+from exo_pneumatic.control.drive_control import DriveOutput
+from exo_pneumatic.control.drive_control import DriveSettings
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.model.joints import JointSpec
+from exo_pneumatic.plant.plant_model import JointPlantParams
+from exo_pneumatic.plant.plant_model import PneumaticPlant
+from exo_pneumatic.plant.plant_model import ValveSupply
 import numpy as np
 import numpy.typing as npt
 

@@ -17,16 +17,16 @@ import time
 
 from ament_index_python.packages import get_package_share_directory
 from ament_index_python.packages import PackageNotFoundError
-from exo_pneumatic import raw_topics
-from exo_pneumatic import spinning
-from exo_pneumatic import topics
-from exo_pneumatic.drive_node import JointDrive
-from exo_pneumatic.joints import arm_joints
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.mode_manager_node import ModeManager
-from exo_pneumatic.plant_node import SimPlant
-from exo_pneumatic.qos import SENSOR_QOS
-from exo_pneumatic.rejections import RejectionLog
+from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.ros import raw_topics
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.drive_node import JointDrive
+from exo_pneumatic.ros.mode_manager_node import ModeManager
+from exo_pneumatic.ros.plant_node import SimPlant
+from exo_pneumatic.ros.qos import SENSOR_QOS
+from exo_pneumatic.ros.rejections import RejectionLog
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
@@ -46,7 +46,7 @@ def default_params_file():
     :returns: a path, or None when neither exists.
     """
     source = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                          'config', PARAMS_FILE_NAME)
+                          os.pardir, 'config', PARAMS_FILE_NAME)
     if os.path.isfile(source):
         return source
     try:

@@ -23,9 +23,9 @@ import csv
 import json
 import math
 
-from exo_pneumatic.drive_control import MODES
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.control.drive_control import MODES
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 import numpy as np
 
 REACH_TOLERANCE_RAD = 0.05

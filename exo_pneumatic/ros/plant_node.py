@@ -23,22 +23,22 @@ is older than ``valve_timeout_s`` of simulated time.
 import math
 import time
 
-from exo_pneumatic import cdr
-from exo_pneumatic import raw_topics
-from exo_pneumatic import spinning
-from exo_pneumatic import topics
-from exo_pneumatic import valves
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.joints import validate_joint_name
-from exo_pneumatic.loop import plant_params
-from exo_pneumatic.params import declare
-from exo_pneumatic.params import declare_geometry
-from exo_pneumatic.params import declare_joint
-from exo_pneumatic.plant_model import PneumaticPlant
-from exo_pneumatic.plant_model import ValveSupply
-from exo_pneumatic.qos import COMMAND_QOS
-from exo_pneumatic.qos import STATE_QOS
-from exo_pneumatic.rejections import RejectionLog
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.model.joints import validate_joint_name
+from exo_pneumatic.plant import valves
+from exo_pneumatic.plant.plant_model import PneumaticPlant
+from exo_pneumatic.plant.plant_model import ValveSupply
+from exo_pneumatic.ros import cdr
+from exo_pneumatic.ros import raw_topics
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.params import declare
+from exo_pneumatic.ros.params import declare_geometry
+from exo_pneumatic.ros.params import declare_joint
+from exo_pneumatic.ros.qos import COMMAND_QOS
+from exo_pneumatic.ros.qos import STATE_QOS
+from exo_pneumatic.ros.rejections import RejectionLog
+from exo_pneumatic.sim.loop import plant_params
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock

@@ -28,19 +28,19 @@ import shutil
 import sys
 import time
 
-from exo_pneumatic import cdr
-from exo_pneumatic import session_report
-from exo_pneumatic import spinning
-from exo_pneumatic import topics
-from exo_pneumatic.bringup import Stack
-from exo_pneumatic.bringup import with_default_params_file
-from exo_pneumatic.drive_control import MODES
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.joints import arm_joints
-from exo_pneumatic.qos import COMMAND_QOS
-from exo_pneumatic.qos import LATCHED_QOS
+from exo_pneumatic.control.drive_control import MODES
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.ros import cdr
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.bringup import with_default_params_file
+from exo_pneumatic.ros.qos import COMMAND_QOS
+from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.session import session_report
 import numpy as np
 import rclpy
 from rclpy.context import Context

@@ -14,11 +14,11 @@ import io
 import json
 import sys
 
-from exo_pneumatic import figures
-from exo_pneumatic import gravity as gravity_mod
-from exo_pneumatic import profiles as profiles_mod
-from exo_pneumatic import solver
-from exo_pneumatic.geometry import DriveGeometry
+from exo_pneumatic.model import gravity as gravity_mod
+from exo_pneumatic.model import profiles as profiles_mod
+from exo_pneumatic.model import solver
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.paper import figures
 
 PROG = 'paper'
 

@@ -28,19 +28,19 @@ from typing import Any
 from typing import Protocol
 from typing import TypeAlias
 
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.valves import ATMOSPHERE
-from exo_pneumatic.valves import CLOSED
-from exo_pneumatic.valves import flow_coefficient
-from exo_pneumatic.valves import LINEAR_RATIO
-from exo_pneumatic.valves import Orifice
-from exo_pneumatic.valves import RHO0_KG_M3
-from exo_pneumatic.valves import SUPPLY
-from exo_pneumatic.valves import T0_K
-from exo_pneumatic.valves import VACUUM
-from exo_pneumatic.valves import validate_code
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.plant.valves import ATMOSPHERE
+from exo_pneumatic.plant.valves import CLOSED
+from exo_pneumatic.plant.valves import flow_coefficient
+from exo_pneumatic.plant.valves import LINEAR_RATIO
+from exo_pneumatic.plant.valves import Orifice
+from exo_pneumatic.plant.valves import RHO0_KG_M3
+from exo_pneumatic.plant.valves import SUPPLY
+from exo_pneumatic.plant.valves import T0_K
+from exo_pneumatic.plant.valves import VACUUM
+from exo_pneumatic.plant.valves import validate_code
 import numpy as np
 import numpy.typing as npt
 

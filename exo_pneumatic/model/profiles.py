@@ -33,10 +33,10 @@ import dataclasses
 import math
 from typing import overload
 
-from exo_pneumatic import chamber
-from exo_pneumatic.chamber import FloatOrArray
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model import chamber
+from exo_pneumatic.model.chamber import FloatOrArray
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import numpy.typing as npt
 
 PROFILE_NAMES = ('A', 'B', 'C')

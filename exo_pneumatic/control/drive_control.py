@@ -33,15 +33,15 @@ under gravity.
 import dataclasses
 import math
 
-from exo_pneumatic import valves
-from exo_pneumatic.chamber import closed_pressure_a_pa
-from exo_pneumatic.chamber import closed_pressure_b_pa
-from exo_pneumatic.chamber import stiffness_at_pressures_nm_per_rad
-from exo_pneumatic.chamber import torque_at_pressures_nm
-from exo_pneumatic.geometry import PAPER_GEOMETRY
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.solver import solve
-from exo_pneumatic.solver import torque_range_nm
+from exo_pneumatic.model.chamber import closed_pressure_a_pa
+from exo_pneumatic.model.chamber import closed_pressure_b_pa
+from exo_pneumatic.model.chamber import stiffness_at_pressures_nm_per_rad
+from exo_pneumatic.model.chamber import torque_at_pressures_nm
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.solver import solve
+from exo_pneumatic.model.solver import torque_range_nm
+from exo_pneumatic.plant import valves
 
 PATIENT_IN_CHARGE = 'patient_in_charge'
 ROBOT_IN_CHARGE = 'robot_in_charge'

@@ -30,8 +30,8 @@ from typing import Any
 from typing import overload
 from typing import TypeAlias
 
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import numpy as np
 import numpy.typing as npt
 

@@ -6,8 +6,8 @@ they cannot read (another encapsulation) goes through ``rclpy.serialization`` be
 rejected, so any conforming publisher is understood.
 """
 
-from exo_pneumatic import cdr
-from exo_pneumatic.cdr import JointStateView
+from exo_pneumatic.ros import cdr
+from exo_pneumatic.ros.cdr import JointStateView
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState

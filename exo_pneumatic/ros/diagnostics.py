@@ -19,7 +19,7 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
-from exo_pneumatic import fault_monitor
+from exo_pneumatic.control import fault_monitor
 
 VALVE_NAMES = ('closed', 'supply', 'vacuum', 'atmosphere')
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)

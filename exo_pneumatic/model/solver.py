@@ -23,9 +23,9 @@ import dataclasses
 import math
 from typing import TypeAlias
 
-from exo_pneumatic import chamber
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model import chamber
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import numpy as np
 import numpy.typing as npt
 

@@ -20,18 +20,18 @@ from wherever it is (the last request wins, deterministically).
 """
 
 
-from exo_pneumatic import spinning
-from exo_pneumatic import topics
-from exo_pneumatic.drive_control import MODES
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
-from exo_pneumatic.drive_control import validate_mode
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.joints import validate_joint_name
-from exo_pneumatic.params import declare
-from exo_pneumatic.qos import COMMAND_QOS
-from exo_pneumatic.qos import LATCHED_QOS
-from exo_pneumatic.rejections import RejectionLog
+from exo_pneumatic.control.drive_control import MODES
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.control.drive_control import validate_mode
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.model.joints import validate_joint_name
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.params import declare
+from exo_pneumatic.ros.qos import COMMAND_QOS
+from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.ros.rejections import RejectionLog
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState

@@ -7,10 +7,10 @@ canvas, no pyplot state) and raises ``ImportError`` when it is missing.
 
 import os
 
-from exo_pneumatic import gravity as gravity_mod
-from exo_pneumatic import profiles as profiles_mod
-from exo_pneumatic import solver
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model import gravity as gravity_mod
+from exo_pneumatic.model import profiles as profiles_mod
+from exo_pneumatic.model import solver
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import numpy as np
 
 DEVIATION_X_MAX_M = 0.014

@@ -48,7 +48,7 @@ import collections
 import dataclasses
 import math
 
-from exo_pneumatic import valves
+from exo_pneumatic.plant import valves
 
 LINES = ('a', 'b')
 OK, WARN, ERROR = 0, 1, 2

@@ -9,9 +9,9 @@ the joint's name (``right_j5.lower_rad``), so one parameter file (``config/exo_p
 
 import dataclasses
 
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.joints import JointSpec
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.model.joints import JointSpec
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor

@@ -1,0 +1,1 @@
+"""The drive logic and its fault detection (no ROS)."""

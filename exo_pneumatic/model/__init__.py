@@ -1,0 +1,1 @@
+"""The drive model of the paper: geometry, chambers, gravity, profiles, solver, joints."""

@@ -1,0 +1,1 @@
+"""The paper reproduction: the ``paper`` executable and its figures."""

@@ -1,0 +1,1 @@
+"""The simulated exoskeleton session (the main job) and its report."""

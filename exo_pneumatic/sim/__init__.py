@@ -1,0 +1,1 @@
+"""The closed loop of drives and plant without ROS."""
