@@ -37,6 +37,7 @@ from exo_pneumatic.model.chamber import closed_pressure_a_pa
 from exo_pneumatic.model.chamber import closed_pressure_b_pa
 from exo_pneumatic.model.chamber import stiffness_at_pressures_nm_per_rad
 from exo_pneumatic.model.chamber import torque_at_pressures_nm
+from exo_pneumatic.model.checks import finite_fields
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.solver import solve
@@ -107,20 +108,14 @@ class DriveSettings:
     degraded_stiffness_nm_per_rad: float = 5.0
 
     def __post_init__(self):
-        for field in dataclasses.fields(self):
-            if field.name == 'geometry':
-                continue
-            value = getattr(self, field.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0.0:
-                raise ValueError('{} must be a finite number >= 0, got {!r}'.format(
-                    field.name, value))
+        finite_fields(self, (f.name for f in dataclasses.fields(self) if f.name != 'geometry'),
+                      minimum=0.0)
+        finite_fields(self, ('tolerance_pa', 'control_period_s', 'max_torque_step_nm',
+                             'ramp_rate_pa_s'), minimum=0.0, open_min=True)
         p_atm = self.geometry.p_atm_pa
         if not self.p_floor_pa < p_atm < self.p_ceil_pa:
             raise ValueError('need p_floor_pa < p_atm < p_ceil_pa, got {} < {} < {}'.format(
                 self.p_floor_pa, p_atm, self.p_ceil_pa))
-        for name in ('tolerance_pa', 'control_period_s', 'max_torque_step_nm', 'ramp_rate_pa_s'):
-            if getattr(self, name) <= 0.0:
-                raise ValueError('{} must be > 0, got {!r}'.format(name, getattr(self, name)))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
+
+from exo_pneumatic.model.checks import finite_fields
 
 P_ATM_PA = 100e3
 """Atmospheric pressure used by the paper, Pa absolute."""
@@ -49,23 +50,16 @@ class DriveGeometry:
     dead_volume_b_m3: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'x0_m', 'p_atm_pa',
-                     'polytropic_n', 'dead_volume_a_m3', 'dead_volume_b_m3'):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-        for name in ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'p_atm_pa'):
-            if getattr(self, name) <= 0.0:
-                raise ValueError('{} must be > 0, got {!r}'.format(name, getattr(self, name)))
+        finite_fields(self, ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'p_atm_pa'),
+                      minimum=0.0, open_min=True)
+        finite_fields(self, ('x0_m', 'polytropic_n'))
+        finite_fields(self, ('dead_volume_a_m3', 'dead_volume_b_m3'), minimum=0.0)
         if not 0.0 < self.x0_m < self.length_m:
             raise ValueError('x0_m must lie strictly inside (0, length_m={}), got {!r}'.format(
                 self.length_m, self.x0_m))
         if not 1.0 <= self.polytropic_n <= 1.67:
             raise ValueError('polytropic_n must be in [1.0, 1.67], got {!r}'.format(
                 self.polytropic_n))
-        for name in ('dead_volume_a_m3', 'dead_volume_b_m3'):
-            if getattr(self, name) < 0.0:
-                raise ValueError('{} must be >= 0, got {!r}'.format(name, getattr(self, name)))
         self._derive()
 
     def _derive(self) -> None:

@@ -16,6 +16,7 @@ from typing import overload
 from typing import TypeAlias
 
 from exo_pneumatic.model import chamber
+from exo_pneumatic.model.checks import finite_fields
 from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import numpy as np
@@ -67,16 +68,9 @@ class GravityModel:
     g_m_s2: float = 9.80665
 
     def __post_init__(self) -> None:
-        for name in ('mass_kg', 'com_m', 'horizontal_rad', 'g_m_s2'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                    not math.isfinite(value):
-                raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-        for name in ('mass_kg', 'com_m'):
-            if getattr(self, name) < 0.0:
-                raise ValueError('{} must be >= 0, got {!r}'.format(name, getattr(self, name)))
-        if self.g_m_s2 <= 0.0:
-            raise ValueError('g_m_s2 must be > 0, got {!r}'.format(self.g_m_s2))
+        finite_fields(self, ('mass_kg', 'com_m'), minimum=0.0)
+        finite_fields(self, ('horizontal_rad',))
+        finite_fields(self, ('g_m_s2',), minimum=0.0, open_min=True)
 
     @property
     def peak_torque_nm(self) -> float:

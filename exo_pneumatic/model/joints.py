@@ -17,6 +17,8 @@ from collections.abc import Iterable
 import dataclasses
 import math
 
+from exo_pneumatic.model.checks import finite_fields
+
 ARMS = ('left', 'right')
 RANGE_DEG = {1: 15.0, 2: 15.0, 3: 120.0, 4: 120.0, 5: 150.0, 6: 135.0}
 """Range of motion per joint number, deg (paper section 2)."""
@@ -63,26 +65,18 @@ class JointSpec:
 
     def __post_init__(self) -> None:
         validate_joint_name(self.name)
-        for field in dataclasses.fields(self):
-            if field.name == 'name':
-                continue
-            value = getattr(self, field.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError('{}.{} must be a finite number, got {!r}'.format(
-                    self.name, field.name, value))
+        prefix = self.name + '.'
+        finite_fields(self, (f.name for f in dataclasses.fields(self) if f.name != 'name'),
+                      prefix)
         if not self.lower_rad < self.upper_rad:
             raise ValueError('{}: lower_rad ({}) must be < upper_rad ({})'.format(
                 self.name, self.lower_rad, self.upper_rad))
         if not self.lower_rad <= self.set_position_rad <= self.upper_rad:
             raise ValueError('{}: set_position_rad {} outside the range [{}, {}]'.format(
                 self.name, self.set_position_rad, self.lower_rad, self.upper_rad))
-        for name in ('mass_kg', 'com_m', 'viscous_nms_per_rad', 'coulomb_nm'):
-            if getattr(self, name) < 0.0:
-                raise ValueError('{}.{} must be >= 0, got {!r}'.format(
-                    self.name, name, getattr(self, name)))
-        if self.inertia_kgm2 <= 0.0:
-            raise ValueError('{}.inertia_kgm2 must be > 0, got {!r}'.format(
-                self.name, self.inertia_kgm2))
+        finite_fields(self, ('mass_kg', 'com_m', 'viscous_nms_per_rad', 'coulomb_nm'), prefix,
+                      minimum=0.0)
+        finite_fields(self, ('inertia_kgm2',), prefix, minimum=0.0, open_min=True)
 
     def clamp(self, position_rad: float) -> float:
         """Return ``position_rad`` limited to the range of motion."""

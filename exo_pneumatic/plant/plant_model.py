@@ -28,6 +28,8 @@ from typing import Any
 from typing import Protocol
 from typing import TypeAlias
 
+from exo_pneumatic.model.checks import finite
+from exo_pneumatic.model.checks import finite_fields
 from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.gravity import GravityModel
@@ -77,21 +79,6 @@ class GravityTorque(Protocol):
         """Return the resistive gravity torque at the joint angle ``theta_rad``, N m."""
 
 
-def _finite(name: str, value: object, minimum: float | None = None,
-            open_min: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    if minimum is not None:
-        if open_min and value <= minimum:
-            raise ValueError('{} must be > {}, got {!r}'.format(name, minimum, value))
-        if not open_min and value < minimum:
-            raise ValueError('{} must be >= {}, got {!r}'.format(name, minimum, value))
-    return value
-
-
 @dataclasses.dataclass(frozen=True)
 class ValveSupply:
     """
@@ -128,14 +115,12 @@ class ValveSupply:
     atmosphere_critical_ratio: float = 0.3
 
     def __post_init__(self) -> None:
-        for name in ('supply_pa', 'vacuum_pa', 'atmosphere_pa'):
-            _finite(name, getattr(self, name), minimum=0.0)
-        for name in ('temperature_k', 'gas_constant_j_kg_k'):
-            _finite(name, getattr(self, name), minimum=0.0, open_min=True)
-        for line in ('supply', 'vacuum', 'atmosphere'):
-            Orifice(_finite(line + '_conductance_m3_s_pa',
-                            getattr(self, line + '_conductance_m3_s_pa'), minimum=0.0),
-                    _ratio(line + '_critical_ratio', getattr(self, line + '_critical_ratio')))
+        finite_fields(self, ('supply_pa', 'vacuum_pa', 'atmosphere_pa'), minimum=0.0)
+        finite_fields(self, ('temperature_k', 'gas_constant_j_kg_k'), minimum=0.0, open_min=True)
+        lines = ('supply', 'vacuum', 'atmosphere')
+        finite_fields(self, (line + '_conductance_m3_s_pa' for line in lines), minimum=0.0)
+        for line in lines:
+            _ratio(line + '_critical_ratio', getattr(self, line + '_critical_ratio'))
 
     @property
     def supply_orifice(self) -> Orifice:
@@ -182,10 +167,7 @@ def _orifice_flow(p_res: float, k: float, b: float, inv_span: float, p: float) -
 
 
 def _ratio(name: str, value: object) -> float:
-    value = _finite(name, value, minimum=0.0)
-    if value >= LINEAR_RATIO:
-        raise ValueError('{} must be < {}, got {!r}'.format(name, LINEAR_RATIO, value))
-    return value
+    return finite(name, value, minimum=0.0, maximum=LINEAR_RATIO, open_max=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,13 +208,10 @@ class JointPlantParams:
         if not callable(getattr(self.gravity, 'torque_nm', None)):
             raise ValueError('gravity must have torque_nm(theta_rad), got {!r}'.format(
                 self.gravity))
-        for name in ('stroke_centre_rad', 'lower_rad', 'upper_rad'):
-            _finite(name, getattr(self, name))
-        _finite('inertia_kgm2', self.inertia_kgm2, minimum=0.0, open_min=True)
-        _finite('viscous_nms_per_rad', self.viscous_nms_per_rad, minimum=0.0)
-        _finite('coulomb_nm', self.coulomb_nm, minimum=0.0)
-        _finite('coulomb_velocity_rad_s', self.coulomb_velocity_rad_s, minimum=0.0,
-                open_min=True)
+        finite_fields(self, ('stroke_centre_rad', 'lower_rad', 'upper_rad'))
+        finite_fields(self, ('inertia_kgm2', 'coulomb_velocity_rad_s'), minimum=0.0,
+                      open_min=True)
+        finite_fields(self, ('viscous_nms_per_rad', 'coulomb_nm'), minimum=0.0)
         if not self.lower_rad < self.upper_rad:
             raise ValueError('lower_rad must be < upper_rad, got {!r} >= {!r} ({})'.format(
                 self.lower_rad, self.upper_rad, self.name))
@@ -285,12 +264,12 @@ class PneumaticPlant:
             raise ValueError('joints must have unique names, got {!r}'.format(names))
         if not isinstance(supply, ValveSupply):
             raise ValueError('supply must be a ValveSupply, got {!r}'.format(supply))
-        self._dt = _finite('step_s', step_s, minimum=0.0, open_min=True)
+        self._dt = finite('step_s', step_s, minimum=0.0, open_min=True)
         if self._dt > 0.01:
             raise ValueError('step_s must be <= 0.01 s for a stable integration, got {!r}'.format(
                 step_s))
-        self._noise_pa = _finite('noise_std_pa', noise_std_pa, minimum=0.0)
-        self._noise_rad = _finite('position_noise_std_rad', position_noise_std_rad, minimum=0.0)
+        self._noise_pa = finite('noise_std_pa', noise_std_pa, minimum=0.0)
+        self._noise_rad = finite('position_noise_std_rad', position_noise_std_rad, minimum=0.0)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError('seed must be a non-negative integer, got {!r}'.format(seed))
         rng_p, rng_q = np.random.SeedSequence(int(seed)).spawn(2)
@@ -767,7 +746,7 @@ class PneumaticPlant:
         :raises ValueError: on an unknown joint or a non-finite torque.
         """
         i = self.index(joint)
-        self._tau_ext[i] = _finite('torque_nm', torque_nm)
+        self._tau_ext[i] = finite('torque_nm', torque_nm)
         self._any_tau_ext = bool(np.any(self._tau_ext != 0.0))
         self._tau_h_is_ext = False
 
@@ -794,9 +773,9 @@ class PneumaticPlant:
             self._q_h[i] = 0.0
             self._patient_changed()
             return
-        q_h = _finite('position_rad', position_rad)
-        k_h = _finite('stiffness_nm_per_rad', stiffness_nm_per_rad, minimum=0.0)
-        d_h = _finite('damping_nms_per_rad', damping_nms_per_rad, minimum=0.0)
+        q_h = finite('position_rad', position_rad)
+        k_h = finite('stiffness_nm_per_rad', stiffness_nm_per_rad, minimum=0.0)
+        d_h = finite('damping_nms_per_rad', damping_nms_per_rad, minimum=0.0)
         if k_h * self._inv_j_dt[i] * self._dt >= _MAX_EXPLICIT:
             raise ValueError('stiffness_nm_per_rad {!r} is too high for joint {} at step_s {}'
                              .format(k_h, self._names[i], self._dt))
@@ -849,18 +828,18 @@ class PneumaticPlant:
         """
         i = self.index(joint)
         if position_rad is not None:
-            q = _finite('position_rad', position_rad)
+            q = finite('position_rad', position_rad)
             if not self._lower[i] <= q <= self._upper[i]:
                 raise ValueError('position_rad {!r} of {} is outside [{}, {}]'.format(
                     q, self._names[i], self._lower[i], self._upper[i]))
         if velocity_rad_s is not None:
-            self._v[i] = _finite('velocity_rad_s', velocity_rad_s)
+            self._v[i] = finite('velocity_rad_s', velocity_rad_s)
         p = self._p.copy()
         mask = np.zeros((self._n, 2), dtype=bool)
         for k, (name, value) in enumerate((('pressure_a_pa', pressure_a_pa),
                                            ('pressure_b_pa', pressure_b_pa))):
             if value is not None:
-                p[i, k] = _finite(name, value, minimum=0.0)
+                p[i, k] = finite(name, value, minimum=0.0)
         if position_rad is not None:
             self._q[i] = q
             mask[i, :] = True
@@ -884,7 +863,7 @@ class PneumaticPlant:
         """
         i = self.index(joint)
         k = self._line(line)
-        c = _finite('sonic_conductance_m3_s_pa', sonic_conductance_m3_s_pa, minimum=0.0)
+        c = finite('sonic_conductance_m3_s_pa', sonic_conductance_m3_s_pa, minimum=0.0)
         self._leak_c[i, k] = c
         self._leak_b[i, k] = _ratio('critical_ratio', critical_ratio)
         self._rebuild_bank()
@@ -933,11 +912,11 @@ class PneumaticPlant:
                 raise ValueError("value must be None for kind 'dropout', got {!r}".format(value))
             stored = math.nan
         elif kind == 'freeze':
-            stored = float(self._p[i, k]) if value is None else _finite('value', value)
+            stored = float(self._p[i, k]) if value is None else finite('value', value)
         else:
             if value is None:
                 raise ValueError('value (Pa) is required for kind {!r}'.format(kind))
-            stored = _finite('value', value)
+            stored = finite('value', value)
         self._sensor[(i, k)] = (kind, stored)
 
     @property
@@ -952,7 +931,7 @@ class PneumaticPlant:
         :param pressure_pa: >= 0, finite.
         :raises ValueError: on an invalid pressure.
         """
-        self._supply_pa = _finite('pressure_pa', pressure_pa, minimum=0.0)
+        self._supply_pa = finite('pressure_pa', pressure_pa, minimum=0.0)
         self._rebuild_bank()
 
     def set_vacuum_pressure_pa(self, pressure_pa: float) -> None:
@@ -962,7 +941,7 @@ class PneumaticPlant:
         :param pressure_pa: >= 0, finite.
         :raises ValueError: on an invalid pressure.
         """
-        self._vacuum_pa = _finite('pressure_pa', pressure_pa, minimum=0.0)
+        self._vacuum_pa = finite('pressure_pa', pressure_pa, minimum=0.0)
         self._rebuild_bank()
 
     # ----------------------------------------------------------------- integration
@@ -1115,7 +1094,7 @@ class PneumaticPlant:
         :returns: the number of steps taken.
         :raises ValueError: on a negative or non-finite duration.
         """
-        steps = int(round(_finite('duration_s', duration_s, minimum=0.0) / self._dt))
+        steps = int(round(finite('duration_s', duration_s, minimum=0.0) / self._dt))
         for _ in range(steps):
             self.step()
         return steps

@@ -26,6 +26,7 @@ import math
 from typing import overload
 from typing import TypeAlias
 
+from exo_pneumatic.model.checks import finite
 import numpy as np
 import numpy.typing as npt
 
@@ -63,22 +64,6 @@ def validate_code(code: object, name: str = 'valve') -> int:
 
 def _codes_text() -> str:
     return ', '.join('{} {}'.format(k, v) for k, v in VALVE_NAMES.items())
-
-
-def _check_number(name: str, value: object, minimum: float | None = None,
-                  maximum: float | None = None, open_min: bool = False,
-                  open_max: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    if not math.isfinite(value):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    if minimum is not None and (value <= minimum if open_min else value < minimum):
-        raise ValueError('{} must be {} {}, got {!r}'.format(
-            name, '>' if open_min else '>=', minimum, value))
-    if maximum is not None and (value >= maximum if open_max else value > maximum):
-        raise ValueError('{} must be {} {}, got {!r}'.format(
-            name, '<' if open_max else '<=', maximum, value))
-    return float(value)
 
 
 def flow_coefficient(sonic_conductance_m3_s_pa: npt.ArrayLike,
@@ -140,11 +125,10 @@ class Orifice:
     linear_ratio: float = LINEAR_RATIO
 
     def __post_init__(self) -> None:
-        _check_number('sonic_conductance_m3_s_pa', self.sonic_conductance_m3_s_pa, minimum=0.0)
-        _check_number('critical_ratio', self.critical_ratio, minimum=0.0, maximum=1.0,
-                      open_max=True)
-        _check_number('linear_ratio', self.linear_ratio, minimum=self.critical_ratio,
-                      maximum=1.0, open_min=True, open_max=True)
+        finite('sonic_conductance_m3_s_pa', self.sonic_conductance_m3_s_pa, minimum=0.0)
+        finite('critical_ratio', self.critical_ratio, minimum=0.0, maximum=1.0, open_max=True)
+        finite('linear_ratio', self.linear_ratio, minimum=self.critical_ratio, maximum=1.0,
+               open_min=True, open_max=True)
 
     @overload
     def mass_flow_kg_s(self, p_up_pa: float, p_down_pa: float, t_up_k: float = ...) -> float:
@@ -169,7 +153,7 @@ class Orifice:
         :returns: mass flow, kg/s (float for scalar inputs, else an array).
         :raises ValueError: on negative or non-finite pressures or a non-positive temperature.
         """
-        _check_number('t_up_k', t_up_k, minimum=0.0, open_min=True)
+        finite('t_up_k', t_up_k, minimum=0.0, open_min=True)
         p1 = np.asarray(p_up_pa, dtype=float)
         p2 = np.asarray(p_down_pa, dtype=float)
         for name, value in (('p_up_pa', p1), ('p_down_pa', p2)):
