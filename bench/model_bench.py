@@ -83,8 +83,8 @@ def solver_figures(min_s):
 
 def plant_figures(sim_s):
     """Return the real-time factor of the 12-joint plant at 1 kHz, lines closed and open."""
-    from exo_pneumatic.plant.plant_model import JointPlantParams
-    from exo_pneumatic.plant.plant_model import PneumaticPlant
+    from exo_pneumatic.plant import JointPlantParams
+    from exo_pneumatic.plant import PneumaticPlant
     out = {}
     for case in ('closed', 'open'):
         wall = math.inf

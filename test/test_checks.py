@@ -9,8 +9,9 @@ from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JointSpec
-from exo_pneumatic.plant import plant_model
-from exo_pneumatic.plant.valves import Orifice
+from exo_pneumatic.plant import JointPlantParams
+from exo_pneumatic.plant import Orifice
+from exo_pneumatic.plant import ValveSupply
 import numpy as np
 import pytest
 
@@ -54,8 +55,8 @@ def test_finite_fields_names_the_field_with_its_prefix():
     (lambda: JointSpec('left_j1', -0.1, 0.1, inertia_kgm2=True),
      r'left_j1\.inertia_kgm2'),
     (lambda: drive_control.DriveSettings(tolerance_pa=math.nan), 'tolerance_pa'),
-    (lambda: plant_model.ValveSupply(supply_pa=math.nan), 'supply_pa'),
-    (lambda: plant_model.JointPlantParams('j', coulomb_nm=math.nan), 'coulomb_nm'),
+    (lambda: ValveSupply(supply_pa=math.nan), 'supply_pa'),
+    (lambda: JointPlantParams('j', coulomb_nm=math.nan), 'coulomb_nm'),
     (lambda: Orifice(math.nan), 'sonic_conductance_m3_s_pa'),
 ])
 def test_every_settings_dataclass_uses_the_same_text(make, name):

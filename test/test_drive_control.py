@@ -9,11 +9,11 @@ from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.control.drive_control import validate_mode
 from exo_pneumatic.control.fault_monitor import FaultMonitor
 from exo_pneumatic.control.fault_monitor import supervised_step
+from exo_pneumatic.model import valve_codes
 from exo_pneumatic.model.chamber import torque_at_pressures_nm
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.solver import solve
-from exo_pneumatic.plant import valves
 from exo_pneumatic.sim.loop import ClosedLoop
 import pytest
 
@@ -70,7 +70,7 @@ def test_first_step_resynchronises_without_a_torque_step():
     measured = torque_at_pressures_nm(180e3, 120e3)
     assert abs(out.reference_torque_nm - measured) <= controller.settings.max_torque_step_nm
     assert out.set_position_rad == pytest.approx(0.2)
-    assert (out.valve_a, out.valve_b) == (valves.CLOSED, valves.CLOSED)
+    assert (out.valve_a, out.valve_b) == (valve_codes.CLOSED, valve_codes.CLOSED)
 
 
 def test_reference_torque_changes_at_most_the_bound_per_cycle():
@@ -89,7 +89,7 @@ def test_reference_torque_changes_at_most_the_bound_per_cycle():
 def test_settled_lines_stay_closed_and_report_the_target():
     controller, out = settled_controller(ROBOT_IN_CHARGE)
     target = controller_target(controller)
-    assert (out.valve_a, out.valve_b) == (valves.CLOSED, valves.CLOSED)
+    assert (out.valve_a, out.valve_b) == (valve_codes.CLOSED, valve_codes.CLOSED)
     assert out.target_pa_pa == pytest.approx(target.pa0_pa)
     assert out.target_pb_pa == pytest.approx(target.pb0_pa)
     assert out.stiffness_nm_per_rad == pytest.approx(target.stiffness_nm_per_rad, rel=1e-6)
@@ -98,16 +98,16 @@ def test_settled_lines_stay_closed_and_report_the_target():
 @pytest.mark.parametrize('mode, line, delta_pa, expected', [
     # The higher line a regulates the torque against the measured line b; line b alone
     # follows its reference.  Above atmosphere a line vents to atmosphere, no vacuum used.
-    (ROBOT_IN_CHARGE, 'a', -5e3, (valves.SUPPLY, valves.CLOSED)),
-    (ROBOT_IN_CHARGE, 'a', +5e3, (valves.ATMOSPHERE, valves.CLOSED)),
-    (ROBOT_IN_CHARGE, 'a', -1e3, (valves.CLOSED, valves.CLOSED)),
-    (ROBOT_IN_CHARGE, 'a', +1e3, (valves.CLOSED, valves.CLOSED)),
+    (ROBOT_IN_CHARGE, 'a', -5e3, (valve_codes.SUPPLY, valve_codes.CLOSED)),
+    (ROBOT_IN_CHARGE, 'a', +5e3, (valve_codes.ATMOSPHERE, valve_codes.CLOSED)),
+    (ROBOT_IN_CHARGE, 'a', -1e3, (valve_codes.CLOSED, valve_codes.CLOSED)),
+    (ROBOT_IN_CHARGE, 'a', +1e3, (valve_codes.CLOSED, valve_codes.CLOSED)),
     # Line b drifts up: it is trimmed back, and line a follows it to keep the torque.
-    (ROBOT_IN_CHARGE, 'b', +5e3, (valves.SUPPLY, valves.ATMOSPHERE)),
+    (ROBOT_IN_CHARGE, 'b', +5e3, (valve_codes.SUPPLY, valve_codes.ATMOSPHERE)),
     # Below atmosphere a low line is pulled by vacuum and a line refilled from atmosphere.
-    (PATIENT_IN_CHARGE, 'b', +5e3, (valves.ATMOSPHERE, valves.VACUUM)),
-    (PATIENT_IN_CHARGE, 'a', +5e3, (valves.VACUUM, valves.CLOSED)),
-    (PATIENT_IN_CHARGE, 'b', -1e3, (valves.CLOSED, valves.CLOSED))])
+    (PATIENT_IN_CHARGE, 'b', +5e3, (valve_codes.ATMOSPHERE, valve_codes.VACUUM)),
+    (PATIENT_IN_CHARGE, 'a', +5e3, (valve_codes.VACUUM, valve_codes.CLOSED)),
+    (PATIENT_IN_CHARGE, 'b', -1e3, (valve_codes.CLOSED, valve_codes.CLOSED))])
 def test_closed_lines_are_retrimmed_only_beyond_tolerance(mode, line, delta_pa, expected):
     controller, _ = settled_controller(mode, joint='right_j5')
     target = controller_target(controller)
@@ -123,7 +123,7 @@ def test_open_target_line_vents_to_atmosphere():
     controller, out = settled_controller(PATIENT_IN_CHARGE, joint='right_j3')
     target = controller_target(controller)
     assert target.a_open
-    assert out.valve_a == valves.ATMOSPHERE
+    assert out.valve_a == valve_codes.ATMOSPHERE
     assert math.isnan(out.target_pa_pa)
 
 
@@ -131,13 +131,13 @@ def test_never_supply_at_or_above_the_ceiling():
     controller, _ = settled_controller(ROBOT_IN_CHARGE, p_ceil_pa=300e3)
     controller.reference = controller.reference.__class__(False, 400e3, False, 300e3)
     out = controller.step(100.0, 0.0, 0.0, 300e3, 300e3)
-    assert out.valve_a != valves.SUPPLY
+    assert out.valve_a != valve_codes.SUPPLY
     assert out.target_pa_pa <= 300e3
 
 
 def test_hold_closes_both_lines_and_resyncs_next_step():
     controller, _ = settled_controller(ROBOT_IN_CHARGE)
-    assert controller.hold() == (valves.CLOSED, valves.CLOSED)
+    assert controller.hold() == (valve_codes.CLOSED, valve_codes.CLOSED)
     out = controller.step(200.0, 0.05, 0.0, 250e3, 150e3)
     measured = torque_at_pressures_nm(250e3, 150e3)
     assert abs(out.reference_torque_nm - measured) <= controller.settings.max_torque_step_nm
@@ -224,7 +224,7 @@ def test_supervised_closed_loop_reproduces_pinned_values():
             plant.set_patient_target(4, 0.4)
             plant.set_leak(9, 'b', 2e-11)
         if cycle == 350:
-            plant.set_stuck_valve(2, 'a', valves.ATMOSPHERE)
+            plant.set_stuck_valve(2, 'a', valve_codes.ATMOSPHERE)
         if cycle == 500:
             loop.set_mode(ROBOT_IN_CHARGE)
             for i, controller in enumerate(loop.controllers):

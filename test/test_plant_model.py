@@ -4,17 +4,17 @@ import math
 
 from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.gravity import GravityModel
-from exo_pneumatic.plant.plant_model import JointPlantParams
+from exo_pneumatic.model.valve_codes import ATMOSPHERE
+from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import SUPPLY
+from exo_pneumatic.model.valve_codes import VACUUM
+from exo_pneumatic.model.valve_codes import validate_code
+from exo_pneumatic.model.valve_codes import VALVE_NAMES
+from exo_pneumatic.plant.params import JointPlantParams
+from exo_pneumatic.plant.params import ValveSupply
 from exo_pneumatic.plant.plant_model import PneumaticPlant
-from exo_pneumatic.plant.plant_model import ValveSupply
-from exo_pneumatic.plant.valves import ATMOSPHERE
-from exo_pneumatic.plant.valves import CLOSED
 from exo_pneumatic.plant.valves import Orifice
 from exo_pneumatic.plant.valves import signed_flow_kg_s
-from exo_pneumatic.plant.valves import SUPPLY
-from exo_pneumatic.plant.valves import VACUUM
-from exo_pneumatic.plant.valves import validate_code
-from exo_pneumatic.plant.valves import VALVE_NAMES
 import numpy as np
 import pytest
 

@@ -42,7 +42,10 @@ from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.solver import solve
 from exo_pneumatic.model.solver import torque_range_nm
-from exo_pneumatic.plant import valves
+from exo_pneumatic.model.valve_codes import ATMOSPHERE
+from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import SUPPLY
+from exo_pneumatic.model.valve_codes import VACUUM
 
 PATIENT_IN_CHARGE = 'patient_in_charge'
 ROBOT_IN_CHARGE = 'robot_in_charge'
@@ -189,9 +192,9 @@ class DriveController:
         self._target_key = None
         self._torque_range = None
         self._torque_range_key = None
-        self._valves = [valves.CLOSED, valves.CLOSED]
+        self._valves = [CLOSED, CLOSED]
         self._last_pressure = [None, None]
-        self._last_valves = [valves.CLOSED, valves.CLOSED]
+        self._last_valves = [CLOSED, CLOSED]
         self._last_time_s = None
         self.lost_lines = frozenset()
         self.degraded_hold_rad = None
@@ -243,9 +246,9 @@ class DriveController:
         :returns: the valve codes ``(0, 0)``.
         """
         self.reference = None
-        self._valves = [valves.CLOSED, valves.CLOSED]
+        self._valves = [CLOSED, CLOSED]
         self._last_pressure = [None, None]
-        return valves.CLOSED, valves.CLOSED
+        return CLOSED, CLOSED
 
     def set_lost_lines(self, lines):
         """
@@ -358,16 +361,16 @@ class DriveController:
         torque = (self.gravity.compensation_nm(self.set_position_rad)
                   + self.settings.degraded_stiffness_nm_per_rad
                   * (self.set_position_rad - self.degraded_hold_rad))
-        codes = [valves.CLOSED, valves.CLOSED]
+        codes = [CLOSED, CLOSED]
         targets = [math.nan, math.nan]
         if 0 in self.lost_lines:
             targets[1] = self._clip(pa_pa - torque / c)
             codes[1] = self._line_valve(1, False, targets[1], pb_pa)
-            self._valves[0] = valves.CLOSED
+            self._valves[0] = CLOSED
         else:
             targets[0] = self._clip(pb_pa + torque / c)
             codes[0] = self._line_valve(0, False, targets[0], pa_pa)
-            self._valves[1] = valves.CLOSED
+            self._valves[1] = CLOSED
         stiffness = stiffness_at_pressures_nm_per_rad(
             max(pa_pa, 0.0), max(pb_pa, 0.0), 0.0, geom, a_open=0 in self.lost_lines,
             b_open=1 in self.lost_lines)
@@ -476,34 +479,34 @@ class DriveController:
         self._last_pressure[line] = measured_pa
         self._last_valves[line] = current
         if is_open:
-            code = valves.ATMOSPHERE
+            code = ATMOSPHERE
         else:
             error = target_pa - measured_pa
             band = 0.25 * s.tolerance_pa
             # Atmosphere is free air, but it fills a line only up to p_atm - margin and vents
             # it only down to p_atm + margin: beyond, supply or vacuum takes over at once.
             margin = ATMOSPHERE_MARGIN_PA
-            fill = valves.ATMOSPHERE if target_pa < p_atm - margin else valves.SUPPLY
-            empty = valves.ATMOSPHERE if target_pa > p_atm + margin else valves.VACUUM
-            filling = current == valves.SUPPLY or (
-                current == valves.ATMOSPHERE and measured_pa < p_atm)
-            emptying = current == valves.VACUUM or (
-                current == valves.ATMOSPHERE and measured_pa > p_atm)
+            fill = ATMOSPHERE if target_pa < p_atm - margin else SUPPLY
+            empty = ATMOSPHERE if target_pa > p_atm + margin else VACUUM
+            filling = current == SUPPLY or (
+                current == ATMOSPHERE and measured_pa < p_atm)
+            emptying = current == VACUUM or (
+                current == ATMOSPHERE and measured_pa > p_atm)
             if filling:
                 # Close when on target, or when the next cycle would overshoot by more.
                 done = error <= band or error <= 0.5 * max(rate, 0.0)
-                code = valves.CLOSED if done else fill
+                code = CLOSED if done else fill
             elif emptying:
                 done = error >= -band or -error <= 0.5 * max(-rate, 0.0)
-                code = valves.CLOSED if done else empty
+                code = CLOSED if done else empty
             else:
-                code = valves.CLOSED
-            if code == valves.CLOSED and abs(error) > s.tolerance_pa:
+                code = CLOSED
+            if code == CLOSED and abs(error) > s.tolerance_pa:
                 code = fill if error > 0.0 else empty
         # Hard limits: never feed supply above the ceiling, nor pull vacuum below the floor.
-        if code == valves.SUPPLY and measured_pa >= s.p_ceil_pa:
-            code = valves.CLOSED
-        elif code == valves.VACUUM and measured_pa <= s.p_floor_pa:
-            code = valves.CLOSED
+        if code == SUPPLY and measured_pa >= s.p_ceil_pa:
+            code = CLOSED
+        elif code == VACUUM and measured_pa <= s.p_floor_pa:
+            code = CLOSED
         self._valves[line] = code
         return code

@@ -48,7 +48,7 @@ import collections
 import dataclasses
 import math
 
-from exo_pneumatic.plant import valves
+from exo_pneumatic.model import valve_codes as valves
 
 LINES = ('a', 'b')
 OK, WARN, ERROR = 0, 1, 2

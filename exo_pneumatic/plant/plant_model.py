@@ -1,12 +1,13 @@
 """
 Physics of the simulated plant: valves, chamber air and the arm of every joint (no ROS).
 
-Per joint (vectorised over joints with numpy), at a fixed step (default 1 kHz):
+Per joint (vectorised over joints with numpy), at a fixed step (default 1 kHz), with the
+parameters of :mod:`exo_pneumatic.plant.params`:
 
 - piston deviation ``x = (q - stroke_centre) r`` (eq. 13), chamber volumes
   ``V_a = A (X0 - x) + Vdead_a``, ``V_b = A (L - X0 + x) + Vdead_b``, ``A = s1 + s2``;
-- line mass flow through the valve in effect (ISO 6358, :mod:`exo_pneumatic.valves`) from the
-  supply, to the vacuum or to/from the atmosphere, plus an injected leak to atmosphere;
+- line mass flow through the valve in effect (ISO 6358, :mod:`exo_pneumatic.plant.valves`) from
+  the supply, to the vacuum or to/from the atmosphere, plus an injected leak to atmosphere;
 - chamber gas: ``dp/dt = (n / V) (R T m_dot - p dV/dt)``.  The state integrated is the
   polytropic constant ``c = p V^n`` with ``dc/dt = n R T V^(n-1) m_dot``: a closed chamber keeps
   ``c`` exactly, so it follows eq. 6/9 (``p V^n = const``) to rounding at any step size;
@@ -22,27 +23,20 @@ Faults are injected with ``set_leak``, ``set_stuck_valve``, ``set_sensor_fault``
 from __future__ import annotations
 
 from collections.abc import Iterable
-import dataclasses
 import math
 from typing import Any
-from typing import Protocol
 from typing import TypeAlias
 
 from exo_pneumatic.model.checks import finite
-from exo_pneumatic.model.checks import finite_fields
-from exo_pneumatic.model.geometry import DriveGeometry
-from exo_pneumatic.model.geometry import PAPER_GEOMETRY
-from exo_pneumatic.model.gravity import GravityModel
-from exo_pneumatic.plant.valves import ATMOSPHERE
-from exo_pneumatic.plant.valves import CLOSED
+from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import SUPPLY
+from exo_pneumatic.model.valve_codes import VACUUM
+from exo_pneumatic.model.valve_codes import validate_code
+from exo_pneumatic.plant.params import check_critical_ratio
+from exo_pneumatic.plant.params import JointPlantParams
+from exo_pneumatic.plant.params import ValveSupply
 from exo_pneumatic.plant.valves import flow_coefficient
 from exo_pneumatic.plant.valves import LINEAR_RATIO
-from exo_pneumatic.plant.valves import Orifice
-from exo_pneumatic.plant.valves import RHO0_KG_M3
-from exo_pneumatic.plant.valves import SUPPLY
-from exo_pneumatic.plant.valves import T0_K
-from exo_pneumatic.plant.valves import VACUUM
-from exo_pneumatic.plant.valves import validate_code
 import numpy as np
 import numpy.typing as npt
 
@@ -64,78 +58,6 @@ _OrificeParams: TypeAlias = tuple[float, float, float, float]
 """One line's orifice in floats: reservoir pressure, coefficient, b, ``1 / (1 - b)``."""
 _Bank: TypeAlias = tuple[FloatArray, ...]
 """The orifice parameters as arrays, in the order of :data:`_OrificeParams`."""
-
-
-class GravityTorque(Protocol):
-    """
-    What the plant needs of a segment's gravity model (:class:`GravityModel` is one).
-
-    A model that also has ``peak_torque_nm`` and ``horizontal_rad`` and gives
-    ``-peak_torque_nm cos(theta - horizontal_rad)`` is evaluated vectorised; any other is
-    called joint by joint, at every step.
-    """
-
-    def torque_nm(self, theta_rad: float) -> float:
-        """Return the resistive gravity torque at the joint angle ``theta_rad``, N m."""
-
-
-@dataclasses.dataclass(frozen=True)
-class ValveSupply:
-    """
-    Pressure sources and valve seats shared by every line (absolute pressures, Pa).
-
-    The conductances give, for the paper's chamber ``(s1 + s2) X0 = 95.6 cm^3``: filling from
-    600 kPa at ``R T C p_s rho0 / V = 0.63 MPa/s`` (about 3 kPa per 5 ms control period) while
-    choked, emptying to full vacuum exponentially with ``tau = V / (R T C rho0) = 0.48 s``, and
-    venting through the same seat as the vacuum valve.
-
-    :param supply_pa: supply pressure, Pa (the ceiling, 600 kPa).
-    :param vacuum_pa: vacuum pressure, Pa (0: the paper's full vacuum; the lab uses 5 kPa).
-    :param atmosphere_pa: atmospheric pressure, Pa (paper: 100 kPa).
-    :param temperature_k: gas temperature everywhere (isothermal supply and chambers), K.
-    :param gas_constant_j_kg_k: specific gas constant of air, J/(kg K).
-    :param supply_conductance_m3_s_pa: ISO 6358 sonic conductance of the supply valve.
-    :param vacuum_conductance_m3_s_pa: sonic conductance of the vacuum valve.
-    :param atmosphere_conductance_m3_s_pa: sonic conductance of the vent valve.
-    :param supply_critical_ratio: critical ratio b of the supply valve.
-    :param vacuum_critical_ratio: critical ratio b of the vacuum valve.
-    :param atmosphere_critical_ratio: critical ratio b of the vent valve.
-    """
-
-    supply_pa: float = 600e3
-    vacuum_pa: float = 0.0
-    atmosphere_pa: float = 100e3
-    temperature_k: float = 293.15
-    gas_constant_j_kg_k: float = 287.0
-    supply_conductance_m3_s_pa: float = 1.0e-9
-    vacuum_conductance_m3_s_pa: float = 2.0e-9
-    atmosphere_conductance_m3_s_pa: float = 2.0e-9
-    supply_critical_ratio: float = 0.3
-    vacuum_critical_ratio: float = 0.3
-    atmosphere_critical_ratio: float = 0.3
-
-    def __post_init__(self) -> None:
-        finite_fields(self, ('supply_pa', 'vacuum_pa', 'atmosphere_pa'), minimum=0.0)
-        finite_fields(self, ('temperature_k', 'gas_constant_j_kg_k'), minimum=0.0, open_min=True)
-        lines = ('supply', 'vacuum', 'atmosphere')
-        finite_fields(self, (line + '_conductance_m3_s_pa' for line in lines), minimum=0.0)
-        for line in lines:
-            _ratio(line + '_critical_ratio', getattr(self, line + '_critical_ratio'))
-
-    @property
-    def supply_orifice(self) -> Orifice:
-        """Return the supply valve seat as an :class:`Orifice`."""
-        return Orifice(self.supply_conductance_m3_s_pa, self.supply_critical_ratio)
-
-    @property
-    def vacuum_orifice(self) -> Orifice:
-        """Return the vacuum valve seat as an :class:`Orifice`."""
-        return Orifice(self.vacuum_conductance_m3_s_pa, self.vacuum_critical_ratio)
-
-    @property
-    def atmosphere_orifice(self) -> Orifice:
-        """Return the vent valve seat as an :class:`Orifice`."""
-        return Orifice(self.atmosphere_conductance_m3_s_pa, self.atmosphere_critical_ratio)
 
 
 def _orifice_flow(p_res: float, k: float, b: float, inv_span: float, p: float) -> float:
@@ -164,70 +86,6 @@ def _orifice_flow(p_res: float, k: float, b: float, inv_span: float, p: float) -
     if laminar > 1.0:
         laminar = 1.0
     return math.copysign(p_hi, p_res - p) * k * subsonic * laminar
-
-
-def _ratio(name: str, value: object) -> float:
-    return finite(name, value, minimum=0.0, maximum=LINEAR_RATIO, open_max=True)
-
-
-@dataclasses.dataclass(frozen=True)
-class JointPlantParams:
-    """
-    Mechanics of one simulated joint.
-
-    The piston sits at ``geometry.x0_m`` when the joint angle equals ``stroke_centre_rad``.
-
-    :param name: joint name (e.g. ``right_j5``).
-    :param geometry: drive geometry (paper defaults; n and dead volumes from here).
-    :param stroke_centre_rad: joint angle at which the piston is at X0, rad.
-    :param lower_rad: lower hard stop, rad.
-    :param upper_rad: upper hard stop, rad (> lower; the range must fit in the stroke).
-    :param inertia_kgm2: inertia J of arm, transmission and pistons about the joint, kg m^2.
-    :param viscous_nms_per_rad: viscous friction b, N m s/rad.
-    :param coulomb_nm: Coulomb friction Fc, N m.
-    :param coulomb_velocity_rad_s: velocity v_eps of the ``tanh`` regularisation, rad/s.
-    :param gravity: gravity model of the driven segment.
-    """
-
-    name: str
-    geometry: DriveGeometry = PAPER_GEOMETRY
-    stroke_centre_rad: float = 0.0
-    lower_rad: float = -0.5
-    upper_rad: float = 0.5
-    inertia_kgm2: float = 0.05
-    viscous_nms_per_rad: float = 0.3
-    coulomb_nm: float = 0.05
-    coulomb_velocity_rad_s: float = 0.02
-    gravity: GravityTorque = dataclasses.field(default_factory=GravityModel)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise ValueError('name must be a non-empty string, got {!r}'.format(self.name))
-        if not isinstance(self.geometry, DriveGeometry):
-            raise ValueError('geometry must be a DriveGeometry, got {!r}'.format(self.geometry))
-        if not callable(getattr(self.gravity, 'torque_nm', None)):
-            raise ValueError('gravity must have torque_nm(theta_rad), got {!r}'.format(
-                self.gravity))
-        finite_fields(self, ('stroke_centre_rad', 'lower_rad', 'upper_rad'))
-        finite_fields(self, ('inertia_kgm2', 'coulomb_velocity_rad_s'), minimum=0.0,
-                      open_min=True)
-        finite_fields(self, ('viscous_nms_per_rad', 'coulomb_nm'), minimum=0.0)
-        if not self.lower_rad < self.upper_rad:
-            raise ValueError('lower_rad must be < upper_rad, got {!r} >= {!r} ({})'.format(
-                self.lower_rad, self.upper_rad, self.name))
-        r = self.geometry.reel_radius_m
-        x_hi = (self.upper_rad - self.stroke_centre_rad) * r
-        x_lo = (self.lower_rad - self.stroke_centre_rad) * r
-        if not x_hi < self.geometry.x_max_m:
-            raise ValueError(
-                'upper_rad {!r} of {} puts the piston at x = {:.4g} m, beyond the stroke '
-                'x_max_m = {:.4g} m'.format(
-                    self.upper_rad, self.name, x_hi, self.geometry.x_max_m))
-        if not x_lo > self.geometry.x_min_m:
-            raise ValueError(
-                'lower_rad {!r} of {} puts the piston at x = {:.4g} m, beyond the stroke '
-                'x_min_m = {:.4g} m'.format(
-                    self.lower_rad, self.name, x_lo, self.geometry.x_min_m))
 
 
 class PneumaticPlant:
@@ -865,7 +723,7 @@ class PneumaticPlant:
         k = self._line(line)
         c = finite('sonic_conductance_m3_s_pa', sonic_conductance_m3_s_pa, minimum=0.0)
         self._leak_c[i, k] = c
-        self._leak_b[i, k] = _ratio('critical_ratio', critical_ratio)
+        self._leak_b[i, k] = check_critical_ratio('critical_ratio', critical_ratio)
         self._rebuild_bank()
 
     def set_stuck_valve(self, joint: JointRef, line: str,
@@ -1100,7 +958,4 @@ class PneumaticPlant:
         return steps
 
 
-__all__ = [
-    'ATMOSPHERE', 'CLOSED', 'JointPlantParams', 'LINES', 'PneumaticPlant', 'RHO0_KG_M3',
-    'SENSOR_FAULTS', 'SUPPLY', 'T0_K', 'VACUUM', 'ValveSupply',
-]
+__all__ = ['JointPlantParams', 'LINES', 'PneumaticPlant', 'SENSOR_FAULTS', 'ValveSupply']

@@ -1,9 +1,8 @@
 """
-Valve codes and the ISO 6358 orifice flow model of the plant's valves.
+The ISO 6358 orifice flow model of the plant's valves (and leaks).
 
-Each chamber line has three parallel valves (paper section 2, Figure 2): to the supply, to the
-vacuum and to the atmosphere.  A line's command is one code: 0 closed, 1 supply, 2 vacuum,
-3 atmosphere (the topic ``/exo/<joint>/valves``, ``std_msgs/UInt8MultiArray [line_a, line_b]``).
+The valve codes 0 closed, 1 supply, 2 vacuum, 3 atmosphere are defined in
+:mod:`exo_pneumatic.model.valve_codes` (the drive sends them too) and re-exported here.
 
 The flow through an open valve follows ISO 6358 with a sonic conductance ``C`` (m^3/(s Pa)) and
 a critical pressure ratio ``b``; ``r = p_down / p_up``::
@@ -27,11 +26,14 @@ from typing import overload
 from typing import TypeAlias
 
 from exo_pneumatic.model.checks import finite
+from exo_pneumatic.model.valve_codes import ATMOSPHERE
+from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import SUPPLY
+from exo_pneumatic.model.valve_codes import VACUUM
+from exo_pneumatic.model.valve_codes import validate_code
+from exo_pneumatic.model.valve_codes import VALVE_NAMES
 import numpy as np
 import numpy.typing as npt
-
-CLOSED, SUPPLY, VACUUM, ATMOSPHERE = 0, 1, 2, 3
-VALVE_NAMES = {0: 'closed', 1: 'supply', 2: 'vacuum', 3: 'atmosphere'}
 
 RHO0_KG_M3 = 1.185
 """ISO 6358 reference density of air, kg/m^3."""
@@ -42,28 +44,6 @@ LINEAR_RATIO = 0.999
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 """An array of floats (float64)."""
-
-
-def validate_code(code: object, name: str = 'valve') -> int:
-    """
-    Return a valve code as an ``int`` after checking it is one of 0-3.
-
-    :param code: the code (``int`` or numpy integer; ``bool`` and floats are rejected).
-    :param name: name of the input, used in the error message.
-    :returns: the code as ``int``.
-    :raises ValueError: when ``code`` is not an integer in 0-3.
-    """
-    if isinstance(code, (bool, np.bool_)) or not isinstance(code, (int, np.integer)):
-        raise ValueError('{} must be an integer valve code 0-3 ({}), got {!r}'.format(
-            name, _codes_text(), code))
-    if int(code) not in VALVE_NAMES:
-        raise ValueError('{} must be a valve code 0-3 ({}), got {!r}'.format(
-            name, _codes_text(), code))
-    return int(code)
-
-
-def _codes_text() -> str:
-    return ', '.join('{} {}'.format(k, v) for k, v in VALVE_NAMES.items())
 
 
 def flow_coefficient(sonic_conductance_m3_s_pa: npt.ArrayLike,
@@ -202,3 +182,9 @@ class Orifice:
         :returns: mass flow, kg/s.
         """
         return self.sonic_conductance_m3_s_pa * p_up_pa * RHO0_KG_M3 * math.sqrt(T0_K / t_up_k)
+
+
+__all__ = [
+    'ATMOSPHERE', 'CLOSED', 'flow_coefficient', 'LINEAR_RATIO', 'Orifice', 'RHO0_KG_M3',
+    'signed_flow_kg_s', 'SUPPLY', 'T0_K', 'VACUUM', 'validate_code', 'VALVE_NAMES',
+]

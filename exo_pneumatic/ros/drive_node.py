@@ -31,9 +31,9 @@ from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.control.fault_monitor import FaultConfig
 from exo_pneumatic.control.fault_monitor import FaultMonitor
 from exo_pneumatic.control.fault_monitor import supervised_step
+from exo_pneumatic.model import valve_codes as valves
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
-from exo_pneumatic.plant import valves
 from exo_pneumatic.ros import cdr
 from exo_pneumatic.ros import diagnostics
 from exo_pneumatic.ros import raw_topics

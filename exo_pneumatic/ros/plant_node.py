@@ -26,8 +26,9 @@ import time
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.plant import valves
+from exo_pneumatic.plant.params import plant_params
+from exo_pneumatic.plant.params import ValveSupply
 from exo_pneumatic.plant.plant_model import PneumaticPlant
-from exo_pneumatic.plant.plant_model import ValveSupply
 from exo_pneumatic.ros import cdr
 from exo_pneumatic.ros import raw_topics
 from exo_pneumatic.ros import spinning
@@ -38,7 +39,6 @@ from exo_pneumatic.ros.params import declare_joint
 from exo_pneumatic.ros.qos import COMMAND_QOS
 from exo_pneumatic.ros.qos import STATE_QOS
 from exo_pneumatic.ros.rejections import RejectionLog
-from exo_pneumatic.sim.loop import plant_params
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock

@@ -1,9 +1,9 @@
 """
 The closed loop without ROS: drives and plant stepped in lockstep, in one thread.
 
-The same :class:`~exo_pneumatic.drive_control.DriveController` objects that the drive nodes
-wrap, against the same :class:`~exo_pneumatic.plant_model.PneumaticPlant` the plant node
-wraps, exchanging what the topics would carry (positions, velocities, pressures, valve
+The same :class:`~exo_pneumatic.control.drive_control.DriveController` objects that the drive
+nodes wrap, against the same :class:`~exo_pneumatic.plant.plant_model.PneumaticPlant` the plant
+node wraps, exchanging what the topics would carry (positions, velocities, pressures, valve
 codes).  Deterministic and much faster than real time: for studies, tuning and the tests
 that need many simulated seconds.
 """
@@ -19,34 +19,13 @@ from exo_pneumatic.control.drive_control import DriveController
 from exo_pneumatic.control.drive_control import DriveOutput
 from exo_pneumatic.control.drive_control import DriveSettings
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.model.geometry import DriveGeometry
-from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JointSpec
-from exo_pneumatic.plant.plant_model import JointPlantParams
+from exo_pneumatic.plant.params import plant_params
+from exo_pneumatic.plant.params import ValveSupply
 from exo_pneumatic.plant.plant_model import PneumaticPlant
-from exo_pneumatic.plant.plant_model import ValveSupply
 import numpy as np
 import numpy.typing as npt
-
-
-def plant_params(spec: JointSpec, geometry: DriveGeometry, **overrides: Any) -> JointPlantParams:
-    """
-    Return the plant's :class:`JointPlantParams` of a :class:`JointSpec`.
-
-    :param spec: the joint.
-    :param geometry: the drive geometry.
-    :param overrides: JointPlantParams fields to replace (e.g. ``coulomb_nm=0.0``).
-    """
-    values: dict[str, Any] = {
-        'name': spec.name, 'geometry': geometry, 'stroke_centre_rad': spec.stroke_centre_rad,
-        'lower_rad': spec.lower_rad, 'upper_rad': spec.upper_rad,
-        'inertia_kgm2': spec.inertia_kgm2, 'viscous_nms_per_rad': spec.viscous_nms_per_rad,
-        'coulomb_nm': spec.coulomb_nm,
-        'gravity': GravityModel(mass_kg=spec.mass_kg, com_m=spec.com_m,
-                                horizontal_rad=spec.horizontal_rad)}
-    values.update(overrides)
-    return JointPlantParams(**values)
 
 
 class ClosedLoop:
