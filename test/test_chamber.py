@@ -232,6 +232,21 @@ def test_float_inputs_give_the_results_of_other_scalars(pa, pb, x, geometry, a_o
         assert fast == general, function.__name__
 
 
+@pytest.mark.parametrize('centre', [0.0, 0.3, -0.2])
+def test_chamber_volumes_are_eq_5_and_8_with_the_dead_volumes(centre):
+    geometry = DriveGeometry(dead_volume_a_m3=2e-5, dead_volume_b_m3=1e-5)
+    r = geometry.reel_radius_m
+    for q in (centre - 0.4, centre, centre + 0.25):
+        x = (q - centre) * r
+        v_a, v_b = geometry.chamber_volumes_m3(q, centre)
+        assert v_a == pytest.approx(AREA * (X0 - x) + 2e-5, rel=1e-12)
+        assert v_b == pytest.approx(AREA * (L - X0 + x) + 1e-5, rel=1e-12)
+    slope_a, base_a, slope_b, base_b = geometry.volume_coefficients(centre)
+    assert (slope_a, slope_b) == (-AREA * r, AREA * r)
+    assert geometry.chamber_volumes_m3(0.1, centre) == (slope_a * 0.1 + base_a,
+                                                        slope_b * 0.1 + base_b)
+
+
 def test_derived_geometry_is_computed_once_and_read_only():
     geometry = DriveGeometry(polytropic_n=1.3, dead_volume_a_m3=2e-5, dead_volume_b_m3=1e-5)
     assert geometry.area_m2 == AREA and geometry.torque_per_pa == C

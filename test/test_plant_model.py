@@ -14,6 +14,8 @@ from exo_pneumatic.plant.params import JointPlantParams
 from exo_pneumatic.plant.params import ValveSupply
 from exo_pneumatic.plant.plant_model import PneumaticPlant
 from exo_pneumatic.plant.valves import Orifice
+from exo_pneumatic.plant.valves import orifice_flow
+from exo_pneumatic.plant.valves import orifice_flows
 from exo_pneumatic.plant.valves import signed_flow_kg_s
 import numpy as np
 import pytest
@@ -117,6 +119,35 @@ def test_orifice_vectorised_matches_scalar():
     kernel = signed_flow_kg_s(p1, p2, 1.5e-9 * RHO0, 0.25)
     np.testing.assert_allclose(kernel, flows, rtol=1e-14)
     assert np.all(np.sign(flows) == np.sign(p1 - p2))
+
+
+def test_plant_volumes_are_the_geometrys():
+    joints = [joint('a', stroke_centre_rad=0.2, lower_rad=-0.2, upper_rad=0.6,
+                    geometry=DriveGeometry(dead_volume_a_m3=3e-6)),
+              joint('b', stroke_centre_rad=-0.1)]
+    pl = plant(*joints, initial_positions_rad=[0.45, -0.3])
+    for i, j in enumerate(joints):
+        expected = j.geometry.chamber_volumes_m3(pl.positions_rad[i], j.stroke_centre_rad)
+        assert tuple(pl.chamber_volumes_m3[i].tolist()) == expected
+
+
+def test_orifice_kernels_agree_to_the_bit():
+    # The equation is written once for arrays (the plant's bank, Orifice, signed_flow_kg_s)
+    # and once, operation for operation, for floats (the plant's step when few lines flow).
+    rng = np.random.default_rng(7)
+    p1 = rng.uniform(1.0, 700e3, 4000)
+    p2 = rng.uniform(0.0, 700e3, 4000)
+    p2[:500] = p1[:500] * rng.uniform(0.995, 1.0, 500)  # the laminar range
+    p2[500:600] = p1[500:600]
+    b = rng.choice([0.0, 0.2, 0.3, 0.528], 4000)
+    k = rng.uniform(0.0, 3e-9, 4000)
+    inv_span = 1.0 / (1.0 - b)
+    flows = orifice_flows(p1, p2, k, b, inv_span)
+    columns = (p1.tolist(), p2.tolist(), k.tolist(), b.tolist(), inv_span.tolist())
+    scalar = [orifice_flow(*args) for args in zip(*columns)]
+    assert flows.tolist() == scalar
+    assert signed_flow_kg_s(p1, p2, k, b).tolist() == scalar
+    assert signed_flow_kg_s(0.0, 0.0, 1e-9, 0.3) == 0.0
 
 
 @pytest.mark.parametrize('kwargs, match', [

@@ -100,6 +100,37 @@ class DriveGeometry:
         """Largest piston deviation before chamber a's piston reaches its end, m (> 0)."""
         return self.x0_m
 
+    def volume_coefficients(self, stroke_centre_rad: float = 0.0
+                            ) -> tuple[float, float, float, float]:
+        """
+        Return ``(slope_a, base_a, slope_b, base_b)``: the chamber volumes ``V = slope q + base``.
+
+        The one definition of the volumes (eq. 5, 8 with the dead volumes): at the piston
+        deviation ``x = (q - stroke_centre) r``, ``V_a = A (X0 - x) + V_dead,a`` and
+        ``V_b = A (L - X0 + x) + V_dead,b``, ``A = s1 + s2``, written as linear functions of the
+        joint angle ``q`` so that the plant evaluates them with two operations per step.
+
+        :param stroke_centre_rad: joint angle at which the piston sits at X0, rad.
+        :returns: m^3/rad, m^3, m^3/rad, m^3.
+        """
+        area = self.area_m2
+        slope_a = -area * self.reel_radius_m
+        slope_b = area * self.reel_radius_m
+        return (slope_a, area * self.column_a_m - slope_a * stroke_centre_rad,
+                slope_b, area * self.column_b_m - slope_b * stroke_centre_rad)
+
+    def chamber_volumes_m3(self, position_rad: float,
+                           stroke_centre_rad: float = 0.0) -> tuple[float, float]:
+        """
+        Return the chamber volumes ``(V_a, V_b)`` at a joint angle, m^3 (dead volumes included).
+
+        :param position_rad: joint angle q, rad.
+        :param stroke_centre_rad: joint angle at which the piston sits at X0, rad.
+        :returns: ``slope q + base`` of :meth:`volume_coefficients` for both lines.
+        """
+        slope_a, base_a, slope_b, base_b = self.volume_coefficients(stroke_centre_rad)
+        return slope_a * position_rad + base_a, slope_b * position_rad + base_b
+
     def shifted(self, x_set_m: float) -> DriveGeometry:
         """
         Return the geometry seen from a set position ``x_set_m`` off the stroke centre.

@@ -36,7 +36,8 @@ from exo_pneumatic.plant.params import check_critical_ratio
 from exo_pneumatic.plant.params import JointPlantParams
 from exo_pneumatic.plant.params import ValveSupply
 from exo_pneumatic.plant.valves import flow_coefficient
-from exo_pneumatic.plant.valves import LINEAR_RATIO
+from exo_pneumatic.plant.valves import orifice_flow
+from exo_pneumatic.plant.valves import orifice_flows
 import numpy as np
 import numpy.typing as npt
 
@@ -48,7 +49,6 @@ _C_FLOOR = 1e-200
 SENSOR_FAULTS = ('freeze', 'dropout', 'offset', 'out_of_range')
 _SCALAR_LINES = 12
 """Up to this many flowing lines, a step computes their flows one by one in plain floats."""
-_LAMINAR = 1.0 / (1.0 - LINEAR_RATIO)
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 """An array of floats (float64)."""
@@ -56,36 +56,6 @@ JointRef: TypeAlias = str | int | np.integer[Any]
 """A joint of the plant, by name or by index."""
 _OrificeParams: TypeAlias = tuple[float, float, float, float]
 """One line's orifice in floats: reservoir pressure, coefficient, b, ``1 / (1 - b)``."""
-_Bank: TypeAlias = tuple[FloatArray, ...]
-"""The orifice parameters as arrays, in the order of :data:`_OrificeParams`."""
-
-
-def _orifice_flow(p_res: float, k: float, b: float, inv_span: float, p: float) -> float:
-    """
-    Return one line's flow from its reservoir into the chamber, as ``R T m_dot dt``.
-
-    :func:`exo_pneumatic.valves.signed_flow_kg_s` for floats, operation for operation the
-    vectorised :meth:`PneumaticPlant._flows` (so both give the same result to the bit).
-
-    :param p_res: reservoir pressure, Pa.
-    :param k: flow coefficient per Pa of the upstream pressure (0: no flow).
-    :param b: critical pressure ratio.
-    :param inv_span: ``1 / (1 - b)``.
-    :param p: chamber pressure, Pa (> 0).
-    """
-    if p_res >= p:
-        p_hi, ratio = p_res, p / p_res
-    else:
-        p_hi, ratio = p, p_res / p
-    span = ratio if ratio > b else b
-    if span > LINEAR_RATIO:
-        span = LINEAR_RATIO
-    span = (span - b) * inv_span
-    subsonic = math.sqrt(1.0 - span * span)
-    laminar = (1.0 - ratio) * _LAMINAR
-    if laminar > 1.0:
-        laminar = 1.0
-    return math.copysign(p_hi, p_res - p) * k * subsonic * laminar
 
 
 class PneumaticPlant:
@@ -143,8 +113,6 @@ class PneumaticPlant:
         self._area = np.array([g.area_m2 for g in geo])
         self._r = np.array([g.reel_radius_m for g in geo])
         self._torque_per_pa = self._area * self._r
-        self._col = np.array([[g.column_a_m, g.column_b_m] for g in geo])
-        self._sgn = np.array([-1.0, 1.0])
         self._poly_n = np.array([g.polytropic_n for g in geo])[:, None]
         self._isothermal = bool(np.all(self._poly_n == 1.0))
         self._centre = np.array([j.stroke_centre_rad for j in joints])
@@ -171,8 +139,10 @@ class PneumaticPlant:
         self._v = np.zeros(n)
         self._q_col = self._q[:, None]
         # V = slope q + base (both (n, 2)): the chamber volumes as a linear function of q
-        self._v_slope = self._area[:, None] * self._sgn * self._r[:, None]
-        self._v_base = self._area[:, None] * self._col - self._v_slope * self._centre[:, None]
+        coefficients = np.array([j.geometry.volume_coefficients(j.stroke_centre_rad)
+                                 for j in joints])
+        self._v_slope = coefficients[:, 0::2].copy()
+        self._v_base = coefficients[:, 1::2].copy()
         self._volume = np.zeros((n, 2))
         self._q_free = np.zeros(n)
         self._at_stop = np.zeros(n, dtype=bool)
@@ -846,13 +816,15 @@ class PneumaticPlant:
             if len(self._valve_lines) + len(self._leak_lines) <= _SCALAR_LINES:
                 line_flows = self._line_flows()
             elif self._any_leak:
-                both = self._flows(self._bank, p)
+                p_res, k, b, inv_span = self._bank
+                both = orifice_flows(p_res, p, k, b, inv_span)
                 if self._any_usage:
                     self._pending += both[0]
                     self._pending_dirty = True
                 flow = np.add(both[0], both[1])
             else:
-                flow = self._flows(self._valve_bank, p)
+                p_res, k, b, inv_span = self._valve_bank
+                flow = orifice_flows(p_res, p, k, b, inv_span)
                 if self._any_usage:
                     self._pending += flow
                     self._pending_dirty = True
@@ -899,10 +871,11 @@ class PneumaticPlant:
 
     def _line_flows(self) -> dict[int, float]:
         """
-        Return ``{line: flow}`` of the lines with an open valve or a leak (see :meth:`_flows`).
+        Return ``{line: flow}`` of the lines with an open valve or a leak, as ``R T m_dot dt``.
 
-        The same arithmetic as the vectorised :meth:`_flows` (which it replaces when few lines
-        flow), line by line in floats; the valve flows are added to the supply and vacuum
+        :func:`~exo_pneumatic.plant.valves.orifice_flow` line by line in floats, which gives
+        what :func:`~exo_pneumatic.plant.valves.orifice_flows` gives for the whole bank (the
+        step uses it when few lines flow); the valve flows are added to the supply and vacuum
         accounting.  Lines absent from the result have no flow.
         """
         p = self._p_flat
@@ -910,39 +883,16 @@ class PneumaticPlant:
         usage = self._any_usage
         pending = self._pending_flat
         for j, (p_res, k, b, inv_span) in self._valve_lines.items():
-            f = _orifice_flow(p_res, k, b, inv_span, p.item(j))
+            f = orifice_flow(p_res, p.item(j), k, b, inv_span)
             if usage:
                 pending[j] = pending.item(j) + f
             flows[j] = f
         if usage and flows:
             self._pending_dirty = True
         for j, (p_res, k, b, inv_span) in self._leak_lines.items():
-            f = _orifice_flow(p_res, k, b, inv_span, p.item(j))
+            f = orifice_flow(p_res, p.item(j), k, b, inv_span)
             flows[j] = flows[j] + f if j in flows else f
         return flows
-
-    @staticmethod
-    def _flows(bank: _Bank, p: FloatArray) -> FloatArray:
-        # valves.signed_flow_kg_s from the reservoirs into the chambers, inlined on buffers
-        p_res, k, b, inv_span = bank
-        p_hi = np.maximum(p_res, p)
-        ratio = np.minimum(p_res, p)
-        ratio /= p_hi
-        span = np.maximum(ratio, b)
-        np.minimum(span, LINEAR_RATIO, out=span)
-        span -= b
-        span *= inv_span
-        span *= span
-        subsonic = np.subtract(1.0, span, out=span)
-        np.sqrt(subsonic, out=subsonic)
-        laminar = np.subtract(1.0, ratio, out=ratio)
-        laminar *= 1.0 / (1.0 - LINEAR_RATIO)
-        np.minimum(laminar, 1.0, out=laminar)
-        flow = np.copysign(p_hi, p_res - p)
-        flow *= k
-        flow *= subsonic
-        flow *= laminar
-        return flow
 
     def advance(self, duration_s: float) -> int:
         """

@@ -41,6 +41,8 @@ T0_K = 293.15
 """ISO 6358 reference temperature, K."""
 LINEAR_RATIO = 0.999
 """Pressure ratio above which the orifice flow is linearised (laminar form)."""
+_LAMINAR = 1.0 / (1.0 - LINEAR_RATIO)
+_P_FLOOR_PA = 1e-300
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 """An array of floats (float64)."""
@@ -59,16 +61,86 @@ def flow_coefficient(sonic_conductance_m3_s_pa: npt.ArrayLike,
         T0_K / t_up_k)
 
 
+def orifice_flows(p1_pa: FloatArray, p2_pa: FloatArray, coefficient: FloatArray,
+                  critical_ratio: FloatArray, inv_span: FloatArray,
+                  linear_ratio: float = LINEAR_RATIO) -> FloatArray:
+    """
+    Return the ISO 6358 flow from side 1 to side 2 of orifices, arrays in, one array out.
+
+    The equation of the module docstring, and the one place it is written for arrays; the
+    plant calls it at every step when many lines flow, so it avoids branches and temporaries:
+    the ratio is clipped into ``[b, linear_ratio]`` for the square root (1 when choked) and the
+    laminar factor ``min(1, (1 - r) / (1 - linear_ratio))`` does the linearisation.
+    :func:`orifice_flow` is the same, operation for operation, for floats.
+
+    :param p1_pa: pressure on side 1, Pa absolute (the higher of both > 0).
+    :param p2_pa: pressure on side 2, Pa absolute.
+    :param coefficient: flow per Pa of upstream pressure, ``C rho0 sqrt(T0 / T_up)`` for kg/s
+        (see :func:`flow_coefficient`) or that times any factor (the plant's ``R T dt``).
+    :param critical_ratio: critical pressure ratio b, in [0, linear_ratio).
+    :param inv_span: ``1 / (1 - b)``.
+    :param linear_ratio: ratio above which the flow is linear in the pressure difference.
+    :returns: the flow, positive from 1 to 2 (the shape of the inputs broadcast together; the
+        coefficient, the ratios and ``inv_span`` must not broadcast the pressures further).
+    """
+    p_hi = np.maximum(p1_pa, p2_pa)
+    ratio = np.minimum(p1_pa, p2_pa)
+    ratio /= p_hi
+    span = np.maximum(ratio, critical_ratio)
+    np.minimum(span, linear_ratio, out=span)
+    span -= critical_ratio
+    span *= inv_span
+    span *= span
+    subsonic = np.subtract(1.0, span, out=span)
+    np.sqrt(subsonic, out=subsonic)
+    laminar = np.subtract(1.0, ratio, out=ratio)
+    laminar *= 1.0 / (1.0 - linear_ratio)
+    np.minimum(laminar, 1.0, out=laminar)
+    flow = np.copysign(p_hi, p1_pa - p2_pa)
+    flow *= coefficient
+    flow *= subsonic
+    flow *= laminar
+    return flow
+
+
+def orifice_flow(p1_pa: float, p2_pa: float, coefficient: float, critical_ratio: float,
+                 inv_span: float) -> float:
+    """
+    Return the ISO 6358 flow from side 1 to side 2 of one orifice, in plain floats.
+
+    :func:`orifice_flows` for floats at the default linear ratio, operation for operation (so
+    both give the same result to the bit): the plant's step when few lines flow.
+
+    :param p1_pa: pressure on side 1, Pa absolute.
+    :param p2_pa: pressure on side 2, Pa absolute (the higher of both > 0).
+    :param coefficient: flow per Pa of upstream pressure (0: no flow).
+    :param critical_ratio: critical pressure ratio b.
+    :param inv_span: ``1 / (1 - b)``.
+    :returns: the flow, positive from 1 to 2.
+    """
+    if p1_pa >= p2_pa:
+        p_hi, ratio = p1_pa, p2_pa / p1_pa
+    else:
+        p_hi, ratio = p2_pa, p1_pa / p2_pa
+    span = ratio if ratio > critical_ratio else critical_ratio
+    if span > LINEAR_RATIO:
+        span = LINEAR_RATIO
+    span = (span - critical_ratio) * inv_span
+    subsonic = math.sqrt(1.0 - span * span)
+    laminar = (1.0 - ratio) * _LAMINAR
+    if laminar > 1.0:
+        laminar = 1.0
+    return math.copysign(p_hi, p1_pa - p2_pa) * coefficient * subsonic * laminar
+
+
 def signed_flow_kg_s(p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,
                      coefficient_kg_s_pa: npt.ArrayLike, critical_ratio: npt.ArrayLike,
                      linear_ratio: float = LINEAR_RATIO) -> np.float64 | FloatArray:
     """
     Vectorised ISO 6358 mass flow from side 1 to side 2 (negative when it flows from 2 to 1).
 
-    All inputs broadcast (numpy arrays or floats).  This is the kernel the plant calls at every
-    step, so it avoids branches: the ratio is clipped into ``[b, linear_ratio]`` for the square
-    root (1 when choked) and the laminar factor ``min(1, (1 - r) / (1 - linear_ratio))`` does
-    the linearisation.
+    All inputs broadcast (numpy arrays or floats); :func:`orifice_flows` computes it, with both
+    pressures floored at 1e-300 Pa (no flow between two vacua).
 
     :param p1_pa: pressure on side 1, Pa absolute (>= 0).
     :param p2_pa: pressure on side 2, Pa absolute (>= 0).
@@ -77,15 +149,14 @@ def signed_flow_kg_s(p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,
     :param linear_ratio: ratio above which the flow is linear in the pressure difference.
     :returns: mass flow, kg/s, positive from 1 to 2 (a numpy scalar for scalar inputs).
     """
-    p1 = np.asarray(p1_pa, dtype=float)
-    p2 = np.asarray(p2_pa, dtype=float)
-    p_hi = np.maximum(p1, p2)
-    ratio = np.minimum(p1, p2) / np.maximum(p_hi, 1e-300)
-    span = (np.minimum(np.maximum(ratio, critical_ratio), linear_ratio) - critical_ratio) / (
-        1.0 - np.asarray(critical_ratio, dtype=float))
-    subsonic = np.sqrt(1.0 - span * span)
-    laminar = np.minimum((1.0 - ratio) * (1.0 / (1.0 - linear_ratio)), 1.0)
-    return np.sign(p1 - p2) * coefficient_kg_s_pa * p_hi * subsonic * laminar
+    p1, p2, coefficient, b = np.broadcast_arrays(
+        np.maximum(np.asarray(p1_pa, dtype=float), _P_FLOOR_PA),
+        np.maximum(np.asarray(p2_pa, dtype=float), _P_FLOOR_PA),
+        np.asarray(coefficient_kg_s_pa, dtype=float), np.asarray(critical_ratio, dtype=float))
+    if p1.ndim == 0:  # orifice_flows works in place, on arrays
+        return orifice_flows(p1.reshape(1), p2.reshape(1), coefficient.reshape(1),
+                             b.reshape(1), 1.0 / (1.0 - b.reshape(1)), linear_ratio)[0]
+    return orifice_flows(p1, p2, coefficient, b, 1.0 / (1.0 - b), linear_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,6 +256,7 @@ class Orifice:
 
 
 __all__ = [
-    'ATMOSPHERE', 'CLOSED', 'flow_coefficient', 'LINEAR_RATIO', 'Orifice', 'RHO0_KG_M3',
-    'signed_flow_kg_s', 'SUPPLY', 'T0_K', 'VACUUM', 'validate_code', 'VALVE_NAMES',
+    'ATMOSPHERE', 'CLOSED', 'flow_coefficient', 'LINEAR_RATIO', 'Orifice', 'orifice_flow',
+    'orifice_flows', 'RHO0_KG_M3', 'signed_flow_kg_s', 'SUPPLY', 'T0_K', 'VACUUM',
+    'validate_code', 'VALVE_NAMES',
 ]
