@@ -30,6 +30,9 @@ that moment without supply or vacuum; venting instead would leave ``Q_p = 0`` an
 under gravity.
 """
 
+from __future__ import annotations
+
+from collections.abc import Iterable
 import dataclasses
 import math
 
@@ -38,8 +41,10 @@ from exo_pneumatic.model.chamber import closed_pressure_b_pa
 from exo_pneumatic.model.chamber import stiffness_at_pressures_nm_per_rad
 from exo_pneumatic.model.chamber import torque_at_pressures_nm
 from exo_pneumatic.model.checks import finite_fields
+from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.joints import JointSpec
 from exo_pneumatic.model.solver import solve
 from exo_pneumatic.model.solver import torque_range_nm
 from exo_pneumatic.model.valve_codes import ATMOSPHERE
@@ -54,18 +59,18 @@ ATMOSPHERE_MARGIN_PA = 10e3
 """Atmosphere fills or vents a line only this far from p_atm; beyond: supply or vacuum, Pa."""
 
 
-def _clamp(value, low, high):
+def _clamp(value: float, low: float, high: float) -> float:
     """Return ``min(max(value, low), high)`` for ``low < high`` (NaN stays NaN)."""
     return low if low > value else high if high < value else value
 
 
-def validate_mode(mode):
+def validate_mode(mode: object) -> str:
     """
     Return ``mode`` if it is a known mode.
 
     :raises ValueError: naming the allowed values otherwise.
     """
-    if mode not in MODES:
+    if not isinstance(mode, str) or mode not in MODES:
         raise ValueError('unknown mode {!r}; allowed: {}'.format(mode, ', '.join(MODES)))
     return mode
 
@@ -94,7 +99,7 @@ class DriveSettings:
         adds this spring towards the position where the loss was found, N m/rad.
     """
 
-    geometry: object = PAPER_GEOMETRY
+    geometry: DriveGeometry = PAPER_GEOMETRY
     p_floor_pa: float = 5e3
     p_ceil_pa: float = 600e3
     tolerance_pa: float = 1.5e3
@@ -110,7 +115,9 @@ class DriveSettings:
     robot_max_acceleration_rad_s2: float = 2.0
     degraded_stiffness_nm_per_rad: float = 5.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
+        if not isinstance(self.geometry, DriveGeometry):
+            raise ValueError('geometry must be a DriveGeometry, got {!r}'.format(self.geometry))
         finite_fields(self, (f.name for f in dataclasses.fields(self) if f.name != 'geometry'),
                       minimum=0.0)
         finite_fields(self, ('tolerance_pa', 'control_period_s', 'max_torque_step_nm',
@@ -174,34 +181,38 @@ class DriveController:
     :param mode: initial mode.
     """
 
-    def __init__(self, spec, settings=DriveSettings(), mode=PATIENT_IN_CHARGE):
+    def __init__(self, spec: JointSpec, settings: DriveSettings = DriveSettings(),
+                 mode: str = PATIENT_IN_CHARGE) -> None:
         self.spec = spec
         self.settings = settings
         self.gravity = GravityModel(mass_kg=spec.mass_kg, com_m=spec.com_m,
                                     horizontal_rad=spec.horizontal_rad)
         self.mode = validate_mode(mode)
-        self.command_rad = None
+        self.command_rad: float | None = None
         self.robot_goal_rad = spec.set_position_rad
         self.stiffness_targets = {PATIENT_IN_CHARGE: settings.patient_stiffness_nm_per_rad,
                                   ROBOT_IN_CHARGE: settings.robot_stiffness_nm_per_rad}
         self.set_position_rad = spec.set_position_rad
-        self.reference = None
+        self.reference: LineReference | None = None
         self.torque_clipped = False
-        self._geometry_at_set = None
-        self._target = None
-        self._target_key = None
-        self._torque_range = None
-        self._torque_range_key = None
+        # the geometry seen from the set position (DriveGeometry.shifted), kept with it
+        self._geometry_at_set = settings.geometry.shifted(
+            (spec.set_position_rad - spec.stroke_centre_rad) * settings.geometry.reel_radius_m)
+        self._target: LineReference | None = None
+        self._target_key: tuple[str, float, float] | None = None
+        # torque_range_nm of _torque_range_key (None: not computed yet)
+        self._torque_range = (0.0, 0.0)
+        self._torque_range_key: tuple[float, float, float, float] | None = None
         self._valves = [CLOSED, CLOSED]
-        self._last_pressure = [None, None]
+        self._last_pressure: list[float | None] = [None, None]
         self._last_valves = [CLOSED, CLOSED]
-        self._last_time_s = None
-        self.lost_lines = frozenset()
-        self.degraded_hold_rad = None
+        self._last_time_s: float | None = None
+        self.lost_lines: frozenset[int] = frozenset()
+        self.degraded_hold_rad: float | None = None
 
     # -- inputs -----------------------------------------------------------------------------
 
-    def set_mode(self, mode):
+    def set_mode(self, mode: str) -> None:
         """
         Switch mode; the reference ramps to the new target from where it is.
 
@@ -214,7 +225,7 @@ class DriveController:
         if mode == PATIENT_IN_CHARGE:
             self.command_rad = None
 
-    def set_command(self, position_rad):
+    def set_command(self, position_rad: float) -> float:
         """
         Set the robot_in_charge desired position, clamped to the range.
 
@@ -227,7 +238,7 @@ class DriveController:
         self.robot_goal_rad = self.command_rad
         return self.command_rad
 
-    def set_stiffness_target(self, mode, stiffness_nm_per_rad):
+    def set_stiffness_target(self, mode: str, stiffness_nm_per_rad: float) -> None:
         """
         Set the stiffness asked for in ``mode`` (0 = the least), N m/rad.
 
@@ -239,7 +250,7 @@ class DriveController:
                 stiffness_nm_per_rad))
         self.stiffness_targets[mode] = float(stiffness_nm_per_rad)
 
-    def hold(self):
+    def hold(self) -> tuple[int, int]:
         """
         Enter the safe state: both valves closed; the next :meth:`step` resynchronises.
 
@@ -250,7 +261,7 @@ class DriveController:
         self._last_pressure = [None, None]
         return CLOSED, CLOSED
 
-    def set_lost_lines(self, lines):
+    def set_lost_lines(self, lines: Iterable[int]) -> None:
         """
         Declare lines lost (0 a, 1 b): their pressure follows a reservoir whatever is commanded.
 
@@ -260,17 +271,18 @@ class DriveController:
         """
         if lines == self.lost_lines:
             return
-        lines = frozenset(lines)
-        if not lines <= {0, 1}:
-            raise ValueError('lost lines must be 0 (a) or 1 (b), got {}'.format(sorted(lines)))
-        if lines != self.lost_lines:
-            self.lost_lines = lines
+        lost = frozenset(lines)
+        if not lost <= {0, 1}:
+            raise ValueError('lost lines must be 0 (a) or 1 (b), got {}'.format(sorted(lost)))
+        if lost != self.lost_lines:
+            self.lost_lines = lost
             self.reference = None
             self.degraded_hold_rad = None
 
     # -- the control cycle ------------------------------------------------------------------
 
-    def step(self, time_s, position_rad, velocity_rad_s, pa_pa, pb_pa):
+    def step(self, time_s: float, position_rad: float, velocity_rad_s: float, pa_pa: float,
+             pb_pa: float) -> DriveOutput:
         """
         Run one control cycle on valid measurements and return a :class:`DriveOutput`.
 
@@ -290,23 +302,23 @@ class DriveController:
             return self._step_degraded(position_rad, pa_pa, pb_pa)
 
         mode = self.mode
-        if self.reference is None:
-            self._resync(position_rad, pa_pa, pb_pa)
+        ref = self.reference
+        if ref is None:
+            ref = self._resync(position_rad, pa_pa, pb_pa)
         elif mode == PATIENT_IN_CHARGE:
             if abs(position_rad - self.set_position_rad) > s.follow_threshold_rad:
-                self._resync(position_rad, pa_pa, pb_pa)
+                ref = self._resync(position_rad, pa_pa, pb_pa)
         else:
             self._advance_set_position(dt)
 
         target = self._target_reference()
-        if self.reference is not target:
-            self._ramp_reference(target, dt)
+        if ref is not target:
+            ref = self._ramp_reference(ref, target, dt)
 
         geometry = s.geometry
         set_position = self.set_position_rad
         x = (position_rad - set_position) * geometry.reel_radius_m
         geom = self._geometry_at_set
-        ref = self.reference
         ref_a_open = ref.a_open
         ref_b_open = ref.b_open
         p_atm = geometry.p_atm_pa
@@ -350,7 +362,7 @@ class DriveController:
                            set_position, tracking,
                            (ref.pa0_pa - ref.pb0_pa) * geom.torque_per_pa)
 
-    def _step_degraded(self, position_rad, pa_pa, pb_pa):
+    def _step_degraded(self, position_rad: float, pa_pa: float, pb_pa: float) -> DriveOutput:
         """One line lost: servo the other so that Q_p compensates gravity where the joint is."""
         if self.degraded_hold_rad is None:
             self.degraded_hold_rad = self.spec.clamp(position_rad)
@@ -383,23 +395,24 @@ class DriveController:
 
     # -- internals --------------------------------------------------------------------------
 
-    def _clip(self, pressure_pa):
+    def _clip(self, pressure_pa: float) -> float:
         return _clamp(pressure_pa, self.settings.p_floor_pa, self.settings.p_ceil_pa)
 
-    def _move_set_position(self, position_rad):
+    def _move_set_position(self, position_rad: float) -> None:
         position_rad = self.spec.clamp(position_rad)
-        if position_rad != self.set_position_rad or self._geometry_at_set is None:
+        if position_rad != self.set_position_rad:
             self.set_position_rad = position_rad
             geometry = self.settings.geometry
             offset = (position_rad - self.spec.stroke_centre_rad) * geometry.reel_radius_m
             self._geometry_at_set = geometry.shifted(offset)
 
-    def _resync(self, position_rad, pa_pa, pb_pa):
+    def _resync(self, position_rad: float, pa_pa: float, pb_pa: float) -> LineReference:
         """Re-trap at the current position: the reference becomes the measured pressures."""
         self._move_set_position(position_rad)
         self.reference = LineReference(False, self._clip(pa_pa), False, self._clip(pb_pa))
+        return self.reference
 
-    def _advance_set_position(self, dt):
+    def _advance_set_position(self, dt: float) -> None:
         s = self.settings
         # After a hold or a restart the set position resynchronises where the joint is and
         # then returns to the goal at the bounded speed.
@@ -416,13 +429,14 @@ class DriveController:
         step = min(abs(error), speed * dt)
         self._move_set_position(self.set_position_rad + math.copysign(step, error))
 
-    def _target_reference(self):
+    def _target_reference(self) -> LineReference:
         """Return the solver's configuration for the current mode at the set position."""
         s = self.settings
         stiffness = self.stiffness_targets[self.mode]
         key = (self.mode, self.set_position_rad, stiffness)
-        if key == self._target_key:
-            return self._target
+        target = self._target
+        if target is not None and key == self._target_key:
+            return target
         geom = self._geometry_at_set
         torque = self.gravity.compensation_nm(self.set_position_rad)
         # torque_range_nm depends on the geometry through (s1 + s2) r and p_atm only, which
@@ -436,14 +450,15 @@ class DriveController:
         clipped = min(max(torque, q_min + margin), q_max - margin)
         self.torque_clipped = clipped != torque
         config = solve(clipped, stiffness, geom, s.p_floor_pa, s.p_ceil_pa)
-        self._target = LineReference(config.a_open, config.pa0_pa, config.b_open, config.pb0_pa)
+        target = LineReference(config.a_open, config.pa0_pa, config.b_open, config.pb0_pa)
+        self._target = target
         self._target_key = key
-        return self._target
+        return target
 
-    def _ramp_reference(self, target, dt):
-        """Move the reference towards ``target``, both lines together, at a bounded rate."""
+    def _ramp_reference(self, ref: LineReference, target: LineReference,
+                        dt: float) -> LineReference:
+        """Move ``ref`` towards ``target``, both lines together, at a bounded rate; return it."""
         s = self.settings
-        ref = self.reference
         p_atm = s.geometry.p_atm_pa
         # Interpolate open lines as lines closed at atmospheric pressure: opening or closing
         # a line at p_atm changes nothing, so the open/closed switch itself is bumpless.
@@ -457,7 +472,7 @@ class DriveController:
             allowed = min(allowed, largest * s.max_torque_step_nm / (c * abs(da - db)))
         if largest <= allowed:
             self.reference = target
-            return
+            return target
         f = allowed / largest
         pa0 = ref.pa0_pa + f * da
         pb0 = ref.pb0_pa + f * db
@@ -466,8 +481,9 @@ class DriveController:
         b_open = ref.b_open and target.b_open
         self.reference = LineReference(a_open, p_atm if a_open else pa0,
                                        b_open, p_atm if b_open else pb0)
+        return self.reference
 
-    def _line_valve(self, line, is_open, target_pa, measured_pa):
+    def _line_valve(self, line: int, is_open: bool, target_pa: float, measured_pa: float) -> int:
         """Return the valve code that brings ``line`` to its reference (bang-bang, trapping)."""
         s = self.settings
         p_atm = s.geometry.p_atm_pa

@@ -53,10 +53,7 @@ class ClosedLoop:
         self.settings = settings
         self.rate_hz = rate_hz
         self.controllers = [DriveController(spec, settings, mode=mode) for spec in self.specs]
-        # DriveSettings.geometry is hinted `object` (drive_control is not checked yet): a
-        # DriveGeometry; this ignore goes (warn_unused_ignores) once that hint says so
-        params = [plant_params(spec, settings.geometry,  # type: ignore[arg-type]
-                               **(plant_overrides or {}))
+        params = [plant_params(spec, settings.geometry, **(plant_overrides or {}))
                   for spec in self.specs]
         kwargs = dict(plant_kwargs or {})
         kwargs.setdefault('initial_positions_rad', [s.set_position_rad for s in self.specs])
