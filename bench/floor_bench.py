@@ -15,7 +15,7 @@ measured exactly as for the stack (:mod:`stack_bench`): ``perf_counter`` stamps 
 publications, ``process_time`` over the window.
 
 ``--raw``: the same with serialised messages, as the stack sends its per-cycle topics: the
-source packs its JointState with :class:`exo_pneumatic.cdr.JointStateEncoder`, the relays take
+source packs its JointState with :class:`exo_pneumatic.ros.cdr.JointStateEncoder`, the relays take
 bytes (``raw=True``) and republish them unchanged: the lowest cost rclpy offers.
 """
 

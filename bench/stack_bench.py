@@ -45,7 +45,7 @@ def apply_variants(stack, variants):
     """
     Apply the experiments named in ``variants`` to a built stack (monkeypatching only).
 
-    :param stack: the :class:`exo_pneumatic.bringup.Stack` (executor not spun yet).
+    :param stack: the :class:`exo_pneumatic.ros.bringup.Stack` (executor not spun yet).
     :param variants: iterable of :data:`VARIANTS` keys ('no_clock' is applied at build).
     """
     drives = list(stack.drives.values())

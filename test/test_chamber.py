@@ -1,4 +1,4 @@
-"""Tests of exo_pneumatic.chamber against the paper's closed forms (eq. 2-18)."""
+"""Tests of exo_pneumatic.model.chamber against the paper's closed forms (eq. 2-18)."""
 
 import dataclasses
 import math

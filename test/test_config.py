@@ -6,6 +6,7 @@ import os
 from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.ros.bringup import default_params_file
 from exo_pneumatic.ros.drive_node import TUNING
 from exo_pneumatic.ros.params import JOINT_FIELDS
 import pytest
@@ -19,6 +20,11 @@ PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 def config():
     with open(PATH) as handle:
         return yaml.safe_load(handle)
+
+
+def test_the_executables_find_this_file_in_the_source_tree():
+    # bringup and session start with the source tree's file (share/'s only when installed)
+    assert os.path.samefile(default_params_file(), PATH)
 
 
 def test_every_section_is_a_node_with_ros_parameters(config):

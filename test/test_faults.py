@@ -1,7 +1,7 @@
 """
 Faults injected in the closed loop: detection time, the state reached, how far the arm moved.
 
-Most cases run the pure closed loop (:mod:`exo_pneumatic.loop`: the same DriveController and
+Most cases run the pure closed loop (:mod:`exo_pneumatic.sim.loop`: the same DriveController and
 plant as the nodes) under the same :func:`supervised_step` the drive node calls, so the ROS
 layer adds nothing; the last tests inject through the plant's ``fault.*`` parameters in the
 in-process ROS stack and read ``drive_state`` and ``/diagnostics``.  Detection times are in

@@ -1,4 +1,4 @@
-"""Tests of exo_pneumatic.gravity: Q_g, eq. 19 and the transparency figure of merit."""
+"""Tests of exo_pneumatic.model.gravity: Q_g, eq. 19 and the transparency figure of merit."""
 
 import dataclasses
 import math

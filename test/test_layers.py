@@ -12,7 +12,8 @@ package or a third-party top-level name:
   or ``bag/``, nothing imports upwards;
 * no module takes a name starting with ``_`` from another module of the package, neither as
   ``from x import _y`` nor as ``x._y`` on an imported module;
-* every module sits in a layer (a module added at the top of the package fails).
+* every module sits in a layer (a module added at the top of the package fails) and is named
+  in the layout table of docs/development.md.
 
 The checker itself is tested on planted violations (:func:`test_checker_finds_planted_violations`).
 """
@@ -238,6 +239,44 @@ def test_the_package_keeps_its_layers():
 def test_known_private_imports_are_not_stale():
     stale = KNOWN_PRIVATE_IMPORTS - private_imports(package_modules())
     assert not stale, 'remove from KNOWN_PRIVATE_IMPORTS: {}'.format(sorted(stale))
+
+
+def layout_table(text):
+    """
+    Return the module paths a Markdown table names, row by row.
+
+    A row names ``exo_pneumatic/<dir>/`` (or a file in it) in its first cell and the modules
+    of that directory as `` `name.py` `` anywhere in the row.
+
+    :param text: the Markdown page.
+    :returns: a set of repository paths such as ``exo_pneumatic/model/geometry.py``.
+    """
+    named = set()
+    for line in text.splitlines():
+        cells = line.split('|')
+        if len(cells) < 3 or '`{}/'.format(PACKAGE) not in cells[1]:
+            continue
+        first = cells[1].strip().strip('`').split('`')[0]
+        directory = first if first.endswith('/') else os.path.dirname(first) + '/'
+        for token in line.split('`'):
+            if token.endswith('.py'):
+                named.add(token if token.startswith(PACKAGE + '/') else directory + token)
+    return named
+
+
+def test_every_module_is_in_the_layout_table():
+    with open(DEVELOPMENT_MD, encoding='utf-8') as stream:
+        named = layout_table(stream.read())
+    modules = package_modules()
+    packages = _packages(modules)
+    paths = {'/'.join(m.split('.')) + ('/__init__.py' if m in packages else '.py')
+             for m in modules}
+    missing = sorted(p for p in paths if not p.endswith('__init__.py') and p not in named)
+    assert not missing, 'the layout table of docs/development.md lacks {}'.format(
+        ', '.join(missing))
+    stale = sorted(named - paths)
+    assert not stale, 'the layout table of docs/development.md names {}'.format(
+        ', '.join(stale))
 
 
 @pytest.mark.parametrize('layer', ['model', 'plant', 'control', 'sim', 'ros', 'session',

@@ -1,4 +1,4 @@
-"""Tests of the ``paper`` executable (exo_pneumatic.paper_cli), run in-process."""
+"""Tests of the ``paper`` executable (exo_pneumatic.paper.paper_cli), run in-process."""
 
 import csv
 import io

@@ -1,4 +1,4 @@
-"""Tests of exo_pneumatic.profiles: the paper's pressure profiles A, B, C (section 3)."""
+"""Tests of exo_pneumatic.model.profiles: the paper's pressure profiles A, B, C (section 3)."""
 
 import dataclasses
 

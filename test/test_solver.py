@@ -1,4 +1,4 @@
-"""Tests of exo_pneumatic.solver: the inverse drive model and the (Q, K) envelope."""
+"""Tests of exo_pneumatic.model.solver: the inverse drive model and the (Q, K) envelope."""
 
 import math
 import time

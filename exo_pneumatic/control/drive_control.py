@@ -176,7 +176,7 @@ class DriveController:
     """
     One joint's drive: call :meth:`step` every control cycle with fresh, valid measurements.
 
-    :param spec: the joint (:class:`exo_pneumatic.joints.JointSpec`).
+    :param spec: the joint (:class:`exo_pneumatic.model.joints.JointSpec`).
     :param settings: the drive's :class:`DriveSettings`.
     :param mode: initial mode.
     """

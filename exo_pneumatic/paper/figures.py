@@ -75,7 +75,7 @@ def gravity_data(geometry=PAPER_GEOMETRY, gravity=gravity_mod.DEFAULT_GRAVITY,
     :param theta_set_rad: joint angle of the set position, rad.
     :returns: dict with ``q_rad``, ``torque_g_nm`` (arrays) and ``cases``: list of dicts
         ``{'profile', 'point', 'config' (ProfilePoint), 'torque_p_nm', 'torque_h_nm',
-        'transparency' (see :func:`exo_pneumatic.gravity.transparency`)}``.
+        'transparency' (see :func:`exo_pneumatic.model.gravity.transparency`)}``.
     :raises ValueError: on invalid inputs.
     """
     if isinstance(n_points, bool) or not isinstance(n_points, int) or n_points < 2:

@@ -52,7 +52,7 @@ def status_level(state, monitor_level):
 
 def drive_status(drive):
     """
-    Return the ``DiagnosticStatus`` of a :class:`exo_pneumatic.drive_node.JointDrive`.
+    Return the ``DiagnosticStatus`` of a :class:`exo_pneumatic.ros.drive_node.JointDrive`.
 
     :param drive: the drive node (read only).
     """

@@ -93,7 +93,8 @@ def declare_joint(node, joint, fields=None):
     """
     Declare ``<joint>.<field>`` for the given fields and return the :class:`JointSpec`.
 
-    :param joint: joint name; its defaults come from :func:`exo_pneumatic.joints.default_spec`.
+    :param joint: joint name; its defaults come from
+        :func:`exo_pneumatic.model.joints.default_spec`.
     :param fields: the fields to declare (default all); the others keep their defaults.
     :raises ValueError: for an unknown joint or inconsistent values.
     """
