@@ -14,10 +14,10 @@ import subprocess
 import sys
 import time
 
-from exo_pneumatic import spinning
-from exo_pneumatic import topics
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.qos import LATCHED_QOS
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.qos import LATCHED_QOS
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node

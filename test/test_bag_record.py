@@ -15,8 +15,8 @@ import sys
 import time
 
 from exo_pneumatic.bag import metadata as bag_metadata
-from exo_pneumatic.bag.writer import has_summary
-from exo_pneumatic.bag.writer import recover
+from exo_pneumatic.bag.recovery import has_summary
+from exo_pneumatic.bag.recovery import recover
 import pytest
 
 rosbags_typesys = pytest.importorskip('rosbags.typesys')

@@ -13,10 +13,10 @@ import shutil
 
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag import msgdefs
+from exo_pneumatic.bag.recovery import has_summary
+from exo_pneumatic.bag.recovery import recover
 from exo_pneumatic.bag.writer import BagWriter
-from exo_pneumatic.bag.writer import has_summary
 from exo_pneumatic.bag.writer import LIBRARY
-from exo_pneumatic.bag.writer import recover
 import numpy as np
 import pytest
 from test_mcap_records import check_file_indexes

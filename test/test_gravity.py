@@ -1,10 +1,10 @@
-"""Tests of exo_pneumatic.gravity: Q_g, eq. 19 and the transparency figure of merit."""
+"""Tests of exo_pneumatic.model.gravity: Q_g, eq. 19 and the transparency figure of merit."""
 
 import dataclasses
 import math
 
-from exo_pneumatic import gravity
-from exo_pneumatic.geometry import DriveGeometry
+from exo_pneumatic.model import gravity
+from exo_pneumatic.model.geometry import DriveGeometry
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st

@@ -11,11 +11,11 @@ scenario with its figure).
 import signal
 import time
 
-from exo_pneumatic import topics
-from exo_pneumatic.joints import arm_joints
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.qos import COMMAND_QOS
-from exo_pneumatic.qos import STATE_QOS
+from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.qos import COMMAND_QOS
+from exo_pneumatic.ros.qos import STATE_QOS
 import lab_graph
 from lab_graph import start
 from lab_graph import stop
@@ -221,7 +221,7 @@ def test_every_stop_signal_leaves_every_valve_closed_within_a_second(lab, signal
 
 
 def test_sim_time_drive_holds_without_clock_and_when_the_clock_stops(lab):
-    from exo_pneumatic.drive_node import JointDrive
+    from exo_pneumatic.ros.drive_node import JointDrive
     from rclpy.parameter import Parameter
     joint = 'right_j5'
     drive = JointDrive(joint=joint, context=lab.context,

@@ -1,10 +1,10 @@
-"""Tests of exo_pneumatic.profiles: the paper's pressure profiles A, B, C (section 3)."""
+"""Tests of exo_pneumatic.model.profiles: the paper's pressure profiles A, B, C (section 3)."""
 
 import dataclasses
 
-from exo_pneumatic import profiles
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model import profiles
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import pytest
 
 P_ATM = 100e3

@@ -13,7 +13,7 @@ first message) and the flattened fields (see :func:`exo_pneumatic.bag.reader.fla
 ``plot`` writes PNG time series of joint positions / efforts (``/joint_states``), chamber
 pressures (``/exo/*/pressure_a|b``), effort (``/exo/*/effort``) and stiffness
 (``/exo/*/stiffness``), whichever exist. ``recover`` makes a hard-killed recording readable
-(see :func:`exo_pneumatic.bag.writer.recover`); it refuses a bag a live recorder is writing.
+(see :func:`exo_pneumatic.bag.recovery.recover`); it refuses a bag a live recorder is writing.
 Errors go to stderr with exit status 2.
 """
 
@@ -29,8 +29,8 @@ from exo_pneumatic.bag.reader import bag_summary
 from exo_pneumatic.bag.reader import BagError
 from exo_pneumatic.bag.reader import flatten
 from exo_pneumatic.bag.reader import iter_messages
-from exo_pneumatic.bag.writer import recover
-from exo_pneumatic.bag.writer import RecoveryError
+from exo_pneumatic.bag.recovery import recover
+from exo_pneumatic.bag.recovery import RecoveryError
 
 PLOT_GROUPS = (
     # (file stem, title, y label, topic patterns, scale)

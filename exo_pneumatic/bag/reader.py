@@ -17,7 +17,7 @@ import importlib
 import os
 
 from exo_pneumatic.bag import metadata as bag_metadata
-from exo_pneumatic.bag.writer import _file_order
+from exo_pneumatic.bag.recovery import file_order
 
 
 class BagError(Exception):
@@ -55,7 +55,7 @@ def bag_files(path):
         if files:
             return files
     files = sorted(glob.glob(os.path.join(path, '*.mcap')),
-                   key=lambda name: _file_order(os.path.basename(name)))
+                   key=lambda name: file_order(os.path.basename(name)))
     if not files:
         raise BagError('no .mcap file in {}'.format(path))
     return files
@@ -76,20 +76,20 @@ def _live_recording(path):
 
 
 def _summary(path):
-    from exo_pneumatic.bag.writer import _corrupt_errors
-    from exo_pneumatic.bag.writer import _MIN_FINISHED_SIZE
-    from exo_pneumatic.bag.writer import _seeking_reader
+    from exo_pneumatic.bag.recovery import corrupt_errors
+    from exo_pneumatic.bag.recovery import MIN_FINISHED_SIZE
+    from exo_pneumatic.bag.recovery import seeking_reader
     summary = damage = None
     try:
         with open(path, 'rb') as stream:
             size = os.fstat(stream.fileno()).st_size
-            if size < _MIN_FINISHED_SIZE:
+            if size < MIN_FINISHED_SIZE:
                 damage = 'only {} bytes'.format(size)
             else:
-                summary = _seeking_reader(stream, size).get_summary()
+                summary = seeking_reader(stream, size).get_summary()
     except OSError as error:
         raise BagError('cannot read {}: {}'.format(path, error.strerror or error))
-    except _corrupt_errors() as error:
+    except corrupt_errors() as error:
         damage = error
     if summary is None:
         live = _live_recording(path)

@@ -1,12 +1,13 @@
 """
 Physics of the simulated plant: valves, chamber air and the arm of every joint (no ROS).
 
-Per joint (vectorised over joints with numpy), at a fixed step (default 1 kHz):
+Per joint (vectorised over joints with numpy), at a fixed step (default 1 kHz), with the
+parameters of :mod:`exo_pneumatic.plant.params`:
 
 - piston deviation ``x = (q - stroke_centre) r`` (eq. 13), chamber volumes
   ``V_a = A (X0 - x) + Vdead_a``, ``V_b = A (L - X0 + x) + Vdead_b``, ``A = s1 + s2``;
-- line mass flow through the valve in effect (ISO 6358, :mod:`exo_pneumatic.valves`) from the
-  supply, to the vacuum or to/from the atmosphere, plus an injected leak to atmosphere;
+- line mass flow through the valve in effect (ISO 6358, :mod:`exo_pneumatic.plant.valves`) from
+  the supply, to the vacuum or to/from the atmosphere, plus an injected leak to atmosphere;
 - chamber gas: ``dp/dt = (n / V) (R T m_dot - p dV/dt)``.  The state integrated is the
   polytropic constant ``c = p V^n`` with ``dc/dt = n R T V^(n-1) m_dot``: a closed chamber keeps
   ``c`` exactly, so it follows eq. 6/9 (``p V^n = const``) to rounding at any step size;
@@ -22,25 +23,21 @@ Faults are injected with ``set_leak``, ``set_stuck_valve``, ``set_sensor_fault``
 from __future__ import annotations
 
 from collections.abc import Iterable
-import dataclasses
 import math
 from typing import Any
-from typing import Protocol
 from typing import TypeAlias
 
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.geometry import PAPER_GEOMETRY
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.valves import ATMOSPHERE
-from exo_pneumatic.valves import CLOSED
-from exo_pneumatic.valves import flow_coefficient
-from exo_pneumatic.valves import LINEAR_RATIO
-from exo_pneumatic.valves import Orifice
-from exo_pneumatic.valves import RHO0_KG_M3
-from exo_pneumatic.valves import SUPPLY
-from exo_pneumatic.valves import T0_K
-from exo_pneumatic.valves import VACUUM
-from exo_pneumatic.valves import validate_code
+from exo_pneumatic.model.checks import finite
+from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import SUPPLY
+from exo_pneumatic.model.valve_codes import VACUUM
+from exo_pneumatic.model.valve_codes import validate_code
+from exo_pneumatic.plant.params import check_critical_ratio
+from exo_pneumatic.plant.params import JointPlantParams
+from exo_pneumatic.plant.params import ValveSupply
+from exo_pneumatic.plant.valves import flow_coefficient
+from exo_pneumatic.plant.valves import orifice_flow
+from exo_pneumatic.plant.valves import orifice_flows
 import numpy as np
 import numpy.typing as npt
 
@@ -52,7 +49,6 @@ _C_FLOOR = 1e-200
 SENSOR_FAULTS = ('freeze', 'dropout', 'offset', 'out_of_range')
 _SCALAR_LINES = 12
 """Up to this many flowing lines, a step computes their flows one by one in plain floats."""
-_LAMINAR = 1.0 / (1.0 - LINEAR_RATIO)
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 """An array of floats (float64)."""
@@ -60,195 +56,6 @@ JointRef: TypeAlias = str | int | np.integer[Any]
 """A joint of the plant, by name or by index."""
 _OrificeParams: TypeAlias = tuple[float, float, float, float]
 """One line's orifice in floats: reservoir pressure, coefficient, b, ``1 / (1 - b)``."""
-_Bank: TypeAlias = tuple[FloatArray, ...]
-"""The orifice parameters as arrays, in the order of :data:`_OrificeParams`."""
-
-
-class GravityTorque(Protocol):
-    """
-    What the plant needs of a segment's gravity model (:class:`GravityModel` is one).
-
-    A model that also has ``peak_torque_nm`` and ``horizontal_rad`` and gives
-    ``-peak_torque_nm cos(theta - horizontal_rad)`` is evaluated vectorised; any other is
-    called joint by joint, at every step.
-    """
-
-    def torque_nm(self, theta_rad: float) -> float:
-        """Return the resistive gravity torque at the joint angle ``theta_rad``, N m."""
-
-
-def _finite(name: str, value: object, minimum: float | None = None,
-            open_min: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    if minimum is not None:
-        if open_min and value <= minimum:
-            raise ValueError('{} must be > {}, got {!r}'.format(name, minimum, value))
-        if not open_min and value < minimum:
-            raise ValueError('{} must be >= {}, got {!r}'.format(name, minimum, value))
-    return value
-
-
-@dataclasses.dataclass(frozen=True)
-class ValveSupply:
-    """
-    Pressure sources and valve seats shared by every line (absolute pressures, Pa).
-
-    The conductances give, for the paper's chamber ``(s1 + s2) X0 = 95.6 cm^3``: filling from
-    600 kPa at ``R T C p_s rho0 / V = 0.63 MPa/s`` (about 3 kPa per 5 ms control period) while
-    choked, emptying to full vacuum exponentially with ``tau = V / (R T C rho0) = 0.48 s``, and
-    venting through the same seat as the vacuum valve.
-
-    :param supply_pa: supply pressure, Pa (the ceiling, 600 kPa).
-    :param vacuum_pa: vacuum pressure, Pa (0: the paper's full vacuum; the lab uses 5 kPa).
-    :param atmosphere_pa: atmospheric pressure, Pa (paper: 100 kPa).
-    :param temperature_k: gas temperature everywhere (isothermal supply and chambers), K.
-    :param gas_constant_j_kg_k: specific gas constant of air, J/(kg K).
-    :param supply_conductance_m3_s_pa: ISO 6358 sonic conductance of the supply valve.
-    :param vacuum_conductance_m3_s_pa: sonic conductance of the vacuum valve.
-    :param atmosphere_conductance_m3_s_pa: sonic conductance of the vent valve.
-    :param supply_critical_ratio: critical ratio b of the supply valve.
-    :param vacuum_critical_ratio: critical ratio b of the vacuum valve.
-    :param atmosphere_critical_ratio: critical ratio b of the vent valve.
-    """
-
-    supply_pa: float = 600e3
-    vacuum_pa: float = 0.0
-    atmosphere_pa: float = 100e3
-    temperature_k: float = 293.15
-    gas_constant_j_kg_k: float = 287.0
-    supply_conductance_m3_s_pa: float = 1.0e-9
-    vacuum_conductance_m3_s_pa: float = 2.0e-9
-    atmosphere_conductance_m3_s_pa: float = 2.0e-9
-    supply_critical_ratio: float = 0.3
-    vacuum_critical_ratio: float = 0.3
-    atmosphere_critical_ratio: float = 0.3
-
-    def __post_init__(self) -> None:
-        for name in ('supply_pa', 'vacuum_pa', 'atmosphere_pa'):
-            _finite(name, getattr(self, name), minimum=0.0)
-        for name in ('temperature_k', 'gas_constant_j_kg_k'):
-            _finite(name, getattr(self, name), minimum=0.0, open_min=True)
-        for line in ('supply', 'vacuum', 'atmosphere'):
-            Orifice(_finite(line + '_conductance_m3_s_pa',
-                            getattr(self, line + '_conductance_m3_s_pa'), minimum=0.0),
-                    _ratio(line + '_critical_ratio', getattr(self, line + '_critical_ratio')))
-
-    @property
-    def supply_orifice(self) -> Orifice:
-        """Return the supply valve seat as an :class:`Orifice`."""
-        return Orifice(self.supply_conductance_m3_s_pa, self.supply_critical_ratio)
-
-    @property
-    def vacuum_orifice(self) -> Orifice:
-        """Return the vacuum valve seat as an :class:`Orifice`."""
-        return Orifice(self.vacuum_conductance_m3_s_pa, self.vacuum_critical_ratio)
-
-    @property
-    def atmosphere_orifice(self) -> Orifice:
-        """Return the vent valve seat as an :class:`Orifice`."""
-        return Orifice(self.atmosphere_conductance_m3_s_pa, self.atmosphere_critical_ratio)
-
-
-def _orifice_flow(p_res: float, k: float, b: float, inv_span: float, p: float) -> float:
-    """
-    Return one line's flow from its reservoir into the chamber, as ``R T m_dot dt``.
-
-    :func:`exo_pneumatic.valves.signed_flow_kg_s` for floats, operation for operation the
-    vectorised :meth:`PneumaticPlant._flows` (so both give the same result to the bit).
-
-    :param p_res: reservoir pressure, Pa.
-    :param k: flow coefficient per Pa of the upstream pressure (0: no flow).
-    :param b: critical pressure ratio.
-    :param inv_span: ``1 / (1 - b)``.
-    :param p: chamber pressure, Pa (> 0).
-    """
-    if p_res >= p:
-        p_hi, ratio = p_res, p / p_res
-    else:
-        p_hi, ratio = p, p_res / p
-    span = ratio if ratio > b else b
-    if span > LINEAR_RATIO:
-        span = LINEAR_RATIO
-    span = (span - b) * inv_span
-    subsonic = math.sqrt(1.0 - span * span)
-    laminar = (1.0 - ratio) * _LAMINAR
-    if laminar > 1.0:
-        laminar = 1.0
-    return math.copysign(p_hi, p_res - p) * k * subsonic * laminar
-
-
-def _ratio(name: str, value: object) -> float:
-    value = _finite(name, value, minimum=0.0)
-    if value >= LINEAR_RATIO:
-        raise ValueError('{} must be < {}, got {!r}'.format(name, LINEAR_RATIO, value))
-    return value
-
-
-@dataclasses.dataclass(frozen=True)
-class JointPlantParams:
-    """
-    Mechanics of one simulated joint.
-
-    The piston sits at ``geometry.x0_m`` when the joint angle equals ``stroke_centre_rad``.
-
-    :param name: joint name (e.g. ``right_j5``).
-    :param geometry: drive geometry (paper defaults; n and dead volumes from here).
-    :param stroke_centre_rad: joint angle at which the piston is at X0, rad.
-    :param lower_rad: lower hard stop, rad.
-    :param upper_rad: upper hard stop, rad (> lower; the range must fit in the stroke).
-    :param inertia_kgm2: inertia J of arm, transmission and pistons about the joint, kg m^2.
-    :param viscous_nms_per_rad: viscous friction b, N m s/rad.
-    :param coulomb_nm: Coulomb friction Fc, N m.
-    :param coulomb_velocity_rad_s: velocity v_eps of the ``tanh`` regularisation, rad/s.
-    :param gravity: gravity model of the driven segment.
-    """
-
-    name: str
-    geometry: DriveGeometry = PAPER_GEOMETRY
-    stroke_centre_rad: float = 0.0
-    lower_rad: float = -0.5
-    upper_rad: float = 0.5
-    inertia_kgm2: float = 0.05
-    viscous_nms_per_rad: float = 0.3
-    coulomb_nm: float = 0.05
-    coulomb_velocity_rad_s: float = 0.02
-    gravity: GravityTorque = dataclasses.field(default_factory=GravityModel)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise ValueError('name must be a non-empty string, got {!r}'.format(self.name))
-        if not isinstance(self.geometry, DriveGeometry):
-            raise ValueError('geometry must be a DriveGeometry, got {!r}'.format(self.geometry))
-        if not callable(getattr(self.gravity, 'torque_nm', None)):
-            raise ValueError('gravity must have torque_nm(theta_rad), got {!r}'.format(
-                self.gravity))
-        for name in ('stroke_centre_rad', 'lower_rad', 'upper_rad'):
-            _finite(name, getattr(self, name))
-        _finite('inertia_kgm2', self.inertia_kgm2, minimum=0.0, open_min=True)
-        _finite('viscous_nms_per_rad', self.viscous_nms_per_rad, minimum=0.0)
-        _finite('coulomb_nm', self.coulomb_nm, minimum=0.0)
-        _finite('coulomb_velocity_rad_s', self.coulomb_velocity_rad_s, minimum=0.0,
-                open_min=True)
-        if not self.lower_rad < self.upper_rad:
-            raise ValueError('lower_rad must be < upper_rad, got {!r} >= {!r} ({})'.format(
-                self.lower_rad, self.upper_rad, self.name))
-        r = self.geometry.reel_radius_m
-        x_hi = (self.upper_rad - self.stroke_centre_rad) * r
-        x_lo = (self.lower_rad - self.stroke_centre_rad) * r
-        if not x_hi < self.geometry.x_max_m:
-            raise ValueError(
-                'upper_rad {!r} of {} puts the piston at x = {:.4g} m, beyond the stroke '
-                'x_max_m = {:.4g} m'.format(
-                    self.upper_rad, self.name, x_hi, self.geometry.x_max_m))
-        if not x_lo > self.geometry.x_min_m:
-            raise ValueError(
-                'lower_rad {!r} of {} puts the piston at x = {:.4g} m, beyond the stroke '
-                'x_min_m = {:.4g} m'.format(
-                    self.lower_rad, self.name, x_lo, self.geometry.x_min_m))
 
 
 class PneumaticPlant:
@@ -285,12 +92,12 @@ class PneumaticPlant:
             raise ValueError('joints must have unique names, got {!r}'.format(names))
         if not isinstance(supply, ValveSupply):
             raise ValueError('supply must be a ValveSupply, got {!r}'.format(supply))
-        self._dt = _finite('step_s', step_s, minimum=0.0, open_min=True)
+        self._dt = finite('step_s', step_s, minimum=0.0, open_min=True)
         if self._dt > 0.01:
             raise ValueError('step_s must be <= 0.01 s for a stable integration, got {!r}'.format(
                 step_s))
-        self._noise_pa = _finite('noise_std_pa', noise_std_pa, minimum=0.0)
-        self._noise_rad = _finite('position_noise_std_rad', position_noise_std_rad, minimum=0.0)
+        self._noise_pa = finite('noise_std_pa', noise_std_pa, minimum=0.0)
+        self._noise_rad = finite('position_noise_std_rad', position_noise_std_rad, minimum=0.0)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError('seed must be a non-negative integer, got {!r}'.format(seed))
         rng_p, rng_q = np.random.SeedSequence(int(seed)).spawn(2)
@@ -306,8 +113,6 @@ class PneumaticPlant:
         self._area = np.array([g.area_m2 for g in geo])
         self._r = np.array([g.reel_radius_m for g in geo])
         self._torque_per_pa = self._area * self._r
-        self._col = np.array([[g.column_a_m, g.column_b_m] for g in geo])
-        self._sgn = np.array([-1.0, 1.0])
         self._poly_n = np.array([g.polytropic_n for g in geo])[:, None]
         self._isothermal = bool(np.all(self._poly_n == 1.0))
         self._centre = np.array([j.stroke_centre_rad for j in joints])
@@ -334,8 +139,10 @@ class PneumaticPlant:
         self._v = np.zeros(n)
         self._q_col = self._q[:, None]
         # V = slope q + base (both (n, 2)): the chamber volumes as a linear function of q
-        self._v_slope = self._area[:, None] * self._sgn * self._r[:, None]
-        self._v_base = self._area[:, None] * self._col - self._v_slope * self._centre[:, None]
+        coefficients = np.array([j.geometry.volume_coefficients(j.stroke_centre_rad)
+                                 for j in joints])
+        self._v_slope = coefficients[:, 0::2].copy()
+        self._v_base = coefficients[:, 1::2].copy()
         self._volume = np.zeros((n, 2))
         self._q_free = np.zeros(n)
         self._at_stop = np.zeros(n, dtype=bool)
@@ -767,7 +574,7 @@ class PneumaticPlant:
         :raises ValueError: on an unknown joint or a non-finite torque.
         """
         i = self.index(joint)
-        self._tau_ext[i] = _finite('torque_nm', torque_nm)
+        self._tau_ext[i] = finite('torque_nm', torque_nm)
         self._any_tau_ext = bool(np.any(self._tau_ext != 0.0))
         self._tau_h_is_ext = False
 
@@ -794,9 +601,9 @@ class PneumaticPlant:
             self._q_h[i] = 0.0
             self._patient_changed()
             return
-        q_h = _finite('position_rad', position_rad)
-        k_h = _finite('stiffness_nm_per_rad', stiffness_nm_per_rad, minimum=0.0)
-        d_h = _finite('damping_nms_per_rad', damping_nms_per_rad, minimum=0.0)
+        q_h = finite('position_rad', position_rad)
+        k_h = finite('stiffness_nm_per_rad', stiffness_nm_per_rad, minimum=0.0)
+        d_h = finite('damping_nms_per_rad', damping_nms_per_rad, minimum=0.0)
         if k_h * self._inv_j_dt[i] * self._dt >= _MAX_EXPLICIT:
             raise ValueError('stiffness_nm_per_rad {!r} is too high for joint {} at step_s {}'
                              .format(k_h, self._names[i], self._dt))
@@ -849,18 +656,18 @@ class PneumaticPlant:
         """
         i = self.index(joint)
         if position_rad is not None:
-            q = _finite('position_rad', position_rad)
+            q = finite('position_rad', position_rad)
             if not self._lower[i] <= q <= self._upper[i]:
                 raise ValueError('position_rad {!r} of {} is outside [{}, {}]'.format(
                     q, self._names[i], self._lower[i], self._upper[i]))
         if velocity_rad_s is not None:
-            self._v[i] = _finite('velocity_rad_s', velocity_rad_s)
+            self._v[i] = finite('velocity_rad_s', velocity_rad_s)
         p = self._p.copy()
         mask = np.zeros((self._n, 2), dtype=bool)
         for k, (name, value) in enumerate((('pressure_a_pa', pressure_a_pa),
                                            ('pressure_b_pa', pressure_b_pa))):
             if value is not None:
-                p[i, k] = _finite(name, value, minimum=0.0)
+                p[i, k] = finite(name, value, minimum=0.0)
         if position_rad is not None:
             self._q[i] = q
             mask[i, :] = True
@@ -884,9 +691,9 @@ class PneumaticPlant:
         """
         i = self.index(joint)
         k = self._line(line)
-        c = _finite('sonic_conductance_m3_s_pa', sonic_conductance_m3_s_pa, minimum=0.0)
+        c = finite('sonic_conductance_m3_s_pa', sonic_conductance_m3_s_pa, minimum=0.0)
         self._leak_c[i, k] = c
-        self._leak_b[i, k] = _ratio('critical_ratio', critical_ratio)
+        self._leak_b[i, k] = check_critical_ratio('critical_ratio', critical_ratio)
         self._rebuild_bank()
 
     def set_stuck_valve(self, joint: JointRef, line: str,
@@ -933,11 +740,11 @@ class PneumaticPlant:
                 raise ValueError("value must be None for kind 'dropout', got {!r}".format(value))
             stored = math.nan
         elif kind == 'freeze':
-            stored = float(self._p[i, k]) if value is None else _finite('value', value)
+            stored = float(self._p[i, k]) if value is None else finite('value', value)
         else:
             if value is None:
                 raise ValueError('value (Pa) is required for kind {!r}'.format(kind))
-            stored = _finite('value', value)
+            stored = finite('value', value)
         self._sensor[(i, k)] = (kind, stored)
 
     @property
@@ -952,7 +759,7 @@ class PneumaticPlant:
         :param pressure_pa: >= 0, finite.
         :raises ValueError: on an invalid pressure.
         """
-        self._supply_pa = _finite('pressure_pa', pressure_pa, minimum=0.0)
+        self._supply_pa = finite('pressure_pa', pressure_pa, minimum=0.0)
         self._rebuild_bank()
 
     def set_vacuum_pressure_pa(self, pressure_pa: float) -> None:
@@ -962,7 +769,7 @@ class PneumaticPlant:
         :param pressure_pa: >= 0, finite.
         :raises ValueError: on an invalid pressure.
         """
-        self._vacuum_pa = _finite('pressure_pa', pressure_pa, minimum=0.0)
+        self._vacuum_pa = finite('pressure_pa', pressure_pa, minimum=0.0)
         self._rebuild_bank()
 
     # ----------------------------------------------------------------- integration
@@ -1009,13 +816,15 @@ class PneumaticPlant:
             if len(self._valve_lines) + len(self._leak_lines) <= _SCALAR_LINES:
                 line_flows = self._line_flows()
             elif self._any_leak:
-                both = self._flows(self._bank, p)
+                p_res, k, b, inv_span = self._bank
+                both = orifice_flows(p_res, p, k, b, inv_span)
                 if self._any_usage:
                     self._pending += both[0]
                     self._pending_dirty = True
                 flow = np.add(both[0], both[1])
             else:
-                flow = self._flows(self._valve_bank, p)
+                p_res, k, b, inv_span = self._valve_bank
+                flow = orifice_flows(p_res, p, k, b, inv_span)
                 if self._any_usage:
                     self._pending += flow
                     self._pending_dirty = True
@@ -1062,10 +871,11 @@ class PneumaticPlant:
 
     def _line_flows(self) -> dict[int, float]:
         """
-        Return ``{line: flow}`` of the lines with an open valve or a leak (see :meth:`_flows`).
+        Return ``{line: flow}`` of the lines with an open valve or a leak, as ``R T m_dot dt``.
 
-        The same arithmetic as the vectorised :meth:`_flows` (which it replaces when few lines
-        flow), line by line in floats; the valve flows are added to the supply and vacuum
+        :func:`~exo_pneumatic.plant.valves.orifice_flow` line by line in floats, which gives
+        what :func:`~exo_pneumatic.plant.valves.orifice_flows` gives for the whole bank (the
+        step uses it when few lines flow); the valve flows are added to the supply and vacuum
         accounting.  Lines absent from the result have no flow.
         """
         p = self._p_flat
@@ -1073,39 +883,16 @@ class PneumaticPlant:
         usage = self._any_usage
         pending = self._pending_flat
         for j, (p_res, k, b, inv_span) in self._valve_lines.items():
-            f = _orifice_flow(p_res, k, b, inv_span, p.item(j))
+            f = orifice_flow(p_res, p.item(j), k, b, inv_span)
             if usage:
                 pending[j] = pending.item(j) + f
             flows[j] = f
         if usage and flows:
             self._pending_dirty = True
         for j, (p_res, k, b, inv_span) in self._leak_lines.items():
-            f = _orifice_flow(p_res, k, b, inv_span, p.item(j))
+            f = orifice_flow(p_res, p.item(j), k, b, inv_span)
             flows[j] = flows[j] + f if j in flows else f
         return flows
-
-    @staticmethod
-    def _flows(bank: _Bank, p: FloatArray) -> FloatArray:
-        # valves.signed_flow_kg_s from the reservoirs into the chambers, inlined on buffers
-        p_res, k, b, inv_span = bank
-        p_hi = np.maximum(p_res, p)
-        ratio = np.minimum(p_res, p)
-        ratio /= p_hi
-        span = np.maximum(ratio, b)
-        np.minimum(span, LINEAR_RATIO, out=span)
-        span -= b
-        span *= inv_span
-        span *= span
-        subsonic = np.subtract(1.0, span, out=span)
-        np.sqrt(subsonic, out=subsonic)
-        laminar = np.subtract(1.0, ratio, out=ratio)
-        laminar *= 1.0 / (1.0 - LINEAR_RATIO)
-        np.minimum(laminar, 1.0, out=laminar)
-        flow = np.copysign(p_hi, p_res - p)
-        flow *= k
-        flow *= subsonic
-        flow *= laminar
-        return flow
 
     def advance(self, duration_s: float) -> int:
         """
@@ -1115,13 +902,10 @@ class PneumaticPlant:
         :returns: the number of steps taken.
         :raises ValueError: on a negative or non-finite duration.
         """
-        steps = int(round(_finite('duration_s', duration_s, minimum=0.0) / self._dt))
+        steps = int(round(finite('duration_s', duration_s, minimum=0.0) / self._dt))
         for _ in range(steps):
             self.step()
         return steps
 
 
-__all__ = [
-    'ATMOSPHERE', 'CLOSED', 'JointPlantParams', 'LINES', 'PneumaticPlant', 'RHO0_KG_M3',
-    'SENSOR_FAULTS', 'SUPPLY', 'T0_K', 'VACUUM', 'ValveSupply',
-]
+__all__ = ['JointPlantParams', 'LINES', 'PneumaticPlant', 'SENSOR_FAULTS', 'ValveSupply']

@@ -9,9 +9,9 @@ the joint's name (``right_j5.lower_rad``), so one parameter file (``config/exo_p
 
 import dataclasses
 
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.joints import JointSpec
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.model.joints import JointSpec
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor
@@ -93,7 +93,8 @@ def declare_joint(node, joint, fields=None):
     """
     Declare ``<joint>.<field>`` for the given fields and return the :class:`JointSpec`.
 
-    :param joint: joint name; its defaults come from :func:`exo_pneumatic.joints.default_spec`.
+    :param joint: joint name; its defaults come from
+        :func:`exo_pneumatic.model.joints.default_spec`.
     :param fields: the fields to declare (default all); the others keep their defaults.
     :raises ValueError: for an unknown joint or inconsistent values.
     """

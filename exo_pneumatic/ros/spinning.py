@@ -21,7 +21,7 @@ import signal
 import sys
 import time
 
-from exo_pneumatic import node_help
+from exo_pneumatic.ros import node_help
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType

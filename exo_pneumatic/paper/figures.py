@@ -7,10 +7,10 @@ canvas, no pyplot state) and raises ``ImportError`` when it is missing.
 
 import os
 
-from exo_pneumatic import gravity as gravity_mod
-from exo_pneumatic import profiles as profiles_mod
-from exo_pneumatic import solver
-from exo_pneumatic.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model import gravity as gravity_mod
+from exo_pneumatic.model import profiles as profiles_mod
+from exo_pneumatic.model import solver
+from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 import numpy as np
 
 DEVIATION_X_MAX_M = 0.014
@@ -75,7 +75,7 @@ def gravity_data(geometry=PAPER_GEOMETRY, gravity=gravity_mod.DEFAULT_GRAVITY,
     :param theta_set_rad: joint angle of the set position, rad.
     :returns: dict with ``q_rad``, ``torque_g_nm`` (arrays) and ``cases``: list of dicts
         ``{'profile', 'point', 'config' (ProfilePoint), 'torque_p_nm', 'torque_h_nm',
-        'transparency' (see :func:`exo_pneumatic.gravity.transparency`)}``.
+        'transparency' (see :func:`exo_pneumatic.model.gravity.transparency`)}``.
     :raises ValueError: on invalid inputs.
     """
     if isinstance(n_points, bool) or not isinstance(n_points, int) or n_points < 2:

@@ -1,9 +1,9 @@
 """
 The closed loop without ROS: drives and plant stepped in lockstep, in one thread.
 
-The same :class:`~exo_pneumatic.drive_control.DriveController` objects that the drive nodes
-wrap, against the same :class:`~exo_pneumatic.plant_model.PneumaticPlant` the plant node
-wraps, exchanging what the topics would carry (positions, velocities, pressures, valve
+The same :class:`~exo_pneumatic.control.drive_control.DriveController` objects that the drive
+nodes wrap, against the same :class:`~exo_pneumatic.plant.plant_model.PneumaticPlant` the plant
+node wraps, exchanging what the topics would carry (positions, velocities, pressures, valve
 codes).  Deterministic and much faster than real time: for studies, tuning and the tests
 that need many simulated seconds.
 """
@@ -15,38 +15,17 @@ from collections.abc import Iterable
 from collections.abc import Mapping
 from typing import Any
 
-from exo_pneumatic.drive_control import DriveController
-from exo_pneumatic.drive_control import DriveOutput
-from exo_pneumatic.drive_control import DriveSettings
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.geometry import DriveGeometry
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.joints import default_spec
-from exo_pneumatic.joints import JointSpec
-from exo_pneumatic.plant_model import JointPlantParams
-from exo_pneumatic.plant_model import PneumaticPlant
-from exo_pneumatic.plant_model import ValveSupply
+from exo_pneumatic.control.drive_control import DriveController
+from exo_pneumatic.control.drive_control import DriveOutput
+from exo_pneumatic.control.drive_control import DriveSettings
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.model.joints import JointSpec
+from exo_pneumatic.plant.params import plant_params
+from exo_pneumatic.plant.params import ValveSupply
+from exo_pneumatic.plant.plant_model import PneumaticPlant
 import numpy as np
 import numpy.typing as npt
-
-
-def plant_params(spec: JointSpec, geometry: DriveGeometry, **overrides: Any) -> JointPlantParams:
-    """
-    Return the plant's :class:`JointPlantParams` of a :class:`JointSpec`.
-
-    :param spec: the joint.
-    :param geometry: the drive geometry.
-    :param overrides: JointPlantParams fields to replace (e.g. ``coulomb_nm=0.0``).
-    """
-    values: dict[str, Any] = {
-        'name': spec.name, 'geometry': geometry, 'stroke_centre_rad': spec.stroke_centre_rad,
-        'lower_rad': spec.lower_rad, 'upper_rad': spec.upper_rad,
-        'inertia_kgm2': spec.inertia_kgm2, 'viscous_nms_per_rad': spec.viscous_nms_per_rad,
-        'coulomb_nm': spec.coulomb_nm,
-        'gravity': GravityModel(mass_kg=spec.mass_kg, com_m=spec.com_m,
-                                horizontal_rad=spec.horizontal_rad)}
-    values.update(overrides)
-    return JointPlantParams(**values)
 
 
 class ClosedLoop:
@@ -74,10 +53,7 @@ class ClosedLoop:
         self.settings = settings
         self.rate_hz = rate_hz
         self.controllers = [DriveController(spec, settings, mode=mode) for spec in self.specs]
-        # DriveSettings.geometry is hinted `object` (drive_control is not checked yet): a
-        # DriveGeometry; this ignore goes (warn_unused_ignores) once that hint says so
-        params = [plant_params(spec, settings.geometry,  # type: ignore[arg-type]
-                               **(plant_overrides or {}))
+        params = [plant_params(spec, settings.geometry, **(plant_overrides or {}))
                   for spec in self.specs]
         kwargs = dict(plant_kwargs or {})
         kwargs.setdefault('initial_positions_rad', [s.set_position_rad for s in self.specs])

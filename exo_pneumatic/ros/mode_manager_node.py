@@ -42,20 +42,20 @@ a ``false`` comes) the manager falls back to patient_in_charge, bumplessly, and 
 """
 
 
-from exo_pneumatic import authority
-from exo_pneumatic import spinning
-from exo_pneumatic import topics
-from exo_pneumatic.drive_control import MODES
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
-from exo_pneumatic.drive_control import validate_mode
-from exo_pneumatic.joints import JOINT_NAMES
-from exo_pneumatic.joints import validate_joint_name
-from exo_pneumatic.params import declare
-from exo_pneumatic.qos import COMMAND_QOS
-from exo_pneumatic.qos import LATCHED_QOS
-from exo_pneumatic.qos import SENSOR_QOS
-from exo_pneumatic.rejections import RejectionLog
+from exo_pneumatic.control.drive_control import MODES
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.control.drive_control import validate_mode
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.model.joints import validate_joint_name
+from exo_pneumatic.ros import authority
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.params import declare
+from exo_pneumatic.ros.qos import COMMAND_QOS
+from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.ros.qos import SENSOR_QOS
+from exo_pneumatic.ros.rejections import RejectionLog
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool

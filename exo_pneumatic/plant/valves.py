@@ -1,9 +1,8 @@
 """
-Valve codes and the ISO 6358 orifice flow model of the plant's valves.
+The ISO 6358 orifice flow model of the plant's valves (and leaks).
 
-Each chamber line has three parallel valves (paper section 2, Figure 2): to the supply, to the
-vacuum and to the atmosphere.  A line's command is one code: 0 closed, 1 supply, 2 vacuum,
-3 atmosphere (the topic ``/exo/<joint>/valves``, ``std_msgs/UInt8MultiArray [line_a, line_b]``).
+The valve codes 0 closed, 1 supply, 2 vacuum, 3 atmosphere are defined in
+:mod:`exo_pneumatic.model.valve_codes` (the drive sends them too) and re-exported here.
 
 The flow through an open valve follows ISO 6358 with a sonic conductance ``C`` (m^3/(s Pa)) and
 a critical pressure ratio ``b``; ``r = p_down / p_up``::
@@ -26,11 +25,15 @@ import math
 from typing import overload
 from typing import TypeAlias
 
+from exo_pneumatic.model.checks import finite
+from exo_pneumatic.model.valve_codes import ATMOSPHERE
+from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import SUPPLY
+from exo_pneumatic.model.valve_codes import VACUUM
+from exo_pneumatic.model.valve_codes import validate_code
+from exo_pneumatic.model.valve_codes import VALVE_NAMES
 import numpy as np
 import numpy.typing as npt
-
-CLOSED, SUPPLY, VACUUM, ATMOSPHERE = 0, 1, 2, 3
-VALVE_NAMES = {0: 'closed', 1: 'supply', 2: 'vacuum', 3: 'atmosphere'}
 
 RHO0_KG_M3 = 1.185
 """ISO 6358 reference density of air, kg/m^3."""
@@ -38,47 +41,11 @@ T0_K = 293.15
 """ISO 6358 reference temperature, K."""
 LINEAR_RATIO = 0.999
 """Pressure ratio above which the orifice flow is linearised (laminar form)."""
+_LAMINAR = 1.0 / (1.0 - LINEAR_RATIO)
+_P_FLOOR_PA = 1e-300
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 """An array of floats (float64)."""
-
-
-def validate_code(code: object, name: str = 'valve') -> int:
-    """
-    Return a valve code as an ``int`` after checking it is one of 0-3.
-
-    :param code: the code (``int`` or numpy integer; ``bool`` and floats are rejected).
-    :param name: name of the input, used in the error message.
-    :returns: the code as ``int``.
-    :raises ValueError: when ``code`` is not an integer in 0-3.
-    """
-    if isinstance(code, (bool, np.bool_)) or not isinstance(code, (int, np.integer)):
-        raise ValueError('{} must be an integer valve code 0-3 ({}), got {!r}'.format(
-            name, _codes_text(), code))
-    if int(code) not in VALVE_NAMES:
-        raise ValueError('{} must be a valve code 0-3 ({}), got {!r}'.format(
-            name, _codes_text(), code))
-    return int(code)
-
-
-def _codes_text() -> str:
-    return ', '.join('{} {}'.format(k, v) for k, v in VALVE_NAMES.items())
-
-
-def _check_number(name: str, value: object, minimum: float | None = None,
-                  maximum: float | None = None, open_min: bool = False,
-                  open_max: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    if not math.isfinite(value):
-        raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-    if minimum is not None and (value <= minimum if open_min else value < minimum):
-        raise ValueError('{} must be {} {}, got {!r}'.format(
-            name, '>' if open_min else '>=', minimum, value))
-    if maximum is not None and (value >= maximum if open_max else value > maximum):
-        raise ValueError('{} must be {} {}, got {!r}'.format(
-            name, '<' if open_max else '<=', maximum, value))
-    return float(value)
 
 
 def flow_coefficient(sonic_conductance_m3_s_pa: npt.ArrayLike,
@@ -94,16 +61,86 @@ def flow_coefficient(sonic_conductance_m3_s_pa: npt.ArrayLike,
         T0_K / t_up_k)
 
 
+def orifice_flows(p1_pa: FloatArray, p2_pa: FloatArray, coefficient: FloatArray,
+                  critical_ratio: FloatArray, inv_span: FloatArray,
+                  linear_ratio: float = LINEAR_RATIO) -> FloatArray:
+    """
+    Return the ISO 6358 flow from side 1 to side 2 of orifices, arrays in, one array out.
+
+    The equation of the module docstring, and the one place it is written for arrays; the
+    plant calls it at every step when many lines flow, so it avoids branches and temporaries:
+    the ratio is clipped into ``[b, linear_ratio]`` for the square root (1 when choked) and the
+    laminar factor ``min(1, (1 - r) / (1 - linear_ratio))`` does the linearisation.
+    :func:`orifice_flow` is the same, operation for operation, for floats.
+
+    :param p1_pa: pressure on side 1, Pa absolute (the higher of both > 0).
+    :param p2_pa: pressure on side 2, Pa absolute.
+    :param coefficient: flow per Pa of upstream pressure, ``C rho0 sqrt(T0 / T_up)`` for kg/s
+        (see :func:`flow_coefficient`) or that times any factor (the plant's ``R T dt``).
+    :param critical_ratio: critical pressure ratio b, in [0, linear_ratio).
+    :param inv_span: ``1 / (1 - b)``.
+    :param linear_ratio: ratio above which the flow is linear in the pressure difference.
+    :returns: the flow, positive from 1 to 2 (the shape of the inputs broadcast together; the
+        coefficient, the ratios and ``inv_span`` must not broadcast the pressures further).
+    """
+    p_hi = np.maximum(p1_pa, p2_pa)
+    ratio = np.minimum(p1_pa, p2_pa)
+    ratio /= p_hi
+    span = np.maximum(ratio, critical_ratio)
+    np.minimum(span, linear_ratio, out=span)
+    span -= critical_ratio
+    span *= inv_span
+    span *= span
+    subsonic = np.subtract(1.0, span, out=span)
+    np.sqrt(subsonic, out=subsonic)
+    laminar = np.subtract(1.0, ratio, out=ratio)
+    laminar *= 1.0 / (1.0 - linear_ratio)
+    np.minimum(laminar, 1.0, out=laminar)
+    flow = np.copysign(p_hi, p1_pa - p2_pa)
+    flow *= coefficient
+    flow *= subsonic
+    flow *= laminar
+    return flow
+
+
+def orifice_flow(p1_pa: float, p2_pa: float, coefficient: float, critical_ratio: float,
+                 inv_span: float) -> float:
+    """
+    Return the ISO 6358 flow from side 1 to side 2 of one orifice, in plain floats.
+
+    :func:`orifice_flows` for floats at the default linear ratio, operation for operation (so
+    both give the same result to the bit): the plant's step when few lines flow.
+
+    :param p1_pa: pressure on side 1, Pa absolute.
+    :param p2_pa: pressure on side 2, Pa absolute (the higher of both > 0).
+    :param coefficient: flow per Pa of upstream pressure (0: no flow).
+    :param critical_ratio: critical pressure ratio b.
+    :param inv_span: ``1 / (1 - b)``.
+    :returns: the flow, positive from 1 to 2.
+    """
+    if p1_pa >= p2_pa:
+        p_hi, ratio = p1_pa, p2_pa / p1_pa
+    else:
+        p_hi, ratio = p2_pa, p1_pa / p2_pa
+    span = ratio if ratio > critical_ratio else critical_ratio
+    if span > LINEAR_RATIO:
+        span = LINEAR_RATIO
+    span = (span - critical_ratio) * inv_span
+    subsonic = math.sqrt(1.0 - span * span)
+    laminar = (1.0 - ratio) * _LAMINAR
+    if laminar > 1.0:
+        laminar = 1.0
+    return math.copysign(p_hi, p1_pa - p2_pa) * coefficient * subsonic * laminar
+
+
 def signed_flow_kg_s(p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,
                      coefficient_kg_s_pa: npt.ArrayLike, critical_ratio: npt.ArrayLike,
                      linear_ratio: float = LINEAR_RATIO) -> np.float64 | FloatArray:
     """
     Vectorised ISO 6358 mass flow from side 1 to side 2 (negative when it flows from 2 to 1).
 
-    All inputs broadcast (numpy arrays or floats).  This is the kernel the plant calls at every
-    step, so it avoids branches: the ratio is clipped into ``[b, linear_ratio]`` for the square
-    root (1 when choked) and the laminar factor ``min(1, (1 - r) / (1 - linear_ratio))`` does
-    the linearisation.
+    All inputs broadcast (numpy arrays or floats); :func:`orifice_flows` computes it, with both
+    pressures floored at 1e-300 Pa (no flow between two vacua).
 
     :param p1_pa: pressure on side 1, Pa absolute (>= 0).
     :param p2_pa: pressure on side 2, Pa absolute (>= 0).
@@ -112,15 +149,14 @@ def signed_flow_kg_s(p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,
     :param linear_ratio: ratio above which the flow is linear in the pressure difference.
     :returns: mass flow, kg/s, positive from 1 to 2 (a numpy scalar for scalar inputs).
     """
-    p1 = np.asarray(p1_pa, dtype=float)
-    p2 = np.asarray(p2_pa, dtype=float)
-    p_hi = np.maximum(p1, p2)
-    ratio = np.minimum(p1, p2) / np.maximum(p_hi, 1e-300)
-    span = (np.minimum(np.maximum(ratio, critical_ratio), linear_ratio) - critical_ratio) / (
-        1.0 - np.asarray(critical_ratio, dtype=float))
-    subsonic = np.sqrt(1.0 - span * span)
-    laminar = np.minimum((1.0 - ratio) * (1.0 / (1.0 - linear_ratio)), 1.0)
-    return np.sign(p1 - p2) * coefficient_kg_s_pa * p_hi * subsonic * laminar
+    p1, p2, coefficient, b = np.broadcast_arrays(
+        np.maximum(np.asarray(p1_pa, dtype=float), _P_FLOOR_PA),
+        np.maximum(np.asarray(p2_pa, dtype=float), _P_FLOOR_PA),
+        np.asarray(coefficient_kg_s_pa, dtype=float), np.asarray(critical_ratio, dtype=float))
+    if p1.ndim == 0:  # orifice_flows works in place, on arrays
+        return orifice_flows(p1.reshape(1), p2.reshape(1), coefficient.reshape(1),
+                             b.reshape(1), 1.0 / (1.0 - b.reshape(1)), linear_ratio)[0]
+    return orifice_flows(p1, p2, coefficient, b, 1.0 / (1.0 - b), linear_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,11 +176,10 @@ class Orifice:
     linear_ratio: float = LINEAR_RATIO
 
     def __post_init__(self) -> None:
-        _check_number('sonic_conductance_m3_s_pa', self.sonic_conductance_m3_s_pa, minimum=0.0)
-        _check_number('critical_ratio', self.critical_ratio, minimum=0.0, maximum=1.0,
-                      open_max=True)
-        _check_number('linear_ratio', self.linear_ratio, minimum=self.critical_ratio,
-                      maximum=1.0, open_min=True, open_max=True)
+        finite('sonic_conductance_m3_s_pa', self.sonic_conductance_m3_s_pa, minimum=0.0)
+        finite('critical_ratio', self.critical_ratio, minimum=0.0, maximum=1.0, open_max=True)
+        finite('linear_ratio', self.linear_ratio, minimum=self.critical_ratio, maximum=1.0,
+               open_min=True, open_max=True)
 
     @overload
     def mass_flow_kg_s(self, p_up_pa: float, p_down_pa: float, t_up_k: float = ...) -> float:
@@ -169,7 +204,7 @@ class Orifice:
         :returns: mass flow, kg/s (float for scalar inputs, else an array).
         :raises ValueError: on negative or non-finite pressures or a non-positive temperature.
         """
-        _check_number('t_up_k', t_up_k, minimum=0.0, open_min=True)
+        finite('t_up_k', t_up_k, minimum=0.0, open_min=True)
         p1 = np.asarray(p_up_pa, dtype=float)
         p2 = np.asarray(p_down_pa, dtype=float)
         for name, value in (('p_up_pa', p1), ('p_down_pa', p2)):
@@ -218,3 +253,10 @@ class Orifice:
         :returns: mass flow, kg/s.
         """
         return self.sonic_conductance_m3_s_pa * p_up_pa * RHO0_KG_M3 * math.sqrt(T0_K / t_up_k)
+
+
+__all__ = [
+    'ATMOSPHERE', 'CLOSED', 'flow_coefficient', 'LINEAR_RATIO', 'Orifice', 'orifice_flow',
+    'orifice_flows', 'RHO0_KG_M3', 'signed_flow_kg_s', 'SUPPLY', 'T0_K', 'VACUUM',
+    'validate_code', 'VALVE_NAMES',
+]

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
+
+from exo_pneumatic.model.checks import finite_fields
 
 P_ATM_PA = 100e3
 """Atmospheric pressure used by the paper, Pa absolute."""
@@ -49,23 +50,16 @@ class DriveGeometry:
     dead_volume_b_m3: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'x0_m', 'p_atm_pa',
-                     'polytropic_n', 'dead_volume_a_m3', 'dead_volume_b_m3'):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError('{} must be a finite number, got {!r}'.format(name, value))
-        for name in ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'p_atm_pa'):
-            if getattr(self, name) <= 0.0:
-                raise ValueError('{} must be > 0, got {!r}'.format(name, getattr(self, name)))
+        finite_fields(self, ('s1_m2', 's2_m2', 'reel_radius_m', 'length_m', 'p_atm_pa'),
+                      minimum=0.0, open_min=True)
+        finite_fields(self, ('x0_m', 'polytropic_n'))
+        finite_fields(self, ('dead_volume_a_m3', 'dead_volume_b_m3'), minimum=0.0)
         if not 0.0 < self.x0_m < self.length_m:
             raise ValueError('x0_m must lie strictly inside (0, length_m={}), got {!r}'.format(
                 self.length_m, self.x0_m))
         if not 1.0 <= self.polytropic_n <= 1.67:
             raise ValueError('polytropic_n must be in [1.0, 1.67], got {!r}'.format(
                 self.polytropic_n))
-        for name in ('dead_volume_a_m3', 'dead_volume_b_m3'):
-            if getattr(self, name) < 0.0:
-                raise ValueError('{} must be >= 0, got {!r}'.format(name, getattr(self, name)))
         self._derive()
 
     def _derive(self) -> None:
@@ -105,6 +99,37 @@ class DriveGeometry:
     def x_max_m(self) -> float:
         """Largest piston deviation before chamber a's piston reaches its end, m (> 0)."""
         return self.x0_m
+
+    def volume_coefficients(self, stroke_centre_rad: float = 0.0
+                            ) -> tuple[float, float, float, float]:
+        """
+        Return ``(slope_a, base_a, slope_b, base_b)``: the chamber volumes ``V = slope q + base``.
+
+        The one definition of the volumes (eq. 5, 8 with the dead volumes): at the piston
+        deviation ``x = (q - stroke_centre) r``, ``V_a = A (X0 - x) + V_dead,a`` and
+        ``V_b = A (L - X0 + x) + V_dead,b``, ``A = s1 + s2``, written as linear functions of the
+        joint angle ``q`` so that the plant evaluates them with two operations per step.
+
+        :param stroke_centre_rad: joint angle at which the piston sits at X0, rad.
+        :returns: m^3/rad, m^3, m^3/rad, m^3.
+        """
+        area = self.area_m2
+        slope_a = -area * self.reel_radius_m
+        slope_b = area * self.reel_radius_m
+        return (slope_a, area * self.column_a_m - slope_a * stroke_centre_rad,
+                slope_b, area * self.column_b_m - slope_b * stroke_centre_rad)
+
+    def chamber_volumes_m3(self, position_rad: float,
+                           stroke_centre_rad: float = 0.0) -> tuple[float, float]:
+        """
+        Return the chamber volumes ``(V_a, V_b)`` at a joint angle, m^3 (dead volumes included).
+
+        :param position_rad: joint angle q, rad.
+        :param stroke_centre_rad: joint angle at which the piston sits at X0, rad.
+        :returns: ``slope q + base`` of :meth:`volume_coefficients` for both lines.
+        """
+        slope_a, base_a, slope_b, base_b = self.volume_coefficients(stroke_centre_rad)
+        return slope_a * position_rad + base_a, slope_b * position_rad + base_b
 
     def shifted(self, x_set_m: float) -> DriveGeometry:
         """

@@ -27,20 +27,20 @@ import os
 import sys
 import time
 
-from exo_pneumatic import cdr
-from exo_pneumatic import session_report
-from exo_pneumatic import spinning
-from exo_pneumatic import topics
 from exo_pneumatic.bag.lock import BagLockedError
-from exo_pneumatic.bringup import Stack
-from exo_pneumatic.bringup import with_default_params_file
-from exo_pneumatic.drive_control import MODES
-from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.drive_control import ROBOT_IN_CHARGE
-from exo_pneumatic.gravity import GravityModel
-from exo_pneumatic.joints import arm_joints
-from exo_pneumatic.qos import COMMAND_QOS
-from exo_pneumatic.qos import LATCHED_QOS
+from exo_pneumatic.control.drive_control import MODES
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.ros import cdr
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.bringup import with_default_params_file
+from exo_pneumatic.ros.qos import COMMAND_QOS
+from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.session import session_report
 import numpy as np
 import rclpy
 from rclpy.context import Context
@@ -412,12 +412,12 @@ def _prepare_out(out_dir):
     Create ``out_dir`` and delete the outputs of a previous session in it.
 
     ``<out_dir>/bag`` is deleted only when it is a finalised rosbag2 MCAP bag and nothing more
-    (:func:`exo_pneumatic.bag.writer.remove_bag`).
+    (:func:`exo_pneumatic.bag.recovery.remove_bag`).
 
-    :raises exo_pneumatic.bag.writer.NotABagError: when ``<out_dir>/bag`` is anything else.
+    :raises exo_pneumatic.bag.recovery.NotABagError: when ``<out_dir>/bag`` is anything else.
     :raises exo_pneumatic.bag.lock.BagLockedError: when a live process is writing it.
     """
-    from exo_pneumatic.bag.writer import remove_bag
+    from exo_pneumatic.bag.recovery import remove_bag
     os.makedirs(out_dir, exist_ok=True)
     remove_bag(os.path.join(out_dir, 'bag'))
     ours = {name + '.png' for name, _ in session_report.PLOTS} | {'summary.json', 'session.csv'}

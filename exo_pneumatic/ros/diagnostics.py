@@ -20,7 +20,7 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
-from exo_pneumatic import fault_monitor
+from exo_pneumatic.control import fault_monitor
 
 VALVE_NAMES = ('closed', 'supply', 'vacuum', 'atmosphere')
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
@@ -54,7 +54,7 @@ def status_level(state, monitor_level):
 
 def drive_status(drive):
     """
-    Return the ``DiagnosticStatus`` of a :class:`exo_pneumatic.drive_node.JointDrive`.
+    Return the ``DiagnosticStatus`` of a :class:`exo_pneumatic.ros.drive_node.JointDrive`.
 
     :param drive: the drive node (read only).
     """
