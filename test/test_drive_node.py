@@ -318,3 +318,76 @@ def test_stamps_going_back_once_are_a_restart_and_resynchronise(fake):
     for _ in range(10):
         fake.send()
     assert drive.state == 'ok: patient_in_charge' and drive.cycles > cycles
+
+
+# -- the lifecycle -----------------------------------------------------------------------------
+
+
+def test_lifecycle_transitions_through_the_lifecycle_services(ros_context):
+    from exo_pneumatic.ros.bringup import Stack
+    from lifecycle_msgs.msg import State
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from lifecycle_msgs.srv import GetState
+    stack = Stack(context=ros_context, joints=[JOINT], realtime=False,
+                  drive_params={'autostart': False}, manager_params={})
+    drive = stack.drives[JOINT]
+    probe = Probe(ros_context, {})
+    stack.add_node(probe)
+    name = '/{}_drive'.format(JOINT)
+    change = probe.create_client(ChangeState, name + '/change_state')
+    get = probe.create_client(GetState, name + '/get_state')
+
+    def transition(transition_id):
+        assert stack.spin_until(change.service_is_ready, 10.0)
+        future = change.call_async(ChangeState.Request(
+            transition=Transition(id=transition_id)))
+        assert stack.spin_until(future.done, 10.0)
+        return future.result().success
+
+    def lifecycle_state():
+        assert stack.spin_until(get.service_is_ready, 10.0)
+        future = get.call_async(GetState.Request())
+        assert stack.spin_until(future.done, 10.0)
+        return future.result().current_state.id
+
+    try:
+        # Unconfigured, then inactive: valves closed, hold: inactive, the arm on its brake.
+        assert lifecycle_state() == State.PRIMARY_STATE_UNCONFIGURED
+        assert stack.run_for(1.0)
+        assert drive.state == 'hold: inactive' and drive.last_valves == (0, 0)
+        assert drive.cycles == 0
+        assert transition(Transition.TRANSITION_CONFIGURE)
+        assert lifecycle_state() == State.PRIMARY_STATE_INACTIVE
+        assert stack.run_for(0.5)
+        assert drive.state == 'hold: inactive' and drive.cycles == 0
+        # Active: control starts, resynchronised to the measured pressures.
+        assert transition(Transition.TRANSITION_ACTIVATE)
+        assert lifecycle_state() == State.PRIMARY_STATE_ACTIVE
+        assert stack.spin_until(lambda: drive.state == 'ok: patient_in_charge', 10.0)
+        assert stack.run_for(3.5)  # past the brake
+        q_active = probe.joint_position(JOINT)
+        # Inactive again: valves closed at once, the trapped air holds the arm.
+        assert transition(Transition.TRANSITION_DEACTIVATE)
+        assert drive.state == 'hold: inactive' and drive.last_valves == (0, 0)
+        cycles = drive.cycles
+        assert stack.run_for(2.0)
+        assert drive.cycles == cycles
+        assert abs(probe.joint_position(JOINT) - q_active) < 0.02
+        # Active again: bumpless (no torque step beyond the switching bound).
+        t_activate = probe.sim_time_s
+        assert transition(Transition.TRANSITION_ACTIVATE)
+        assert stack.spin_until(lambda: drive.state == 'ok: patient_in_charge', 10.0)
+        assert stack.run_for(1.0)
+        torques = [msg.effort[0] for msg in probe.since('/joint_states', t_activate)]
+        steps = [abs(b - a) for a, b in zip(torques, torques[1:])]
+        print('largest torque step across the activation: {:.4f} N m'.format(max(steps)))
+        assert max(steps) < 0.6
+        assert abs(probe.joint_position(JOINT) - q_active) < 0.05
+        # Shutdown: valves closed for good.
+        assert transition(Transition.TRANSITION_DEACTIVATE)
+        assert transition(Transition.TRANSITION_INACTIVE_SHUTDOWN)
+        assert lifecycle_state() == State.PRIMARY_STATE_FINALIZED
+        assert drive.last_valves == (0, 0) and drive.state == 'hold: drive stopped'
+    finally:
+        stack.shutdown()

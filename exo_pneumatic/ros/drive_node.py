@@ -15,6 +15,13 @@ lost supply or vacuum, sensor faults: hold, degrade or compensate, latched until
 ``/exo/<joint>/reset_faults``), and ``/diagnostics`` carries the status about once a second
 (docs/reliability.md).
 
+A managed (lifecycle) node: unconfigured and inactive mean valves closed and ``drive_state``
+``hold: inactive``; ``activate`` resynchronises to the measured pressures (bumpless: an old
+reference is never resumed) and starts control; ``deactivate``, ``cleanup``, errors and
+``shutdown`` close the valves.  With ``autostart`` (default true) the drive configures and
+activates itself; with ``autostart:=false`` it waits for a lifecycle manager
+(``ros2 lifecycle set /right_j5_drive activate``).
+
 Run: ``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=right_j5
 --params-file install/exo_pneumatic/share/exo_pneumatic/config/exo_pneumatic.yaml``.
 """
@@ -54,7 +61,9 @@ from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
+from rclpy.lifecycle import LifecycleState
+from rclpy.lifecycle import TransitionCallbackReturn
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -130,7 +139,7 @@ VALVE_MESSAGES = {(a, b): cdr.pack_uint8_array((a, b))
 """The serialised valve command of every pair of codes."""
 
 
-class JointDrive(Node):
+class JointDrive(LifecycleNode):
     """
     The drive of one joint.
 
@@ -169,7 +178,7 @@ class JointDrive(Node):
                                        'state, s (default 5 periods at 200 Hz)', 0.002, 10.0)
         self.aux_divider = declare(self, 'aux_publish_divider', 10,
                                    'publish pressure targets, set position and tracking '
-                                   'error every N cycles', 1, 1000)
+                                   'error every N cycles', 1, 1000, read_only=True)
         self.valve_keepalive_s = declare(
             self, 'valve_keepalive_s', 0.04,
             'valve commands are published when they change and at least this often, s '
@@ -291,7 +300,13 @@ class JointDrive(Node):
         # The drives of a stack publish their aux topics in different cycles.
         self._aux_phase = JOINT_NAMES.index(self.joint) % self.aux_divider
         self._index_seen = None
-        self._publish_state('hold: waiting for /joint_states and pressures')
+        self.active = False
+        self._inactive_reason = 'inactive'
+        self.autostart = declare(self, 'autostart', True,
+                                 'configure and activate at start (false: wait for a '
+                                 'lifecycle manager)', read_only=True)
+        self._publish_state('hold: inactive' if not self.autostart
+                            else 'hold: waiting for /joint_states and pressures')
         # Steady clock: under use_sim_time a node-clock timer would stop with /clock, exactly
         # when the watchdog is needed.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -302,6 +317,51 @@ class JointDrive(Node):
             clock=steady))
         self._diagnostics_timer = (None if composed else self.create_timer(
             self.diagnostics_period_s, self.publish_diagnostics))
+        if self.autostart:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # -- lifecycle ----------------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Configure: everything is built at construction; the drive stays inactive."""
+        self.active = False  # its valves are closed: it has opened none since it was built
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start control, resynchronised to the measured pressures at the next sample."""
+        self.restart_source('activated')
+        self.active = True
+        if not self._state.startswith('hold: waiting'):
+            self._publish_state('hold: activating: waiting for fresh inputs')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop control: valves closed, ``hold: inactive``."""
+        self._deactivate('inactive')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Back to unconfigured: valves closed, faults forgotten."""
+        self._deactivate('inactive')
+        self.monitor.reset()
+        self.controller.set_lost_lines(())
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Shut down: valves closed for good."""
+        self._deactivate('drive stopped')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Handle an error in a transition: valves closed, back to unconfigured."""
+        self._deactivate('inactive')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _deactivate(self, reason):
+        self.active = False
+        self._inactive_reason = reason
+        self._enter_hold(reason)
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -490,6 +550,8 @@ class JointDrive(Node):
 
     def _input_problem(self, now, wall):
         """Return why the drive may not act on this sample (None: it may), in hold words."""
+        if not self.active:
+            return self._inactive_reason
         if self.stopped:
             return 'stopped'
         if self._stream_conflict is not None:

@@ -160,8 +160,8 @@ class SimPlant(Node):
                                        'simulated patient: damping', 0.0, 100.0)
         self.startup_brake_s = declare(self, 'startup_brake_s', 3.0,
                                        'a joint is braked (held) for this much simulated time '
-                                       'from the start and from the first valve command of its '
-                                       'drive, whichever is later, while the drive builds its '
+                                       'from the start and from the first valve its drive '
+                                       'opens, whichever is later, while the drive builds its '
                                        'pressures, s', 0.0, 60.0, read_only=True)
         self.publish_clock = declare(self, 'publish_clock', True, 'publish /clock',
                                      read_only=True)
@@ -181,7 +181,8 @@ class SimPlant(Node):
                 value = declare(self, 'fault.{}.{}'.format(name, leaf), default, text, low, high)
                 if value != default:
                     self._apply_fault('fault.{}.{}'.format(name, leaf), value)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
 
         self._pub_js = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self._pub_interaction = self.create_publisher(JointState, topics.INTERACTION_TORQUE,
@@ -242,19 +243,30 @@ class SimPlant(Node):
                 plant.set_sensor_fault(joint, line, kind, number)
         self.get_logger().warning('fault injection: {} = {!r}'.format(name, value))
 
-    def _on_set_parameters(self, params):
-        names = [p.name for p in params if p.name.startswith('fault.')
-                 or p.name in ('supply_pa', 'vacuum_pa')]
-        by_name = {p.name: p.value for p in params}
-        try:
-            for name in names:
-                if name.startswith('fault.') and name.endswith(('sensor_a', 'sensor_b')):
-                    parse_sensor_fault(by_name[name])
-            for name in names:
-                self._apply_fault(name, by_name[name])
-        except ValueError as error:
-            return SetParametersResult(successful=False, reason=str(error))
+    def _validate_parameters(self, params):
+        # Validation only; the changes are applied once accepted (_apply_parameters).
+        for param in params:
+            if param.name.startswith('fault.') and param.name.endswith(('sensor_a', 'sensor_b')):
+                try:
+                    parse_sensor_fault(param.value)
+                except ValueError as error:
+                    return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params):
+        """Apply accepted run-time parameters: faults, sources, timeouts, the patient."""
+        for param in params:
+            name = param.name
+            if name.startswith('fault.') or name in ('supply_pa', 'vacuum_pa'):
+                self._apply_fault(name, param.value)
+            elif name == 'lockstep_timeout_s':
+                self.lockstep_timeout_s = param.value
+            elif name == 'valve_timeout_s':
+                self.valve_timeout_s = param.value
+            elif name == 'human_stiffness_nm_per_rad':
+                self.patient_stiffness = param.value
+            elif name == 'human_damping_nms_per_rad':
+                self.patient_damping = param.value
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -277,7 +289,7 @@ class SimPlant(Node):
             self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
         else:
             self.plant.set_valves(i, data[0], data[1])
-            if self._first_command_s[i] is None:
+            if self._first_command_s[i] is None and (data[0] or data[1]):
                 self._first_command_s[i] = self.plant.time_s
         self._valve_time[i] = self.plant.time_s
         self._awaiting.discard(i)
@@ -345,9 +357,9 @@ class SimPlant(Node):
         self.publish_cycle()
 
     def _release_due_brakes(self):
-        # A joint's brake holds for startup_brake_s from the start and from the first command
-        # of its drive, whichever is later: a plant started before its drives keeps the arm
-        # held until they are there and have had the time to build their pressures.
+        # A joint's brake holds for startup_brake_s from the start and from the first valve
+        # its drive opens, whichever is later: a plant started before its drives (or with
+        # drives that hold) keeps the arm held until they build their pressures.
         now = self.plant.time_s + 1e-9
         due = [i for i, first in enumerate(self._first_command_s)
                if first is not None and now >= max(first, 0.0) + self.startup_brake_s]
