@@ -40,7 +40,7 @@ ALLOWED = {
     'ros': {'model', 'plant', 'control', 'ros'},
     'session': {'model', 'plant', 'control', 'sim', 'ros', 'bag', 'session'},
     'paper': {'model', 'paper'},
-    'bag': {'bag'},
+    'bag': {'bag', 'ros'},
     'top': {'top'},
 }
 """The layers each layer may import (the root package, for ``__version__``, is always allowed)."""

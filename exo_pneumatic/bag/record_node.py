@@ -46,9 +46,7 @@ A subscription is not changed when publishers with other QoS appear later.
 
 import argparse
 import fnmatch
-import os
 import re
-import signal
 import sys
 import textwrap
 import time
@@ -58,6 +56,7 @@ from exo_pneumatic.bag.reader import message_class
 from exo_pneumatic.bag.writer import BagWriter
 from exo_pneumatic.bag.writer import COMPRESSIONS
 from exo_pneumatic.bag.writer import DEFAULT_CHUNK_SIZE_BYTES
+from exo_pneumatic.ros import spinning
 import rclpy
 import rclpy.exceptions
 from rclpy.executors import ExternalShutdownException
@@ -96,8 +95,6 @@ PARAMETER_HELP = {
     'discovery_period_s': 'double: how often the graph is polled for new topics',
     'queue_depth': 'int: keep-last depth of each subscription',
 }
-
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def build_parser():
@@ -316,24 +313,6 @@ class Recorder(Node):
         return super().destroy_node()
 
 
-class _StopFlag:
-    """A signal handler that only records that a stop was requested (and how often)."""
-
-    def __init__(self):
-        self.signal = None
-        self.count = 0
-
-    def __call__(self, signum, frame):
-        self.count += 1
-        if self.signal is None:
-            self.signal = signum
-        elif self.count == 2:
-            try:  # os.write: a print() here could re-enter a print the signal interrupted
-                os.write(2, b'record: finalising the bag, further signals are ignored\n')
-            except OSError:  # the terminal is gone (SIGHUP)
-                pass
-
-
 def drain(executor, recorder, timeout_s=2.0):
     """
     Spin until a pass records nothing more (or ``timeout_s``), to write what was received.
@@ -369,28 +348,21 @@ def main(args=None, restore_signals=False):
         build_parser().parse_args(remove_ros_args(argv)[1:])
     except SystemExit as exit_:  # -h, or a usage error (already printed)
         return exit_.code if isinstance(exit_.code, int) else 2
-    # Installed before anything else: from here on, every stop signal ends in a finalised bag.
-    # Stop from the spin loop, never from inside a write: an exception raised by a signal
-    # handler in the middle of a chunk write would leave a file without its summary.
-    stop = _StopFlag()
-    previous = {sig: signal.signal(sig, stop) for sig in STOP_SIGNALS}
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
+    # Installed before anything else (spinning.init): from here on, every stop signal ends in a
+    # finalised bag. The stop comes from the spin loop, never from inside a write.
     recorder = None
     executor = None
     status = 0
+    previous = {}
     try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        if stop.signal is None:
-            recorder = Recorder()
-            executor = EventsExecutor()
-            executor.add_node(recorder)
-            while rclpy.ok() and stop.signal is None:
-                executor.spin_once(timeout_sec=0.1)
-            if rclpy.ok():
-                drain(executor, recorder)
+        previous = spinning.init(args=argv)
+        spinning.check_stop()
+        recorder = Recorder()
+        executor = spinning.make_executor([recorder])
+        spinning.spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if recorder is not None and rclpy.ok():
+            drain(executor, recorder)
     except (OSError, ValueError, TypeError, rclpy.exceptions.ParameterException) as error:
         status = 2
         try:
@@ -405,9 +377,8 @@ def main(args=None, restore_signals=False):
         if recorder is not None:
             recorder.destroy_node()
         rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            # The bag is finalised. The interpreter's exit resets Python-level handlers to
-            # the default action (death by the signal) but leaves SIG_IGN alone, so a late
-            # signal is ignored rather than turning a clean exit into a kill.
-            signal.signal(sig, handler if restore_signals else signal.SIG_IGN)
+        if restore_signals:
+            spinning.restore_handlers(previous)
+        else:
+            spinning.ignore_stop_signals()
     return status

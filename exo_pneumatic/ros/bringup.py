@@ -270,9 +270,11 @@ class Stack:
         Spin until ``predicate()`` is true or ``timeout_s`` of wall time has passed.
 
         :returns: the predicate's last value.
+        :raises KeyboardInterrupt: on a stop signal (:func:`spinning.check_stop`).
         """
         deadline = time.monotonic() + timeout_s
         while not predicate():
+            spinning.check_stop()
             if time.monotonic() > deadline or not rclpy.ok(context=self.context):
                 return predicate()
             self.executor.spin_once(timeout_sec=spin_timeout_s)
@@ -368,6 +370,7 @@ def main(args=None):
         if not options.allow_existing and options.discovery_wait > 0.0:
             running = find_running_stack(None, joints, options.discovery_wait,
                                          with_plant=not options.no_plant)
+            spinning.check_stop()
             if running:
                 print('bringup: a stack already runs on ROS_DOMAIN_ID {}: {}. Stop it, use '
                       'another domain, or pass --allow-existing (both stacks then hold).'.format(

@@ -10,10 +10,12 @@ stack, never idle, would keep it forever; so a steady-clock timer completes the 
 
 rclpy's own signal handlers shut the context down before ``finally`` runs, so a drive could no
 longer command its valves closed; the executables therefore init with
-``SignalHandlerOptions.NO`` and turn SIGINT, SIGTERM and SIGHUP (the terminal closed) into
-``KeyboardInterrupt`` themselves, with the context still valid in ``finally``.  The first
-signal starts the stop; any further signal is only noted, so that a second Ctrl-C cannot
-interrupt the drives while they send their closed valves.
+``SignalHandlerOptions.NO`` and note SIGINT, SIGTERM and SIGHUP (the terminal closed)
+themselves: the spin loop (and the stack's own loops) turn the first into a
+``KeyboardInterrupt`` between two rounds, with the context still valid in ``finally``; any
+further signal is only noted, so that a second Ctrl-C cannot interrupt the drives while they
+send their closed valves, nor the recorder while it finalises its bag.  Every executable that
+runs nodes (the nodes, ``bringup``, ``session``, ``record``) stops through this one module.
 """
 
 import os
@@ -31,28 +33,34 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 
-# A KeyboardInterrupt raised inside a callback that the EventsExecutor's C++ code is running
-# comes out of the executor as a RuntimeError; inside spin() the signal is therefore only
-# noted, and raised as KeyboardInterrupt between two rounds of the executor.
-_state = {'spinning': False, 'signal': None, 'stopping': False}
+# A signal handler never raises: a KeyboardInterrupt raised inside a callback that the
+# EventsExecutor's C++ code is running comes out of the executor as a RuntimeError, and one
+# raised in the middle of a bag write would leave a file without its summary.  The handler
+# notes the signal; check_stop() (between two rounds of spin(), and in the stack's own loops)
+# raises KeyboardInterrupt once.
+_state = {'signal': None, 'count': 0, 'raised': False}
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """The signals that stop an executable cleanly."""
 
 
-def _raise_keyboard_interrupt(signum, frame):
-    if _state['spinning'] or _state['stopping']:
+def _note_signal(signum, frame):
+    _state['count'] += 1
+    if _state['signal'] is None:
         _state['signal'] = signum
-        return
-    _state['stopping'] = True
-    raise KeyboardInterrupt('signal {}'.format(signum))
+    elif _state['count'] == 2:
+        try:  # os.write: a print() here could re-enter a print the signal interrupted
+            os.write(2, b'stopping: the safe stop runs to its end, further signals are '
+                        b'ignored\n')
+        except OSError:  # the terminal is gone (SIGHUP)
+            pass
 
 
-def _check_signal():
-    signum, _state['signal'] = _state['signal'], None
-    if signum is not None and not _state['stopping']:
-        _state['stopping'] = True
-        raise KeyboardInterrupt('signal {}'.format(signum))
+def check_stop():
+    """Raise KeyboardInterrupt, once, if a stop signal has been received."""
+    if _state['signal'] is not None and not _state['raised']:
+        _state['raised'] = True
+        raise KeyboardInterrupt('signal {}'.format(_state['signal']))
 
 
 def ignore_stop_signals():
@@ -69,24 +77,40 @@ def ignore_stop_signals():
 
 def stopping():
     """Return True once a stop signal has been received (later signals are only noted)."""
-    return _state['stopping']
+    return _state['signal'] is not None
+
+
+def install_stop_handlers():
+    """
+    Note SIGINT, SIGTERM and SIGHUP from now on (see :func:`check_stop`).
+
+    :returns: the previous handlers, ``{signum: handler}``, for :func:`restore_handlers`.
+    """
+    _state.update(signal=None, count=0, raised=False)
+    return {signum: signal.signal(signum, _note_signal) for signum in STOP_SIGNALS}
+
+
+def restore_handlers(previous):
+    """Give back the handlers :func:`install_stop_handlers` returned."""
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
 
 
 def init(args=None, context=None):
     """
-    ``rclpy.init`` without rclpy's signal handlers; a stop signal raises KeyboardInterrupt once.
+    ``rclpy.init`` without rclpy's signal handlers; stop signals are noted (:func:`check_stop`).
 
     Discovery stays on this machine unless configured otherwise: an unset
     ``ROS_AUTOMATIC_DISCOVERY_RANGE`` becomes ``LOCALHOST`` (a lab opts in with ``SUBNET``).
 
     :param args: command-line arguments (``--ros-args ...``); ``None`` for ``sys.argv``.
     :param context: the context to initialise (default: the global one).
+    :returns: the previous signal handlers (:func:`restore_handlers`).
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    previous = install_stop_handlers()
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    _state.update(signal=None, stopping=False)
-    for signum in STOP_SIGNALS:
-        signal.signal(signum, _raise_keyboard_interrupt)
+    return previous
 
 
 def make_executor(nodes, context=None):
@@ -122,16 +146,12 @@ def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
     try:
         while rclpy.ok(context=context):
-            _check_signal()
+            check_stop()
             if duration_s is not None and time.monotonic() >= end:
                 return
             current[0] = Future()
-            _state['spinning'] = True
-            try:
-                executor.spin_until_future_complete(current[0], timeout_sec=timeout_sec)
-            finally:
-                _state['spinning'] = False
-        _check_signal()
+            executor.spin_until_future_complete(current[0], timeout_sec=timeout_sec)
+        check_stop()
     finally:
         nodes[0].destroy_timer(timer)
 
@@ -165,6 +185,7 @@ def run_node(name, factory, args=None, on_stop=None, description='', example='',
     node = None
     try:
         refusal = preflight() if preflight is not None else None
+        check_stop()
         if refusal is not None:
             print('{}: {}'.format(name, refusal), file=sys.stderr)
             return 2
