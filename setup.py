@@ -30,7 +30,7 @@ setup(
     ],
     # Only what a system ROS 2 Jazzy does not provide: the PyPI ROS wheels are an extra, so
     # that `pip install` next to a system ROS never shadows its rclpy.
-    install_requires=['setuptools', 'numpy', 'PyYAML', 'mcap', 'zstandard'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML', 'mcap', 'zstandard'],
     extras_require={
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
         'plots': ['matplotlib'],
