@@ -29,6 +29,8 @@ from exo_pneumatic.mode_manager_node import ModeManager
 from exo_pneumatic.plant_node import SimPlant
 from exo_pneumatic.qos import SENSOR_QOS
 from exo_pneumatic.rejections import RejectionLog
+from exo_pneumatic.trajectory_node import shared_overrides
+from exo_pneumatic.trajectory_node import TrajectoryFollower
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
@@ -181,6 +183,9 @@ class Stack:
     """
     The simulated exoskeleton in one process: plant, drives, mode manager on one executor.
 
+    The trajectory follower (``follower``, :mod:`exo_pneumatic.trajectory_node`) runs with
+    them, on the drives' clock, with the drives' motion limits and ranges.
+
     :param context: an initialised rclpy Context (its args may carry ``--params-file``).
     :param joints: joint names to run (default all twelve).
     :param realtime: wall-clock plant (True) or lockstep as fast as possible (False).
@@ -235,6 +240,11 @@ class Stack:
                 self.mode_manager = ModeManager(context=context,
                                                 parameter_overrides=_overrides(manager))
                 self.nodes.append(self.mode_manager)
+            # /exo/joint_trajectory, on the drives' clock, with their limits and ranges.
+            follower = dict(shared_overrides(drive_overrides), joint_names=list(self.joints))
+            self.follower = TrajectoryFollower(context=context, clock=clock,
+                                               parameter_overrides=_overrides(follower))
+            self.nodes.append(self.follower)
             self.executor = spinning.make_executor(self.nodes, context=context)
         except Exception:
             for node in self.nodes:

@@ -11,6 +11,7 @@ EXECUTABLES = {
     'joint_drive': 'exo_pneumatic.drive_node:main',
     'sim_plant': 'exo_pneumatic.plant_node:main',
     'mode_manager': 'exo_pneumatic.mode_manager_node:main',
+    'trajectory_follower': 'exo_pneumatic.trajectory_node:main',
     'bringup': 'exo_pneumatic.bringup:main',
     'session': 'exo_pneumatic.session:main',
     'record': 'exo_pneumatic.bag.record_node:main',
