@@ -189,6 +189,13 @@ class TrajectoryFollower(Node):
                                             clock=self._clock)
             self._timer.cancel()  # runs only while a trajectory runs or waits
 
+    def destroy_node(self):
+        """Leave the clock's jump callbacks (the clock may be another node's), then go."""
+        if self._jump_handle is not None:
+            self._jump_handle.unregister()
+            self._jump_handle = None
+        return super().destroy_node()
+
     # -- parameters and inputs ---------------------------------------------------------------
 
     def _on_parameters_set(self, params):
