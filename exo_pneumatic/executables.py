@@ -11,6 +11,7 @@ EXECUTABLES = {
     'joint_drive': 'exo_pneumatic.ros.drive_node:main',
     'sim_plant': 'exo_pneumatic.ros.plant_node:main',
     'mode_manager': 'exo_pneumatic.ros.mode_manager_node:main',
+    'trajectory_follower': 'exo_pneumatic.ros.trajectory_node:main',
     'bringup': 'exo_pneumatic.ros.bringup:main',
     'session': 'exo_pneumatic.session.session:main',
     'record': 'exo_pneumatic.bag.record_node:main',

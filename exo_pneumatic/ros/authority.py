@@ -18,7 +18,7 @@ import time
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 """The name the graph gives an endpoint whose node it has not learnt yet."""
 
-STACK_NODE_NAMES = ('sim_plant', 'mode_manager', 'drive_fanout')
+STACK_NODE_NAMES = ('sim_plant', 'mode_manager', 'drive_fanout', 'trajectory_follower')
 """Node names of a running stack besides its drives (``<joint>_drive``)."""
 
 
