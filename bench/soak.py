@@ -120,12 +120,12 @@ def run(minutes, joints, period_s, seed):
                 joint, name = rng.choice(joints), rng.choice(sorted(FAULTS))
                 inject, clear = FAULTS[name]
                 drive = stack.drives[joint]
-                before = len(drive.monitor.events)
+                before = drive.monitor.event_count
                 stack.plant.set_parameters([Parameter('fault.{}.{}'.format(joint, k), value=v)
                                             for k, v in inject.items()])
                 injected[name] += 1
                 stack.run_for(period_s)
-                if len(drive.monitor.events) > before:
+                if drive.monitor.event_count > before:
                     detected[name] += 1
                 else:
                     missed.append({'joint': joint, 'fault': name, 'mode': drive.controller.mode,

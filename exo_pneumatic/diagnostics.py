@@ -90,7 +90,7 @@ def drive_status(drive):
         ('effort', _number(out.effort_nm if out else None, 'N m')),
         ('set_position', _number(out.set_position_rad if out else None, 'rad')),
         ('faults', monitor.summary() or 'none'),
-        ('fault_count', str(len(monitor.events))),
+        ('fault_count', str(monitor.event_count)),
     ]
     if level == fault_monitor.OK:
         message = state or 'starting'

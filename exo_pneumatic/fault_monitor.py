@@ -55,6 +55,10 @@ OK, WARN, ERROR = 0, 1, 2
 LEVEL_NAMES = ('OK', 'WARN', 'ERROR')
 COMPENSATE, DEGRADE, HOLD = 'compensate', 'degrade', 'hold'
 
+MAX_EVENTS = 256
+"""Most events :attr:`FaultMonitor.events` keeps (the newest): a fault that recurs for hours,
+reset after reset, must not grow a drive's memory; :attr:`FaultMonitor.event_count` counts all."""
+
 _RESERVOIR = {valves.SUPPLY: 'supply', valves.VACUUM: 'vacuum', valves.ATMOSPHERE: 'atmosphere'}
 _LEAK_KEYS = tuple('leak_' + line for line in LINES)
 _NO_LINES = frozenset()
@@ -168,6 +172,10 @@ class FaultMonitor:
     """
     Detect the faults of one drive's lines; call :meth:`observe` with every valid sample.
 
+    :attr:`faults` holds the active faults by key; :attr:`events` the newest
+    :data:`MAX_EVENTS` faults detected, oldest first, and :attr:`event_count` how many were
+    detected in all.
+
     :param spec: the joint (:class:`exo_pneumatic.joints.JointSpec`): its stroke centre.
     :param settings: the drive's :class:`exo_pneumatic.drive_control.DriveSettings`
         (geometry, pressure floor and ceiling).
@@ -179,7 +187,8 @@ class FaultMonitor:
         self.settings = settings
         self.config = config
         self.faults = {}
-        self.events = []
+        self.events = collections.deque(maxlen=MAX_EVENTS)
+        self.event_count = 0
         self._lines = [_Line(), _Line()]
         self._prev = None
         self._targets = (math.nan, math.nan)
@@ -287,6 +296,7 @@ class FaultMonitor:
         for fault in new:
             self.faults[fault.key] = fault
             self.events.append(fault)
+            self.event_count += 1
         return new
 
     # -- internals ----------------------------------------------------------------------------

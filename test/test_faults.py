@@ -11,6 +11,7 @@ simulated time from the injection; the bounds are the ones documented in docs/re
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
+from exo_pneumatic import fault_monitor
 from exo_pneumatic import topics
 from exo_pneumatic.bringup import Stack
 from exo_pneumatic.diagnostics import status_level
@@ -314,6 +315,24 @@ def test_a_gap_in_the_input_is_not_compared_across():
     monitor.interrupt()
     monitor.observe(t + 0.005, q, pa - 30e3, pb)
     assert not monitor.events
+
+
+def test_the_event_history_is_bounded_over_a_long_run():
+    # A fault that recurs and is reset for hours: the monitor keeps the newest events only.
+    monitor = fed_monitor(closed_chamber(300e3, 200e3, lambda t: 0.0, seconds=0.1))
+    t, q, pa, pb = 0.1, 0.0, 300e3, 200e3
+    episodes = 20000
+    for _ in range(episodes):
+        monitor.observe(t, q, pa, pb)
+        monitor.observe(t + 0.005, q, pa + 20e3, pb)
+        assert 'jump_a' in monitor.faults
+        monitor.reset()
+        t += 0.01
+    assert len(monitor.events) <= 1000
+    assert len(monitor.events) == fault_monitor.MAX_EVENTS
+    assert monitor.event_count == episodes
+    assert monitor.events[-1].time_s == pytest.approx(t - 0.005)
+    assert [e.key for e in monitor.events] == ['jump_a'] * len(monitor.events)
 
 
 @pytest.mark.parametrize('state, monitor_level, level', [
