@@ -14,8 +14,15 @@ header; a string is a uint32 length that includes its NUL, the bytes and the NUL
 is a uint32 count and the elements.
 
 Encoders write little-endian.  Decoders read both byte orders and raise :class:`ValueError`
-for anything else (another encapsulation, a truncated or inconsistent message); callers may
-then fall back to the middleware's deserialiser (``rclpy.serialization``).
+for anything else: :class:`UnknownEncapsulation` for another encapsulation (callers may then
+fall back to the middleware's deserialiser, ``rclpy.serialization``), :class:`OversizedMessage`
+for a message beyond the bounds below (rejected without reading further, never handed to a
+fallback), a plain ``ValueError`` for a truncated or inconsistent message.
+
+Bounds: the control loop's messages are small and their sizes known, so whatever is larger is
+garbage, and parsing it would cost time in proportion to its size.  ``*_MAX_BYTES`` bound the
+serialised size of each message type (checked before anything is parsed); a JointState carries
+at most :data:`MAX_JOINTS` joints.
 """
 
 import struct
@@ -37,6 +44,53 @@ MAX_STRING_BYTES = 4096
 """Longest string (frame id, joint name) a decoder accepts, bytes."""
 MAX_SEQUENCE = 1024
 """Longest sequence (joint names, array values) a decoder accepts."""
+MAX_JOINTS = 64
+"""Most joints a ``sensor_msgs/JointState`` may carry (the exoskeleton has twelve)."""
+MAX_NAME_BYTES = 256
+"""Joint name and frame id budget of the size bounds, UTF-8 bytes each (NUL excluded)."""
+
+
+class UnknownEncapsulation(ValueError):
+    """Serialised data in an encapsulation other than plain CDR (a fallback may read it)."""
+
+
+class OversizedMessage(ValueError):
+    """A message beyond the bounds of its type: garbage, rejected before it is parsed."""
+
+
+def _string_max_bytes(text_bytes):
+    # Length, text, NUL, and at most 3 bytes of padding before the next 4-byte field.
+    return 4 + text_bytes + 1 + 3
+
+
+def _doubles_max_bytes(count):
+    # Count, at most 4 bytes of padding to the 8-byte alignment, the values.
+    return 4 + 4 + 8 * count
+
+
+def joint_state_max_bytes(joints=MAX_JOINTS, name_bytes=MAX_NAME_BYTES):
+    """
+    Return the most bytes a plain-CDR ``sensor_msgs/JointState`` of ``joints`` joints needs.
+
+    :param joints: number of joints (names, and as many positions, velocities, efforts).
+    :param name_bytes: length of each joint name and of the frame id, UTF-8 bytes.
+    """
+    string = _string_max_bytes(name_bytes)
+    return _HEADER + 8 + string + 4 + joints * string + 3 * _doubles_max_bytes(joints)
+
+
+def fluid_pressure_max_bytes(name_bytes=MAX_NAME_BYTES):
+    """Return the most bytes a plain-CDR ``sensor_msgs/FluidPressure`` needs (frame id given)."""
+    return _HEADER + 8 + _string_max_bytes(name_bytes) + 4 + 16
+
+
+JOINT_STATE_MAX_BYTES = joint_state_max_bytes()
+"""Largest serialised ``sensor_msgs/JointState`` accepted, bytes."""
+FLUID_PRESSURE_MAX_BYTES = fluid_pressure_max_bytes()
+"""Largest serialised ``sensor_msgs/FluidPressure`` accepted, bytes."""
+VALVE_COMMAND_MAX_BYTES = 64
+"""Largest serialised valve command (``std_msgs/UInt8MultiArray``) accepted, bytes: ours are
+18 (empty layout, two codes); 64 leaves room for a layout of one short-labelled dimension."""
 
 
 def _pad(offset, alignment):
@@ -56,7 +110,7 @@ def _endian(data):
         raise ValueError('CDR message shorter than its 4-byte header ({} bytes)'.format(
             len(data)))
     if head[0] != 0 or head[1] > 1:
-        raise ValueError('not a plain CDR encapsulation: {}'.format(head.hex()))
+        raise UnknownEncapsulation('not a plain CDR encapsulation: {}'.format(head.hex()))
     return '<' if head[1] == 1 else '>'
 
 
@@ -101,8 +155,8 @@ class Reader:
         """Read a UTF-8 string."""
         length = self.u32()
         if not 1 <= length <= MAX_STRING_BYTES:
-            raise ValueError('CDR string length {} outside [1, {}]'.format(
-                length, MAX_STRING_BYTES))
+            error = OversizedMessage if length else ValueError
+            raise error('CDR string length {} outside [1, {}]'.format(length, MAX_STRING_BYTES))
         start = self.offset
         raw = bytes(self.data[start:start + length])
         if len(raw) != length or raw[-1] != 0:
@@ -113,16 +167,21 @@ class Reader:
         except UnicodeDecodeError as error:
             raise ValueError('CDR string is not UTF-8: {}'.format(error)) from None
 
-    def count(self):
-        """Read a sequence length (bounded by :data:`MAX_SEQUENCE`)."""
+    def count(self, limit=MAX_SEQUENCE):
+        """
+        Read a sequence length.
+
+        :param limit: the most elements accepted (at most :data:`MAX_SEQUENCE`).
+        :raises OversizedMessage: beyond ``limit``.
+        """
         n = self.u32()
-        if n > MAX_SEQUENCE:
-            raise ValueError('CDR sequence of {} elements (at most {})'.format(n, MAX_SEQUENCE))
+        if n > limit:
+            raise OversizedMessage('CDR sequence of {} elements (at most {})'.format(n, limit))
         return n
 
-    def doubles(self):
-        """Read a float64 sequence as a tuple."""
-        n = self.count()
+    def doubles(self, limit=MAX_SEQUENCE):
+        """Read a float64 sequence (at most ``limit`` values) as a tuple."""
+        n = self.count(limit)
         if n == 0:
             return ()
         return self._take(struct.Struct(self.end + '{}d'.format(n)), 8)
@@ -359,9 +418,12 @@ class JointStateDecoder:
     A stream's joint names rarely change, so the names block of the last message is kept: a
     message whose bytes repeat it gets the same ``name`` tuple (the same object) back without
     parsing the strings again.
+
+    :param max_joints: the most joints (names, values per array) accepted.
     """
 
-    def __init__(self):
+    def __init__(self, max_joints=MAX_JOINTS):
+        self.max_joints = max_joints
         self._names_block = None
         self._names = ()
 
@@ -369,12 +431,14 @@ class JointStateDecoder:
         """
         Return the :class:`JointStateView` of ``data``.
 
+        :raises OversizedMessage: for more than ``max_joints`` joints.
         :raises ValueError: for a malformed message.
         """
         reader = Reader(data)
         sec, nanosec = reader.stamp()
         reader.string()
         start = reader.offset
+        limit = self.max_joints
         block = self._names_block
         # Alignment counts from the header, so equal bytes parse alike only from equal starts.
         if (block is not None and reader.end == block[0] and start == block[1]
@@ -382,10 +446,10 @@ class JointStateDecoder:
             names = self._names
             reader.offset = start + len(block[2])
         else:
-            names = tuple(reader.string() for _ in range(reader.count()))
+            names = tuple(reader.string() for _ in range(reader.count(limit)))
             self._names_block = (reader.end, start, bytes(data[start:reader.offset]))
             self._names = names
-        position = reader.doubles()
-        velocity = reader.doubles()
-        effort = reader.doubles()
+        position = reader.doubles(limit)
+        velocity = reader.doubles(limit)
+        effort = reader.doubles(limit)
         return JointStateView(sec, nanosec, names, position, velocity, effort)

@@ -4,6 +4,8 @@ import math
 import struct
 
 from exo_pneumatic import cdr
+from exo_pneumatic import raw_topics
+from exo_pneumatic.rejections import RejectionLog
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -185,3 +187,99 @@ def test_joint_state_encoder_rejects_wrong_arrays(arrays, match):
 def test_joint_state_encoder_rejects_unknown_field():
     with pytest.raises(ValueError, match='unknown'):
         cdr.JointStateEncoder(['a'], fields=('torque',))
+
+
+# -- bounded work per message ----------------------------------------------------------------
+
+def _joint_state(names):
+    zeros = [0.0] * len(names)
+    return cdr.JointStateEncoder(names).pack(0, 0, zeros, zeros, zeros)
+
+
+def test_the_largest_joint_state_within_the_bounds_decodes():
+    names = ['j{:03d}'.format(i) + 'x' * (cdr.MAX_NAME_BYTES - 4) for i in range(cdr.MAX_JOINTS)]
+    data = _joint_state(names)
+    assert len(data) <= cdr.JOINT_STATE_MAX_BYTES
+    assert raw_topics.joint_state_decoder()(data).name == tuple(names)
+    msg = JointState(name=names)
+    msg.header.frame_id = 'f' * cdr.MAX_NAME_BYTES
+    assert len(serialize_message(msg)) <= cdr.JOINT_STATE_MAX_BYTES
+
+
+def test_more_joints_than_the_bound_are_oversized_even_when_short():
+    data = _joint_state(['j{}'.format(i) for i in range(cdr.MAX_JOINTS + 1)])
+    assert len(data) < cdr.JOINT_STATE_MAX_BYTES
+    with pytest.raises(cdr.OversizedMessage, match='sequence of 65'):
+        raw_topics.joint_state_decoder()(data)
+
+
+class _Spy:
+    """A decoder stand-in that records its calls."""
+
+    def __init__(self, result=None, error=None):
+        self.calls, self.result, self.error = 0, result, error
+
+    def __call__(self, *args):
+        self.calls += 1
+        if self.error is not None:
+            raise self.error
+        return self.result
+
+
+def test_an_oversized_message_is_rejected_unread_and_never_reaches_the_fallback(monkeypatch):
+    fallback = _Spy(error=AssertionError('the fallback must not be called'))
+    monkeypatch.setattr(raw_topics, 'deserialize_message', fallback)
+    huge = _joint_state(['flood_joint_{}'.format(i) for i in range(10000)])
+    fast = _Spy(result='parsed')
+    decoder = raw_topics.RawDecoder(fast, JointState, lambda msg: msg, cdr.JOINT_STATE_MAX_BYTES)
+    with pytest.raises(cdr.OversizedMessage, match='bytes'):
+        decoder(huge)
+    assert fast.calls == 0
+    with pytest.raises(cdr.OversizedMessage):
+        raw_topics.joint_state_decoder()(huge)
+    assert fallback.calls == 0
+
+
+@pytest.mark.parametrize('decoder, largest, value, oversized', [
+    (raw_topics.decode_fluid_pressure, cdr.FluidPressureEncoder('f' * cdr.MAX_NAME_BYTES).pack(
+        1, 2, 1e5), (1, 2, 1e5, 0.0),
+     cdr.FluidPressureEncoder('f' * cdr.MAX_NAME_BYTES).pack(0, 0, 1e5) + b'\x00' * 8),
+    (raw_topics.decode_uint8_array, cdr.pack_uint8_array(bytes(cdr.VALVE_COMMAND_MAX_BYTES - 16)),
+     bytes(cdr.VALVE_COMMAND_MAX_BYTES - 16),
+     cdr.pack_uint8_array(bytes(cdr.VALVE_COMMAND_MAX_BYTES))),
+], ids=['fluid_pressure', 'valve_command'])
+def test_pressures_and_valve_commands_have_size_bounds(monkeypatch, decoder, largest, value,
+                                                       oversized):
+    monkeypatch.setattr(raw_topics, 'deserialize_message',
+                        _Spy(error=AssertionError('the fallback must not be called')))
+    assert decoder(largest) == value
+    with pytest.raises(cdr.OversizedMessage, match='bytes'):
+        decoder(oversized)
+
+
+def test_only_another_encapsulation_goes_to_the_fallback(monkeypatch):
+    fallback = _Spy(result=JointState(name=['a'], position=[1.0]))
+    monkeypatch.setattr(raw_topics, 'deserialize_message', fallback)
+    decoder = raw_topics.joint_state_decoder()
+    truncated = _joint_state(['a'])[:-4]
+    with pytest.raises(ValueError, match='truncated'):
+        decoder(truncated)
+    assert fallback.calls == 0
+    xcdr2 = b'\x00\x07\x00\x00' + _joint_state(['a'])[4:]
+    assert decoder(xcdr2).position == (1.0,)
+    assert fallback.calls == 1
+    fallback.result = JointState(name=['a'] * (cdr.MAX_JOINTS + 1))
+    with pytest.raises(cdr.OversizedMessage, match='65 joints'):
+        decoder(xcdr2)
+
+
+def test_rejections_name_oversized_and_undecodable_messages_apart():
+    log = []
+    rejections = RejectionLog(log.append, clock=lambda: 0.0)
+    decoder = raw_topics.joint_state_decoder()
+    huge = _joint_state(['j{}'.format(i) for i in range(cdr.MAX_JOINTS + 1)])
+    for data in (huge, huge, b'\x00\x01\x00\x00\x01'):
+        assert raw_topics.decode(decoder, data, rejections, 'joint_states') is None
+    assert rejections.counts == {'joint_states: oversized message': 2,
+                                 'joint_states: undecodable message': 1}
+    assert len(log) == 2
