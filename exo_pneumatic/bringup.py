@@ -21,6 +21,7 @@ from exo_pneumatic import raw_topics
 from exo_pneumatic import spinning
 from exo_pneumatic import topics
 from exo_pneumatic.drive_node import JointDrive
+from exo_pneumatic.flood_guard import GuardedSubscription
 from exo_pneumatic.joints import arm_joints
 from exo_pneumatic.joints import JOINT_NAMES
 from exo_pneumatic.mode_manager_node import ModeManager
@@ -86,6 +87,9 @@ class DriveFanout(Node):
     drive's :meth:`~exo_pneumatic.drive_node.JointDrive.check_watchdog` (steady clock: each
     drive judges staleness on its own clock) and another its ``/diagnostics``.
 
+    The subscription is a :class:`~exo_pneumatic.flood_guard.GuardedSubscription`: a flood of
+    ``/joint_states`` pauses it instead of queueing in the executor (the drives hold meanwhile).
+
     Add the drives (constructed with ``composed=True``) with :meth:`add_drive`, then call
     :meth:`start_timers`.  In a lockstep
     stack the fanout runs with ``use_sim_time``, and its clock is the drives' clock: one
@@ -100,8 +104,9 @@ class DriveFanout(Node):
         self.drives = []
         self.rejections = RejectionLog(self.get_logger().warning)
         self._decode = raw_topics.joint_state_decoder()
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
-                                 SENSOR_QOS, raw=True)
+        self.joint_states = GuardedSubscription(self, JointState, topics.JOINT_STATES,
+                                                self._on_joint_states, SENSOR_QOS,
+                                                self.rejections, 'joint_states')
         self.watchdog_timer = None
         self.diagnostics_timer = None
         self._next_diagnostics = -1
@@ -137,6 +142,12 @@ class DriveFanout(Node):
         if msg is not None:
             for drive in self.drives:
                 drive.handle_joint_states(msg)
+
+    def destroy_node(self):
+        """Destroy the ``/joint_states`` subscription's companion node, then this node."""
+        if getattr(self, 'joint_states', None) is not None:
+            self.joint_states.destroy()
+        super().destroy_node()
 
     def _on_watchdog(self):
         for drive in self.drives:

@@ -37,6 +37,7 @@ from exo_pneumatic.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.fault_monitor import FaultConfig
 from exo_pneumatic.fault_monitor import FaultMonitor
 from exo_pneumatic.fault_monitor import supervised_step
+from exo_pneumatic.flood_guard import GuardedSubscription
 from exo_pneumatic.joints import JOINT_NAMES
 from exo_pneumatic.joints import validate_joint_name
 from exo_pneumatic.params import declare
@@ -189,13 +190,14 @@ class JointDrive(Node):
         self.create_service(Trigger, topics.joint_topic(j, 'reset_faults'), self._on_reset)
 
         self.composed = composed
+        self.joint_states = None
         if not composed:
             decode = raw_topics.joint_state_decoder()
-            self.create_subscription(
-                JointState, topics.JOINT_STATES,
+            self.joint_states = GuardedSubscription(
+                self, JointState, topics.JOINT_STATES,
                 lambda data: self.handle_joint_states(
                     raw_topics.decode(decode, data, self.rejections, 'joint_states')),
-                SENSOR_QOS, raw=True)
+                SENSOR_QOS, self.rejections, 'joint_states')
         for line in (0, 1):
             self.create_subscription(
                 FluidPressure, topics.joint_topic(j, PRESSURE_TOPICS[line]),
@@ -515,6 +517,12 @@ class JointDrive(Node):
         while a fault is active, or ``hold: <reason>`` (``hold: fault: ...`` for a fault).
         """
         return self._state
+
+    def destroy_node(self):
+        """Destroy the ``/joint_states`` subscription's companion node (if any), then this node."""
+        if getattr(self, 'joint_states', None) is not None:
+            self.joint_states.destroy()
+        super().destroy_node()
 
     def safe_stop(self, ack_timeout_s=0.5):
         """

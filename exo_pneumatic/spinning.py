@@ -12,6 +12,12 @@ rclpy's own signal handlers shut the context down before ``finally`` runs, so a 
 longer command its valves closed; the executables therefore init with
 ``SignalHandlerOptions.NO`` and turn SIGINT and SIGTERM into ``KeyboardInterrupt`` themselves,
 with the context still valid in ``finally``.
+
+:func:`request_reset` ends the current round at once and has the loop register the executor's
+callbacks anew before the next: the middleware events still queued for a node taken out of the
+executor then run nothing.  The executor's queue is first in, first out and unbounded, and
+taking a node out takes effect only when that request's turn in the queue comes; a flooded
+subscription (:mod:`exo_pneumatic.flood_guard`) cannot wait that long.
 """
 
 import os
@@ -32,6 +38,10 @@ from rclpy.task import Future
 # comes out of the executor as a RuntimeError; inside spin() the signal is therefore only
 # noted, and raised as KeyboardInterrupt between two rounds of the executor.
 _state = {'spinning': False, 'signal': None}
+
+# id(executor) -> the future of the round spin() is running; ids whose reset is requested.
+_rounds = {}
+_resets = set()
 
 
 def _raise_keyboard_interrupt(signum, frame):
@@ -71,6 +81,34 @@ def make_executor(nodes, context=None):
     return executor
 
 
+def request_reset(executor):
+    """
+    Have :func:`spin` drop the middleware events queued for nodes no longer in ``executor``.
+
+    The round ends once the callback running now returns; the loop then shuts the executor
+    down, which unregisters the callback of every subscription, service and client, and adds
+    its nodes again.  The events still queued for an entity not registered again run nothing;
+    the others take what there is, as usual.  Timers and tasks go on as before.
+
+    :param executor: the executor, spun by :func:`spin`.
+    :returns: False when no :func:`spin` runs ``executor`` (nothing is done).
+    """
+    future = _rounds.get(id(executor))
+    if future is None:
+        return False
+    _resets.add(id(executor))
+    if not future.done():
+        future.set_result(None)
+    return True
+
+
+def _reset(executor):
+    nodes = executor.get_nodes()
+    if executor.shutdown(timeout_sec=1.0):
+        for node in nodes:
+            executor.add_node(node)
+
+
 def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
     """
     Spin ``executor`` until the context shuts down (or SIGINT / SIGTERM), or for a while.
@@ -94,19 +132,25 @@ def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
             current[0].set_result(None)
     timer = nodes[0].create_timer(timeout_sec, end_round,
                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
+    key = id(executor)
     try:
         while rclpy.ok(context=context):
             _check_signal()
             if duration_s is not None and time.monotonic() >= end:
                 return
-            current[0] = Future()
+            current[0] = _rounds[key] = Future()
             _state['spinning'] = True
             try:
                 executor.spin_until_future_complete(current[0], timeout_sec=timeout_sec)
             finally:
                 _state['spinning'] = False
+            if key in _resets:
+                _resets.discard(key)
+                _reset(executor)
         _check_signal()
     finally:
+        _rounds.pop(key, None)
+        _resets.discard(key)
         nodes[0].destroy_timer(timer)
 
 
