@@ -25,6 +25,7 @@ from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.drive_node import JointDrive
 from exo_pneumatic.ros.drive_node import shared_conflict
+from exo_pneumatic.ros.flood_guard import GuardedSubscription
 from exo_pneumatic.ros.mode_manager_node import ModeManager
 from exo_pneumatic.ros.plant_node import SimPlant
 from exo_pneumatic.ros.qos import SENSOR_QOS
@@ -97,6 +98,9 @@ class DriveFanout(Node):
     drive's :meth:`~exo_pneumatic.drive_node.JointDrive.check_watchdog` (steady clock: each
     drive judges staleness on its own clock) and another its ``/diagnostics``.
 
+    The subscription is a :class:`~exo_pneumatic.flood_guard.GuardedSubscription`: a flood of
+    ``/joint_states`` pauses it instead of queueing in the executor (the drives hold meanwhile).
+
     Add the drives (constructed with ``composed=True``) with :meth:`add_drive`, then call
     :meth:`start_timers`.  In a lockstep
     stack the fanout runs with ``use_sim_time``, and its clock is the drives' clock: one
@@ -111,9 +115,9 @@ class DriveFanout(Node):
         self.drives = []
         self.rejections = RejectionLog(self.get_logger().warning)
         self._decode = raw_topics.joint_state_decoder()
-        self.create_subscription(
-            JointState, topics.JOINT_STATES, self._on_joint_states, SENSOR_QOS, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(
+        self.joint_states = GuardedSubscription(
+            self, JointState, topics.JOINT_STATES, self._on_joint_states, SENSOR_QOS,
+            self.rejections, 'joint_states', event_callbacks=SubscriptionEventCallbacks(
                 matched=lambda info: self.check_shared_topics()))
         self.watchdog_timer = None
         self.diagnostics_timer = None
@@ -168,6 +172,12 @@ class DriveFanout(Node):
         if msg is not None:
             for drive in self.drives:
                 drive.handle_joint_states(msg)
+
+    def destroy_node(self):
+        """Destroy the ``/joint_states`` subscription's companion node, then this node."""
+        if getattr(self, 'joint_states', None) is not None:
+            self.joint_states.destroy()
+        super().destroy_node()
 
     def _on_watchdog(self):
         for drive in self.drives:

@@ -47,6 +47,7 @@ from exo_pneumatic.ros import diagnostics
 from exo_pneumatic.ros import raw_topics
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.flood_guard import GuardedSubscription
 from exo_pneumatic.ros.params import declare
 from exo_pneumatic.ros.params import declare_geometry
 from exo_pneumatic.ros.params import declare_joint
@@ -244,13 +245,15 @@ class JointDrive(LifecycleNode):
 
         self.composed = composed
         graph_events = SubscriptionEventCallbacks(matched=lambda info: self.check_graph())
+        self.joint_states = None
         if not composed:
             decode = raw_topics.joint_state_decoder()
-            self.create_subscription(
-                JointState, topics.JOINT_STATES,
+            self.joint_states = GuardedSubscription(
+                self, JointState, topics.JOINT_STATES,
                 lambda data: self.handle_joint_states(
                     raw_topics.decode(decode, data, self.rejections, 'joint_states')),
-                SENSOR_QOS, raw=True, event_callbacks=SubscriptionEventCallbacks(
+                SENSOR_QOS, self.rejections, 'joint_states',
+                event_callbacks=SubscriptionEventCallbacks(
                     matched=lambda info: self.check_graph(check_shared=True)))
         self._pressure_topics = [topics.joint_topic(j, leaf) for leaf in PRESSURE_TOPICS]
         for line in (0, 1):
@@ -842,6 +845,12 @@ class JointDrive(LifecycleNode):
         :returns: True when all have.
         """
         return self._pub_valves.wait_for_all_acked(Duration(seconds=max(timeout_s, 0.0)))
+
+    def destroy_node(self):
+        """Destroy the ``/joint_states`` subscription's companion node (if any), then this node."""
+        if getattr(self, 'joint_states', None) is not None:
+            self.joint_states.destroy()
+        super().destroy_node()
 
     def safe_stop(self, ack_timeout_s=0.5):
         """

@@ -16,6 +16,12 @@ themselves: the spin loop (and the stack's own loops) turn the first into a
 further signal is only noted, so that a second Ctrl-C cannot interrupt the drives while they
 send their closed valves, nor the recorder while it finalises its bag.  Every executable that
 runs nodes (the nodes, ``bringup``, ``session``, ``record``) stops through this one module.
+
+:func:`request_reset` ends the current round at once and has the loop register the executor's
+callbacks anew before the next: the middleware events still queued for a node taken out of the
+executor then run nothing.  The executor's queue is first in, first out and unbounded, and
+taking a node out takes effect only when that request's turn in the queue comes; a flooded
+subscription (:mod:`exo_pneumatic.ros.flood_guard`) cannot wait that long.
 """
 
 import os
@@ -42,6 +48,10 @@ _state = {'signal': None, 'count': 0, 'raised': False}
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """The signals that stop an executable cleanly."""
+
+# id(executor) -> the future of the round spin() is running; ids whose reset is requested.
+_rounds = {}
+_resets = set()
 
 
 def _note_signal(signum, frame):
@@ -121,6 +131,34 @@ def make_executor(nodes, context=None):
     return executor
 
 
+def request_reset(executor):
+    """
+    Have :func:`spin` drop the middleware events queued for nodes no longer in ``executor``.
+
+    The round ends once the callback running now returns; the loop then shuts the executor
+    down, which unregisters the callback of every subscription, service and client, and adds
+    its nodes again.  The events still queued for an entity not registered again run nothing;
+    the others take what there is, as usual.  Timers and tasks go on as before.
+
+    :param executor: the executor, spun by :func:`spin`.
+    :returns: False when no :func:`spin` runs ``executor`` (nothing is done).
+    """
+    future = _rounds.get(id(executor))
+    if future is None:
+        return False
+    _resets.add(id(executor))
+    if not future.done():
+        future.set_result(None)
+    return True
+
+
+def _reset(executor):
+    nodes = executor.get_nodes()
+    if executor.shutdown(timeout_sec=1.0):
+        for node in nodes:
+            executor.add_node(node)
+
+
 def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
     """
     Spin ``executor`` until the context shuts down (or SIGINT / SIGTERM), or for a while.
@@ -144,15 +182,21 @@ def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
             current[0].set_result(None)
     timer = nodes[0].create_timer(timeout_sec, end_round,
                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
+    key = id(executor)
     try:
         while rclpy.ok(context=context):
             check_stop()
             if duration_s is not None and time.monotonic() >= end:
                 return
-            current[0] = Future()
+            current[0] = _rounds[key] = Future()
             executor.spin_until_future_complete(current[0], timeout_sec=timeout_sec)
+            if key in _resets:
+                _resets.discard(key)
+                _reset(executor)
         check_stop()
     finally:
+        _rounds.pop(key, None)
+        _resets.discard(key)
         nodes[0].destroy_timer(timer)
 
 
