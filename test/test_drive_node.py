@@ -391,3 +391,34 @@ def test_lifecycle_transitions_through_the_lifecycle_services(ros_context):
         assert drive.last_valves == (0, 0) and drive.state == 'hold: drive stopped'
     finally:
         stack.shutdown()
+
+
+# -- one authority per topic -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('leaf, msg_type, expected', [
+    ('valves', UInt8MultiArray,
+     'hold: conflict: another publisher of /exo/right_j5/valves: /second_drive'),
+    ('pressure_a', FluidPressure,
+     'hold: conflict: 2 publishers of /exo/right_j5/pressure_a: /probe, /second_drive'),
+], ids=['valves', 'pressure'])
+def test_a_second_publisher_of_its_own_topics_makes_the_drive_hold(
+        fake, leaf, msg_type, expected):
+    from rclpy.node import Node
+    other = Node('second_drive', context=fake.drive.context)
+    publisher = other.create_publisher(msg_type, topics.joint_topic(JOINT, leaf), 10)
+    try:
+        deadline = time.monotonic() + 10.0
+        while fake.drive.state != expected and time.monotonic() < deadline:
+            fake.send()
+        assert fake.drive.state == expected
+        fake.spin(0.1)
+        assert fake.last_valves() == (0, 0)
+        # The other publisher gone, the drive resumes by itself.
+        other.destroy_publisher(publisher)
+        deadline = time.monotonic() + 10.0
+        while not fake.drive.state.startswith('ok') and time.monotonic() < deadline:
+            fake.send()
+        assert fake.drive.state == 'ok: patient_in_charge'
+    finally:
+        other.destroy_node()
