@@ -26,6 +26,8 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -3,7 +3,7 @@
 from ament_flake8.main import main_with_errors
 import pytest
 
-PATHS = ['exo_pneumatic', 'test', 'bench', 'setup.py']
+PATHS = ['exo_pneumatic', 'test', 'bench', 'launch', 'setup.py']
 
 
 @pytest.mark.flake8

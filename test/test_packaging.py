@@ -21,7 +21,10 @@ import pytest
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = 'exo_pneumatic'
 # What colcon needs of the package; config/ is optional only while it has no file.
-SOURCES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', PACKAGE]
+SOURCES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'urdf', 'launch',
+           PACKAGE]
+# Installed to share/exo_pneumatic/ as they are: (directory, file) pairs.
+SHARED_FILES = [('urdf', 'exo_pneumatic.urdf'), ('launch', 'exo.launch.py')]
 BUILD_TIMEOUT_S = 240
 RUN_TIMEOUT_S = 60
 # The executable to start from the install tree, the first whose module is installed; the
@@ -151,6 +154,17 @@ def test_colcon_installs_every_config_yaml(workspace):
         with open(os.path.join(installed_dir, name), 'rb') as installed, \
                 open(os.path.join(config, name), 'rb') as source:
             assert installed.read() == source.read(), name
+
+
+@pytest.mark.slow
+def test_colcon_installs_the_urdf_and_the_launch_file(workspace):
+    # Where `ros2 launch exo_pneumatic exo.launch.py` and the URDF's users look for them.
+    share = os.path.join(_prefix(workspace), 'share', PACKAGE)
+    for directory, name in SHARED_FILES:
+        installed = os.path.join(share, directory, name)
+        assert os.path.isfile(installed), 'not installed: {}'.format(installed)
+        with open(installed, 'rb') as f, open(os.path.join(REPO, directory, name), 'rb') as g:
+            assert f.read() == g.read(), installed
 
 
 @pytest.mark.slow

@@ -7,5 +7,5 @@ import pytest
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():
-    rc = main(argv=['exo_pneumatic', 'test', 'bench'])
+    rc = main(argv=['exo_pneumatic', 'test', 'bench', 'launch'])
     assert rc == 0, 'Found code style errors / warnings'
