@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-PATHS = ['exo_pneumatic', 'test', 'bench', 'setup.py']
+PATHS = ['exo_pneumatic', 'test', 'bench', 'launch', 'setup.py']
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # In a fresh interpreter: flake8 forks worker processes, and a fork of this process, which
 # earlier tests left with DDS threads, can deadlock on a lock one of them held.

@@ -15,8 +15,6 @@ import os
 import sys
 import time
 
-from ament_index_python.packages import get_package_share_directory
-from ament_index_python.packages import PackageNotFoundError
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.ros import authority
@@ -27,9 +25,11 @@ from exo_pneumatic.ros.drive_node import JointDrive
 from exo_pneumatic.ros.drive_node import shared_conflict
 from exo_pneumatic.ros.flood_guard import GuardedSubscription
 from exo_pneumatic.ros.mode_manager_node import ModeManager
+from exo_pneumatic.ros.params import package_file
 from exo_pneumatic.ros.plant_node import SimPlant
 from exo_pneumatic.ros.qos import SENSOR_QOS
 from exo_pneumatic.ros.rejections import RejectionLog
+from exo_pneumatic.ros.robot_description import RobotDescriptionPublisher
 from exo_pneumatic.ros.trajectory_node import shared_overrides
 from exo_pneumatic.ros.trajectory_node import TrajectoryFollower
 import rclpy
@@ -57,16 +57,7 @@ def default_params_file():
 
     :returns: a path, or None when neither exists.
     """
-    source = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                          os.pardir, 'config', PARAMS_FILE_NAME)
-    if os.path.isfile(source):
-        return source
-    try:
-        share = get_package_share_directory('exo_pneumatic')
-    except PackageNotFoundError:
-        return None
-    path = os.path.join(share, 'config', PARAMS_FILE_NAME)
-    return path if os.path.isfile(path) else None
+    return package_file('config', PARAMS_FILE_NAME)
 
 
 def with_default_params_file(argv):
@@ -206,10 +197,14 @@ class Stack:
     :param with_plant: False for the drives (and mode manager) alone, against a hardware
         driver or a ``sim_plant`` in another process (``plant`` is then None; ``realtime``
         False means the drives judge staleness on ``/clock`` and send valves every cycle).
+    :param with_description: publish the URDF on ``/robot_description``, latched
+        (``description``: a :class:`~exo_pneumatic.ros.robot_description.
+        RobotDescriptionPublisher`); False where the lab's robot_state_publisher does.
     """
 
     def __init__(self, context=None, joints=JOINT_NAMES, realtime=False, plant_params=None,
-                 drive_params=None, manager_params=None, with_plant=True):
+                 drive_params=None, manager_params=None, with_plant=True,
+                 with_description=True):
         self.context = context
         self.joints = tuple(joints)
         plant = dict(plant_params or {})
@@ -257,6 +252,11 @@ class Stack:
             self.follower = TrajectoryFollower(context=context, clock=clock,
                                                parameter_overrides=_overrides(follower))
             self.nodes.append(self.follower)
+            # The URDF, latched on /robot_description as robot_state_publisher does.
+            self.description = None
+            if with_description:
+                self.description = RobotDescriptionPublisher(context=context)
+                self.nodes.append(self.description)
             self.executor = spinning.make_executor(self.nodes, context=context)
         except Exception:
             for node in self.nodes:
@@ -352,6 +352,9 @@ def build_parser():
     parser.add_argument('--no-plant', action='store_true',
                         help='the drives and the mode manager only, for the hardware driver '
                              '(or a sim_plant in another process or on another machine)')
+    parser.add_argument('--no-robot-description', action='store_true',
+                        help='do not publish /robot_description (a robot_state_publisher of '
+                             'the lab publishes it)')
     parser.add_argument('--allow-existing', action='store_true',
                         help='start even if a stack already runs on this ROS domain (its '
                              'drives and these then hold, each naming the other)')
@@ -398,7 +401,8 @@ def main(args=None):
                       file=sys.stderr)
                 return 2
         stack = Stack(joints=arm_joints(options.arms), realtime=not options.fast,
-                      manager_params={}, with_plant=not options.no_plant)
+                      manager_params={}, with_plant=not options.no_plant,
+                      with_description=not options.no_robot_description)
         stack.fanout.get_logger().info('bringup: {} joints, {}, {}'.format(
             len(stack.joints), 'lockstep' if options.fast else 'real time',
             'no plant' if options.no_plant else 'simulated plant'))

@@ -8,7 +8,10 @@ the joint's name (``right_j5.lower_rad``), so one parameter file (``config/exo_p
 """
 
 import dataclasses
+import os
 
+from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import PackageNotFoundError
 from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JointSpec
@@ -108,4 +111,29 @@ def declare_joint(node, joint, fields=None):
     return dataclasses.replace(base, **values) if values else base
 
 
-__all__ = ['declare', 'declare_geometry', 'declare_joint', 'descriptor', 'JointSpec']
+SOURCE_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+"""The repository root when the package runs from its source tree."""
+
+
+def package_file(folder, name):
+    """
+    Return one of the package's data files: the source tree's if run from one, else share/'s.
+
+    :param folder: its folder in the source tree and under ``share/exo_pneumatic/``
+        (``config``, ``urdf``, ...).
+    :param name: the file name.
+    :returns: a path, or None when neither exists.
+    """
+    source = os.path.join(SOURCE_ROOT, folder, name)
+    if os.path.isfile(source):
+        return source
+    try:
+        share = get_package_share_directory('exo_pneumatic')
+    except PackageNotFoundError:
+        return None
+    path = os.path.join(share, folder, name)
+    return path if os.path.isfile(path) else None
+
+
+__all__ = ['declare', 'declare_geometry', 'declare_joint', 'descriptor', 'JointSpec',
+           'package_file']
