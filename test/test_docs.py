@@ -193,6 +193,10 @@ def test_readme_topics_are_the_codes():
             assert "'{}'".format(leaf) in source, name
         elif name.startswith('/exo/stiffness_targets/'):
             assert topics.stiffness_targets('x') == '/exo/stiffness_targets/x'
+        elif name.startswith('/exo/set_mode/'):
+            assert topics.set_mode_service(name.split('/')[-1]) == name
+        elif name.startswith('/right_j5_drive'):
+            continue  # a node's name (the lifecycle example), not a topic
         else:
             assert name in fixed, name
     for leaf in ('pressure_b', 'stiffness', 'pressure_targets', 'set_position',

@@ -13,6 +13,7 @@ description".
 
 import xml.etree.ElementTree as ET
 
+from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.params import declare
 from exo_pneumatic.ros.params import package_file
 from exo_pneumatic.ros.qos import LATCHED_QOS
@@ -20,7 +21,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 URDF_FILE_NAME = 'exo_pneumatic.urdf'
-ROBOT_DESCRIPTION = '/robot_description'
+ROBOT_DESCRIPTION = topics.ROBOT_DESCRIPTION
 
 
 def default_urdf_file():

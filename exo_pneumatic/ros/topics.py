@@ -10,6 +10,7 @@ PATIENT_TARGET = '/exo/patient_target'
 INTERACTION_TORQUE = '/exo/interaction_torque'
 DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
+ROBOT_DESCRIPTION = '/robot_description'
 STOPPED = '/exo/stopped'
 """Latched ``std_msgs/Bool``: True while ``/exo/stop`` holds every drive (until resume)."""
 DEADMAN = '/exo/deadman'
