@@ -422,3 +422,24 @@ def test_a_second_publisher_of_its_own_topics_makes_the_drive_hold(
         assert fake.drive.state == 'ok: patient_in_charge'
     finally:
         other.destroy_node()
+
+
+def test_a_destroyed_drive_leaves_the_graph(ros_context):
+    from rclpy.node import Node
+    observer = Node('graph_observer', context=ros_context)
+    drive = JointDrive(node_name='leaving_drive', joint=JOINT, context=ros_context)
+
+    def present():
+        return ('leaving_drive', '/') in observer.get_node_names_and_namespaces()
+    try:
+        deadline = time.monotonic() + 10.0
+        while not present() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert present()
+        drive.destroy_node()
+        deadline = time.monotonic() + 10.0
+        while present() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not present()
+    finally:
+        observer.destroy_node()

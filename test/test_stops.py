@@ -177,7 +177,10 @@ def test_signal_stops_cleanly(ros_context, exe, signum):
             up = watcher.spin_until(lambda: watcher.probe.last(topics.MODE), 30.0)
         else:
             up = watcher.spin_until(lambda: len(watcher.valves(JOINT)) > 50, 60.0)
-        assert up, '{} never came up'.format(exe)
+        if not up:
+            proc.kill()
+            output, _ = proc.communicate(timeout=10)
+            raise AssertionError('{} never came up:\n{}'.format(exe, output[-3000:]))
         proc.send_signal(signum)
         output, _ = proc.communicate(timeout=15)
         assert proc.returncode == 0, output

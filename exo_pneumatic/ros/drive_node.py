@@ -850,6 +850,10 @@ class JointDrive(LifecycleNode):
         """Destroy the ``/joint_states`` subscription's companion node (if any), then this node."""
         if getattr(self, 'joint_states', None) is not None:
             self.joint_states.destroy()
+        # rclpy 7.1.6's LifecycleNode never releases its state machine, which holds the node
+        # handle: the destroyed node would stay in the graph (a later bringup would take it
+        # for a running stack) until the process exits.
+        self._state_machine.destroy_when_not_in_use()
         super().destroy_node()
 
     def safe_stop(self, ack_timeout_s=0.5):
