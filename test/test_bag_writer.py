@@ -12,11 +12,11 @@ import random
 import shutil
 
 from exo_pneumatic.bag import metadata as bag_metadata
-from exo_pneumatic.bag import msgdefs
 from exo_pneumatic.bag.recovery import has_summary
 from exo_pneumatic.bag.recovery import recover
 from exo_pneumatic.bag.writer import BagWriter
 from exo_pneumatic.bag.writer import LIBRARY
+from exo_pneumatic.ros import msgdefs
 import numpy as np
 import pytest
 from test_mcap_records import check_file_indexes

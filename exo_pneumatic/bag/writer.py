@@ -16,7 +16,7 @@ The directory holds ``<name>_0.mcap`` (``_1``, ``_2`` ... when split by
 (:mod:`exo_pneumatic.bag.lock`), and ``metadata.yaml``
 (``rosbag2_bagfile_information`` version 9, ``storage_identifier: mcap``). Each MCAP file has
 profile ``ros2``, one schema per type (encoding ``ros2msg``, the full definition text rosbag2
-writes, see :mod:`exo_pneumatic.bag.msgdefs`), one channel per topic (message encoding ``cdr``,
+writes, see :mod:`exo_pneumatic.ros.msgdefs`), one channel per topic (message encoding ``cdr``,
 metadata ``offered_qos_profiles`` and ``topic_type_hash``), chunks compressed with zstd (default),
 lz4 or none, chunk and message indexes, statistics and a ``rosbag2`` metadata record, so
 ``ros2 bag info``, Foxglove, PlotJuggler, ``rosbags`` and ``mcap`` read it.
@@ -39,7 +39,7 @@ from exo_pneumatic import __version__
 from exo_pneumatic.bag import lock as bag_lock
 from exo_pneumatic.bag import mcap_records
 from exo_pneumatic.bag import metadata as bag_metadata
-from exo_pneumatic.bag import msgdefs
+from exo_pneumatic.ros import msgdefs
 
 COMPRESSIONS = mcap_records.COMPRESSIONS
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
@@ -270,7 +270,7 @@ class BagWriter:
         :param definition: full ``ros2msg`` text; built from the installed ``.msg`` when
             ``None``.
         :raises ValueError: when the topic exists with another type, or the type is malformed.
-        :raises exo_pneumatic.bag.msgdefs.DefinitionNotFoundError: type not installed and no
+        :raises exo_pneumatic.ros.msgdefs.DefinitionNotFoundError: type not installed and no
             ``definition`` given.
         """
         type_name = msgdefs.full_type_name(type_name)
