@@ -19,7 +19,7 @@ fi
 if [ "$(cat "$venv/.exo-stamp" 2>/dev/null || true)" != "$want" ]; then
   echo "exo.sh: installing exo_pneumatic and its dependencies into $venv" >&2
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-    -e "$here[ros,plots,test]"
+    -e "$here[ros,plots,live,test]"
   echo "$want" > "$venv/.exo-stamp"
 fi
 

@@ -28,6 +28,8 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the live view: foxglove-sdk from PyPI, see docs/live_view.md -->
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
@@ -36,6 +38,7 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-rosbags</test_depend>
   <test_depend>python3-mcap-ros2-support</test_depend>
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -49,6 +49,7 @@ DEPENDENCIES = {
     'matplotlib': ('python3-matplotlib', 'matplotlib'),
     'mcap_ros2': ('python3-mcap-ros2-support', 'mcap-ros2-support'),
     'rosbags': ('python3-rosbags', 'rosbags'),
+    'foxglove': ('python3-foxglove-sdk-pip', 'foxglove-sdk'),
 }
 
 

@@ -358,10 +358,50 @@ def build_parser():
     parser.add_argument('--discovery-wait', type=float, default=DISCOVERY_WAIT_S,
                         metavar='SECONDS',
                         help='how long to look for a running stack first (default %(default)s)')
+    add_live_view_arguments(parser)
     parser.epilog = ('ROS parameters: those of sim_plant, joint_drive and mode_manager (see '
                      'their --help), from the package parameter file. Example: '
                      'ros2 run exo_pneumatic bringup --no-plant')
     return parser
+
+
+def add_live_view_arguments(parser, flag='--foxglove'):
+    """
+    Add the live view's options to ``parser``: ``flag``, ``--foxglove-port``, ``--foxglove-host``.
+
+    :param flag: the option that turns the live view on (``--live`` for the session).
+    """
+    parser.add_argument(flag, dest='foxglove', action='store_true',
+                        help='serve the live view, a Foxglove WebSocket server in this process '
+                             '(docs/live_view.md; needs the live extra, foxglove-sdk)')
+    parser.add_argument('--foxglove-port', type=int, default=8765, metavar='N',
+                        help='its TCP port (default %(default)s)')
+    parser.add_argument('--foxglove-host', default='127.0.0.1', metavar='H',
+                        help='its address (default %(default)s, this machine only)')
+
+
+def start_live_view(stack, options):
+    """
+    Compose the live view into ``stack`` if ``options.foxglove`` (see add_live_view_arguments).
+
+    :returns: the :class:`~exo_pneumatic.ros.live_view.LiveView` node, or None.
+    :raises ValueError: when foxglove-sdk is missing or the server cannot start.
+    """
+    if not getattr(options, 'foxglove', False):
+        return None
+    try:
+        from exo_pneumatic.ros.live_view import LiveView
+    except ImportError as error:
+        raise ValueError('the live view needs foxglove-sdk (pip install foxglove-sdk, or the '
+                         'live extra): {}'.format(error)) from None
+    try:
+        view = LiveView(host=options.foxglove_host, port=options.foxglove_port,
+                        context=stack.context)
+    except RuntimeError as error:
+        raise ValueError('live view on {}:{}: {}'.format(
+            options.foxglove_host, options.foxglove_port, error)) from None
+    stack.add_node(view)
+    return view
 
 
 def find_running_stack(context, joints, wait_s, with_plant=True):
@@ -399,6 +439,7 @@ def main(args=None):
                 return 2
         stack = Stack(joints=arm_joints(options.arms), realtime=not options.fast,
                       manager_params={}, with_plant=not options.no_plant)
+        start_live_view(stack, options)
         stack.fanout.get_logger().info('bringup: {} joints, {}, {}'.format(
             len(stack.joints), 'lockstep' if options.fast else 'real time',
             'no plant' if options.no_plant else 'simulated plant'))

@@ -36,7 +36,9 @@ from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.ros import cdr
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.bringup import add_live_view_arguments
 from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.bringup import start_live_view
 from exo_pneumatic.ros.bringup import with_default_params_file
 from exo_pneumatic.ros.qos import COMMAND_QOS
 from exo_pneumatic.ros.qos import LATCHED_QOS
@@ -404,6 +406,7 @@ def build_parser():
                         help='seed of the patient motion variation and the plant noise')
     parser.add_argument('--no-bag', action='store_true',
                         help='do not record a bag (write session.csv instead)')
+    add_live_view_arguments(parser, '--live')
     return parser
 
 
@@ -473,6 +476,7 @@ def run_session(context, options, out=print):
             recorder = _make_recorder(context, out_dir, out)
             if recorder is not None:
                 stack.add_node(recorder)
+        start_live_view(stack, options)
         out('session: {} joints ({}), {:g} s simulated, {}, output {}'.format(
             len(joints), ' '.join(options.arms), options.duration,
             'real time' if options.realtime else 'lockstep', out_dir))
