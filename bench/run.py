@@ -8,8 +8,9 @@ Run the benchmarks of the twelve-joint stack, print a table and write JSON.
     python bench/run.py --parts a,b --runs 5 --out /tmp/bench.json
 
 Parts: a the stack in one process, b the bare rclpy floor, c distributed over processes,
-d the model without ROS, e recording.  Every ROS measurement runs in a fresh child process
-(``bench/*_bench.py``) on ``ROS_DOMAIN_ID`` ``--domain`` (default 81, or
+d the model without ROS, e recording, f the live view (Foxglove WebSocket server, one client
+subscribed to everything) against the same stack without it.  Every ROS measurement runs in a
+fresh child process (``bench/*_bench.py``) on ``ROS_DOMAIN_ID`` ``--domain`` (default 81, or
 ``EXO_BENCH_DOMAIN_ID``) with loopback-only discovery.  Each figure is the median over
 ``--runs`` runs with the spread (min - max); docs/benchmarks.md explains the methods.
 """
@@ -25,7 +26,7 @@ import time
 
 import common
 
-PARTS = ('a', 'b', 'c', 'd', 'e')
+PARTS = ('a', 'b', 'c', 'd', 'e', 'f')
 VARIANT_SETS = ('', 'no_clock', 'aggregate_pressures', 'stiffness_aux',
                 'no_clock,aggregate_pressures,stiffness_aux')
 """Experiments of part a ('' = the baseline), run interleaved round by round."""
@@ -316,6 +317,35 @@ def part_e(runner):
     }
 
 
+def part_f(runner):
+    """
+    Measure the live view's cost: the 200 Hz stack with and without it, interleaved.
+
+    Each round runs the stack without the view, then with the view and one client (another
+    process) subscribed to every channel; the cost is the median over rounds of the
+    difference of the stack process's CPU, in percent of one core.
+    """
+    try:
+        import foxglove  # noqa: F401
+    except ImportError as error:
+        return {'skipped': 'the live view is not available: {}'.format(error)}
+    plan = runner.plan
+    base = ['--case', 'realtime', '--rate', 200.0, '--duration', plan.window_s,
+            '--brake', plan.brake_s]
+    entries = {'baseline': {'runs': [], 'errors': []}, 'live_view': {'runs': [], 'errors': []}}
+    for _ in range(plan.runs):
+        for name, extra in (('baseline', []), ('live_view', ['--live-view'])):
+            entry = runner.case('stack_bench', base + extra, runs=1)
+            entries[name]['runs'] += entry['runs']
+            entries[name]['errors'] += entry['errors']
+    for entry in entries.values():
+        entry['summary'] = common.summarise_runs(entry['runs'])
+    extra_cpu = [live['cpu_percent'] - ref['cpu_percent'] for live, ref in
+                 zip(entries['live_view']['runs'], entries['baseline']['runs'])]
+    entries['extra_cpu_percent'] = common.summarise(extra_cpu)
+    return entries
+
+
 def ratios(parts):
     """Return the stack-over-floor ratios of the maximum cycle rate and CPU per cycle."""
     a, b = parts.get('a'), parts.get('b')
@@ -419,6 +449,12 @@ def targets(parts, ratio):
         out.append(_target('0 drops recording at 200 Hz', drops,
                            bool(drops) and all(d == 0 for d in drops),
                            'published - recorded, per run'))
+    f = parts.get('f')
+    if f and 'skipped' not in f:
+        value = f['extra_cpu_percent']['median']
+        out.append(_target('live view + 1 client on all: <= 15 % of a core more', value,
+                           value is not None and value <= 15.0,
+                           'stack CPU with - without, % of one core, paired rounds'))
     return out
 
 
@@ -564,6 +600,22 @@ def table(results):
         ]
     elif e:
         lines.append('| e. recording | not run: {} | |'.format(e['skipped']))
+    f = parts.get('f')
+    if f and 'skipped' not in f:
+        lines += [
+            _row('f. 200 Hz stack CPU, no live view', f['baseline'], 'cpu_percent', '% core'),
+            _row('f. 200 Hz stack CPU, live view + 1 client on all', f['live_view'],
+                 'cpu_percent', '% core'),
+            _row('f. live view: messages forwarded', f['live_view'], 'live_forwarded_per_s',
+                 'msg/s'),
+            _row('f. live view: channels served', f['live_view'], 'live_subscribed'),
+            _row('f. 200 Hz stack p99 latency with the live view', f['live_view'],
+                 'latency_p99_ms', 'ms'),
+            _row('f. live view: extra CPU', {'summary': {'x': f['extra_cpu_percent']}}, 'x',
+                 '% core'),
+        ]
+    elif f:
+        lines.append('| f. live view | not run: {} | |'.format(f['skipped']))
     return '\n'.join(lines)
 
 
@@ -643,7 +695,8 @@ def main(argv=None):
         print(text, file=sys.stderr, flush=True)
 
     runner = Runner(Plan(args.quick, args.runs), domain, log)
-    functions = {'a': part_a, 'b': part_b, 'c': part_c, 'd': part_d, 'e': part_e}
+    functions = {'a': part_a, 'b': part_b, 'c': part_c, 'd': part_d, 'e': part_e,
+                 'f': part_f}
     results = {'machine': machine_info(), 'started_utc': started.isoformat(),
                'command': ' '.join(['python', 'bench/run.py'] + list(
                    sys.argv[1:] if argv is None else argv)),

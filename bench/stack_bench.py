@@ -5,6 +5,11 @@ Run as a child of ``bench/run.py``::
 
     python bench/stack_bench.py --case realtime --rate 200 --duration 5
     python bench/stack_bench.py --case lockstep --duration 5
+    python bench/stack_bench.py --case realtime --rate 200 --live-view   # part f
+
+With ``--live-view`` the stack also runs the live view (``exo_pneumatic.ros.live_view``) on a
+free loopback port, and ``bench/live_client.py``, in another process, subscribes to every
+channel before the window starts; the result then has the client's message count.
 
 Method: the plant's ``/joint_states`` publisher and every drive's effort publisher are wrapped
 (:class:`common.PublishProxy`) so that each publication is stamped with
@@ -168,13 +173,43 @@ def warm_up(stack, brake_s, timeout_s=20.0):
         timeout_s)
 
 
+def _free_port():
+    import socket
+    with socket.socket() as sock:
+        sock.bind(('127.0.0.1', 0))
+        return sock.getsockname()[1]
+
+
+def start_live_view(stack, duration_s, timeout_s=20.0):
+    """
+    Add the live view to ``stack`` and start a client subscribed to all of it.
+
+    :param duration_s: how long the client runs, wall s.
+    :returns: ``(view, client process)``; the client has subscribed to every channel once
+        the view serves a subscription per channel (or ``timeout_s`` passed).
+    """
+    import subprocess
+    from exo_pneumatic.ros.live_view import LiveView
+    view = LiveView(port=_free_port(), context=stack.context)
+    stack.add_node(view)
+    client = subprocess.Popen(
+        [sys.executable, os.path.join(common.BENCH_DIR, 'live_client.py'), '--port',
+         str(view.port), '--duration', str(duration_s)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    stack.spin_until(lambda: view.channels and len(view.subscribers) >= len(view.channels),
+                     timeout_s)
+    return view, client
+
+
 def run_case(args):
     """Run one measurement and return its result dict."""
+    import json
     import rclpy
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context)
     stack = None
+    client = None
     try:
         realtime = args.case == 'realtime'
         variants = [v for v in args.variants.split(',') if v]
@@ -183,6 +218,10 @@ def run_case(args):
         t_start = time.perf_counter()
         ready = warm_up(stack, args.brake)
         warm_s = time.perf_counter() - t_start
+        view = None
+        if args.live_view:
+            view, client = start_live_view(stack, args.duration + 30.0)
+            forwarded0 = view.forwarded
         cpu = common.CpuWindow()
         sim0 = stack.plant.plant.time_s
         cycles0 = stack.plant.cycles
@@ -206,8 +245,21 @@ def run_case(args):
         })
         if not realtime:
             out['max_cycle_rate_hz'] = cycles / cpu.wall_s
+        if view is not None:
+            out.update({'live_channels': len(view.channels),
+                        'live_subscribed': len(view.subscribers),
+                        'live_forwarded_per_s': (view.forwarded - forwarded0) / cpu.wall_s})
+            client.terminate()
+            try:
+                counts = json.loads((client.communicate(timeout=10.0)[0] or '{}').strip()
+                                    .splitlines()[-1] or '{}')
+            except (ValueError, IndexError):
+                counts = {}
+            out['live_client_messages'] = counts.get('messages', 0)
         return out
     finally:
+        if client is not None and client.poll() is None:
+            client.kill()
         if stack is not None:
             stack.shutdown()
         rclpy.try_shutdown(context=context)
@@ -220,6 +272,8 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=200.0, help='cycle rate, Hz')
     parser.add_argument('--duration', type=float, default=5.0, help='window, wall s')
     parser.add_argument('--brake', type=float, default=1.0, help='startup brake, sim s')
+    parser.add_argument('--live-view', action='store_true',
+                        help='also run the live view with one client subscribed to everything')
     parser.add_argument('--variants', default='',
                         help='comma-separated experiments: ' + ', '.join(VARIANTS))
     return common.child_main(parser, argv, run_case)
