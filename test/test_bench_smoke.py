@@ -69,7 +69,7 @@ def test_quick_pass_runs_and_writes_json(tmp_path):
     assert results['errors'] == []
     assert results['machine']['nproc'] >= 1
     parts = results['parts']
-    assert sorted(parts) == ['a', 'ab_paired', 'b', 'c', 'd', 'e']
+    assert sorted(parts) == ['a', 'ab_paired', 'b', 'c', 'd', 'e', 'f']
     for name in ('realtime_200', 'realtime_500', 'lockstep'):
         run = parts['a'][name]['runs'][0]
         for key in ('source_rate_hz', 'latency_p99_ms', 'cpu_percent', 'cpu_ms_per_cycle'):
@@ -83,6 +83,11 @@ def test_quick_pass_runs_and_writes_json(tmp_path):
     if 'skipped' not in parts['e']:
         assert 'exo_zstd_msgs_per_s' in parts['e']['throughput']['runs'][0]
         assert 'messages_dropped' in parts['e']['stack_200']['runs'][0]
+    if 'skipped' not in parts['f']:
+        for key in ('live_forwarded_per_s', 'live_subscribed', 'cpu_percent'):
+            assert key in parts['f']['live_view']['runs'][0]
+        assert parts['f']['live_view']['runs'][0]['live_subscribed'] > 0
+        assert 'median' in parts['f']['extra_cpu_percent']
     assert 'max_cycle_rate_stack_over_floor' in results['ratios']
     assert {'target', 'value', 'met', 'detail'} <= set(results['targets'][0])
     assert '| measurement |' in proc.stdout

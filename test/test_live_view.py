@@ -161,3 +161,17 @@ def test_client_publish_on_a_non_command_topic_is_refused(live):
     assert view.client_messages == 0
     assert topics.JOINT_STATES not in view.command_publishers
     assert not any(list(msg.name) == ['right_j5'] for msg in seen)
+
+
+def test_bringup_and_session_options():
+    from exo_pneumatic.ros.bringup import build_parser
+    from exo_pneumatic.session.session import build_parser as session_parser
+    options = build_parser().parse_args(['--foxglove', '--foxglove-port', '9001',
+                                         '--foxglove-host', '0.0.0.0'])
+    assert (options.foxglove, options.foxglove_port, options.foxglove_host) == (
+        True, 9001, '0.0.0.0')
+    options = build_parser().parse_args([])
+    assert (options.foxglove, options.foxglove_port, options.foxglove_host) == (
+        False, 8765, '127.0.0.1')
+    assert session_parser().parse_args(['--live']).foxglove is True
+    assert session_parser().parse_args([]).foxglove is False
