@@ -140,17 +140,22 @@ def test_colcon_installs_ament_index_marker_and_package_xml(workspace):
 
 
 @pytest.mark.slow
-def test_colcon_installs_every_config_yaml(workspace):
+def test_colcon_installs_every_config_yaml_and_the_layouts(workspace):
     config = os.path.join(REPO, 'config')
     yamls = sorted(f for f in (os.listdir(config) if os.path.isdir(config) else [])
                    if f.endswith('.yaml'))
     assert yamls, 'config/ holds no *.yaml to install'
     installed_dir = os.path.join(_prefix(workspace), 'share', PACKAGE, 'config')
-    assert sorted(os.listdir(installed_dir)) == yamls
-    for name in yamls:
-        with open(os.path.join(installed_dir, name), 'rb') as installed, \
+    layouts = ['foxglove/exo_pneumatic.json', 'plotjuggler/exo_pneumatic.xml']
+    installed = sorted(f for f in os.listdir(installed_dir)
+                       if os.path.isfile(os.path.join(installed_dir, f)))
+    assert installed == yamls
+    assert sorted(d for d in os.listdir(installed_dir)
+                  if os.path.isdir(os.path.join(installed_dir, d))) == ['foxglove', 'plotjuggler']
+    for name in yamls + layouts:
+        with open(os.path.join(installed_dir, name), 'rb') as installed_file, \
                 open(os.path.join(config, name), 'rb') as source:
-            assert installed.read() == source.read(), name
+            assert installed_file.read() == source.read(), name
 
 
 @pytest.mark.slow
