@@ -15,9 +15,9 @@ It never slows the control loop:
   SENSOR_QOS`) for what is published every cycle, reliable transient local for the latched
   topics (their current value at once);
 * the subscriptions are not the executor's: they sit on a companion node that no executor
-  spins, and one steady-clock timer takes the newest message of each at ``rate_hz`` (30 Hz,
+  spins, and one steady-clock timer takes the newest message of each at ``rate_hz`` (20 Hz,
   in :data:`SLICES` slices:
-  a 200 Hz topic is shown at 30 Hz, every message that is forwarded is whole and as it came);
+  a 200 Hz topic is shown at 20 Hz, every message that is forwarded is whole and as it came);
   so the view costs a bounded number of takes per second, however fast the stack publishes;
 * the server's threads only queue (bounded): what a client asks for is applied by that timer;
   a slow client loses messages in the server's bounded per-client backlog
@@ -52,8 +52,9 @@ from rclpy.serialization import deserialize_message
 
 DEFAULT_HOST = '127.0.0.1'
 DEFAULT_PORT = 8765
-DEFAULT_RATE_HZ = 30.0
-"""How often a subscribed topic's newest message is forwarded, Hz (a screen's rate)."""
+DEFAULT_RATE_HZ = 20.0
+"""How often a subscribed topic's newest message is forwarded, Hz (a plot's rate; a bag keeps
+every sample).  At 30 Hz the view cost 15 % of a core on the 200 Hz stack, at 20 Hz 11 %."""
 SLICES = 6
 """The topics are forwarded in this many slices, one per tick: no tick holds the executor long
 (136 topics: about 23 takes a tick, at ``rate_hz`` x 6 ticks a second)."""
