@@ -175,3 +175,13 @@ def test_bringup_and_session_options():
         False, 8765, '127.0.0.1')
     assert session_parser().parse_args(['--live']).foxglove is True
     assert session_parser().parse_args([]).foxglove is False
+
+
+def test_a_taken_port_is_a_clear_error(live, capsys):
+    from argparse import Namespace
+    from exo_pneumatic.ros.bringup import start_live_view
+    stack, view, _ = live
+    options = Namespace(foxglove=True, foxglove_host='127.0.0.1', foxglove_port=view.port)
+    with pytest.raises(ValueError, match=str(view.port)):
+        start_live_view(stack, options)
+    assert start_live_view(stack, Namespace(foxglove=False)) is None

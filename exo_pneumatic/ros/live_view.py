@@ -134,6 +134,7 @@ class LiveView(Node):
 
     :param host: address to listen on (default loopback only).
     :param port: TCP port; 0 takes a free one (:attr:`port` tells which).
+    :raises RuntimeError: when the server cannot listen there (the port is taken).
     :param graph_period_s: how often the graph is polled for new topics, s.
     :param rate_hz: how often the newest message of every subscribed topic is forwarded, and
         the clients' requests and messages are applied, Hz.
@@ -166,10 +167,15 @@ class LiveView(Node):
         """Publishers of the command topics, created on a client's first valid message."""
         self._unknown_types = set()
         self._fox_context = foxglove.Context()
-        self.server = foxglove.start_server(
-            name='exo_pneumatic', host=host, port=port, context=self._fox_context,
-            capabilities=[Capability.ClientPublish], supported_encodings=['cdr'],
-            server_listener=_Listener(self), message_backlog_size=message_backlog_size)
+        try:
+            self.server = foxglove.start_server(
+                name='exo_pneumatic', host=host, port=port, context=self._fox_context,
+                capabilities=[Capability.ClientPublish], supported_encodings=['cdr'],
+                server_listener=_Listener(self), message_backlog_size=message_backlog_size)
+        except RuntimeError:  # FoxgloveError: the port is taken, the address is not ours
+            self.taps.destroy_node()
+            self.taps = None
+            raise
         self.port = self.server.port
         self.host = host
         steady = Clock(clock_type=ClockType.STEADY_TIME)
