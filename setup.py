@@ -29,6 +29,10 @@ setup(
         (os.path.join('share', package_name, 'config'), sorted(glob('config/*.yaml'))),
         (os.path.join('share', package_name, 'urdf'), sorted(glob('urdf/*.urdf'))),
         (os.path.join('share', package_name, 'launch'), sorted(glob('launch/*.launch.py'))),
+        (os.path.join('share', package_name, 'config', 'foxglove'),
+         sorted(glob('config/foxglove/*.json'))),
+        (os.path.join('share', package_name, 'config', 'plotjuggler'),
+         sorted(glob('config/plotjuggler/*.xml'))),
     ],
     # Only what a system ROS 2 Jazzy does not provide: the PyPI ROS wheels are an extra, so
     # that `pip install` next to a system ROS never shadows its rclpy.
@@ -36,12 +40,15 @@ setup(
     extras_require={
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
         'plots': ['matplotlib'],
+        # The live view (bringup --foxglove, session --live): a Foxglove WebSocket server.
+        'live': ['foxglove-sdk'],
         'test': [
             'pytest',
             'pytest-timeout',
             'hypothesis',
             'rosbags',
             'mcap-ros2-support',
+            'websockets',
             'colcon-common-extensions',
             'cmeel-urdfdom',  # urdfdom's check_urdf, for test/test_robot_description.py
             'ros-jazzy-ament-flake8',
