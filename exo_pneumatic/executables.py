@@ -13,7 +13,7 @@ EXECUTABLES = {
     'mode_manager': 'exo_pneumatic.ros.mode_manager_node:main',
     'trajectory_follower': 'exo_pneumatic.ros.trajectory_node:main',
     'bringup': 'exo_pneumatic.ros.bringup:main',
-    'session': 'exo_pneumatic.session.session:main',
+    'session': 'exo_pneumatic.session.cli:main',
     'record': 'exo_pneumatic.bag.record_node:main',
     'bag': 'exo_pneumatic.bag.bag_cli:main',
 }

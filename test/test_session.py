@@ -12,8 +12,10 @@ import subprocess
 import sys
 
 from exo_pneumatic.model.joints import arm_joints
-from exo_pneumatic.session import session
+from exo_pneumatic.session import cli
 from exo_pneumatic.session import session_report
+from exo_pneumatic.session.data import SessionData
+from exo_pneumatic.session.scenario import Scenario
 import numpy as np
 import pytest
 
@@ -29,7 +31,7 @@ PLOTS = ('positions', 'pressures', 'effort', 'stiffness', 'interaction_torque')
 @pytest.mark.parametrize('duration_s, brake_s, settle_s', [
     (6.0, 2.0, 3.0), (16.0, 2.0, 3.0), (30.0, 2.0, 3.0), (120.0, 2.0, 12.0), (6.0, 0.0, 1.0)])
 def test_scenario_phases_tile_the_duration_and_scale(duration_s, brake_s, settle_s):
-    scenario = session.Scenario(duration_s, arm_joints(['left', 'right']), brake_s=brake_s)
+    scenario = Scenario(duration_s, arm_joints(['left', 'right']), brake_s=brake_s)
     names = [p[0] for p in scenario.phases]
     assert names == ['settle', 'patient_1', 'robot', 'patient_2']
     assert [p[1] for p in scenario.phases] == [PATIENT, PATIENT, ROBOT, PATIENT]
@@ -55,36 +57,36 @@ def test_scenario_phases_tile_the_duration_and_scale(duration_s, brake_s, settle
 
 
 def test_scenario_patient_motion_starts_smoothly_and_stays_small():
-    scenario = session.Scenario(30.0, arm_joints(['right']), seed=3)
+    scenario = Scenario(30.0, arm_joints(['right']), seed=3)
     for start, end, _ in scenario.motion:
         assert scenario.patient_targets(start) == {'right_j3': 0.0, 'right_j5': 0.0}
         t = np.arange(start, end, 0.005)
         values = np.array([list(scenario.patient_targets(x).values()) for x in t])
         assert np.max(np.abs(values)) <= 0.45
         assert np.max(np.abs(np.diff(values, axis=0))) < 0.005  # smooth: < 1 rad/s
-    other = session.Scenario(30.0, arm_joints(['right']), seed=4)
+    other = Scenario(30.0, arm_joints(['right']), seed=4)
     assert other.amplitude_rad != scenario.amplitude_rad
-    assert session.Scenario(30.0, arm_joints(['right']), seed=3).to_dict() == scenario.to_dict()
+    assert Scenario(30.0, arm_joints(['right']), seed=3).to_dict() == scenario.to_dict()
 
 
 @pytest.mark.parametrize('duration_s', [5.9, 0.0, -1.0, math.nan, math.inf])
 def test_scenario_rejects_a_too_short_duration(duration_s):
     with pytest.raises(ValueError, match='duration must be >= 6'):
-        session.Scenario(duration_s, ['right_j5'])
+        Scenario(duration_s, ['right_j5'])
 
 
 def test_scenario_rejects_a_brake_longer_than_the_session_allows():
     with pytest.raises(ValueError, match='at least twice the settle time 11 s'):
-        session.Scenario(20.0, ['right_j5'], brake_s=10.0)
+        Scenario(20.0, ['right_j5'], brake_s=10.0)
 
 
 def test_bad_options_exit_with_status_2(capsys):
     with pytest.raises(SystemExit) as info:
-        session.main(['--duration', '1'])
+        cli.main(['--duration', '1'])
     assert info.value.code == 2
     assert '--duration must be >= 6' in capsys.readouterr().err
     with pytest.raises(SystemExit) as info:
-        session.main(['--arms', 'middle'])
+        cli.main(['--arms', 'middle'])
     assert info.value.code == 2
 
 
@@ -106,11 +108,11 @@ def test_user_parameters_override_the_package_parameter_file():
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
-    args = session.ros_args(['--duration', '6', '--ros-args', '-p', 'ramp_rate_pa_s:=50000.0'])
+    args = cli.ros_args(['--duration', '6', '--ros-args', '-p', 'ramp_rate_pa_s:=50000.0'])
     assert args[:3] == ['session', '--ros-args', '--params-file']
-    assert session.build_parser().parse_args(
+    assert cli.build_parser().parse_args(
         rclpy.utilities.remove_ros_args(args)[1:]).duration == 6.0
-    assert session.ros_args(['--ros-args', '--params-file', 'x.yaml']) == [
+    assert cli.ros_args(['--ros-args', '--params-file', 'x.yaml']) == [
         'session', '--ros-args', '--params-file', 'x.yaml']
     context = Context()
     rclpy.init(args=args, context=context)
@@ -129,17 +131,17 @@ def test_user_parameters_override_the_package_parameter_file():
 def test_realtime_session_without_bag_writes_csv_in_process(ros_context, tmp_path):
     import csv
     out = tmp_path / 'rt'
-    options = session.build_parser().parse_args(
+    options = cli.build_parser().parse_args(
         ['--duration', '8', '--arms', 'right', '--realtime', '--no-bag', '--out', str(out)])
     lines = []
-    summary = session.run_session(ros_context, options, out=lines.append)
+    summary = cli.run_session(ros_context, options, out=lines.append)
     assert summary['realtime'] is True and summary['bag'] is None
     assert 8.0 <= summary['wall_time_s'] < 40.0  # the plant ran on the wall clock
     assert json.loads((out / 'summary.json').read_text())['csv'] == str(out / 'session.csv')
     with open(out / 'session.csv') as handle:
         rows = list(csv.reader(handle))
     assert rows[0][:3] == ['time_s', 'mode', 'right_j1.position_rad']
-    assert len(rows[0]) == 2 + 6 * len(session.SessionData.FIELDS)
+    assert len(rows[0]) == 2 + 6 * len(SessionData.FIELDS)
     assert len(rows) - 1 == summary['cycles'] >= 0.9 * 8 * 200
     modes = [row[1] for row in rows[1:]]
     assert set(modes) <= {'', PATIENT, ROBOT} and PATIENT in modes and ROBOT in modes
@@ -269,7 +271,7 @@ def test_prepare_out_replaces_a_finalised_bag_and_the_reports(tmp_path):
     assert finalised_bag(out / 'bag') == ['bag_0.mcap', 'metadata.yaml']
     (out / 'summary.json').write_text('{}')
     (out / 'notes.txt').write_text('mine')
-    session._prepare_out(str(out))
+    cli._prepare_out(str(out))
     assert sorted(os.listdir(out)) == ['notes.txt']
 
 
@@ -328,7 +330,7 @@ def test_prepare_out_refuses_what_is_not_its_bag(tmp_path, make, message):
     before = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob('*'))
     error = None
     try:
-        session._prepare_out(str(out))
+        cli._prepare_out(str(out))
     except ValueError as caught:
         error = caught
     assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob('*')) == before
@@ -344,7 +346,7 @@ def test_prepare_out_refuses_a_bag_being_recorded(tmp_path):
     try:
         writer.add_topic('/exo/left_j5/effort', 'std_msgs/msg/Float64')
         with pytest.raises(BagLockedError, match='PID {}'.format(os.getpid())):
-            session._prepare_out(str(out))
+            cli._prepare_out(str(out))
         assert sorted(os.listdir(out / 'bag')) == ['bag_0.mcap', 'recording.lock']
     finally:
         writer.close()
@@ -353,7 +355,7 @@ def test_prepare_out_refuses_a_bag_being_recorded(tmp_path):
 def test_session_with_a_foreign_bag_folder_exits_2_and_deletes_nothing(tmp_path, capsys):
     out = tmp_path / 'out'
     _not_a_bag(out / 'bag')
-    assert session.main(['--duration', '6', '--arms', 'right', '--out', str(out)]) == 2
+    assert cli.main(['--duration', '6', '--arms', 'right', '--out', str(out)]) == 2
     err = capsys.readouterr().err
     assert str(out / 'bag') in err and 'not deleted' in err, err
     assert os.listdir(out / 'bag') == ['patient_042.csv']

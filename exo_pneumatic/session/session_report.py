@@ -157,8 +157,8 @@ def summarise(data, scenario, gravity, air_at_phase_start=None):
     """
     Return the session summary (plain data, JSON-ready).
 
-    :param data: the :class:`exo_pneumatic.session.session.SessionData` (trimmed).
-    :param scenario: the :class:`exo_pneumatic.session.session.Scenario`.
+    :param data: the :class:`exo_pneumatic.session.data.SessionData` (trimmed).
+    :param scenario: the :class:`exo_pneumatic.session.scenario.Scenario`.
     :param gravity: dict joint -> :class:`GravityModel` of its drive.
     :param air_at_phase_start: air used per joint (kg) at the start of every phase and at the
         end (len = phases + 1), or None.

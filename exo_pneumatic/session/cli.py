@@ -1,0 +1,213 @@
+"""
+``session``: the main job, a simulated exoskeleton session from start to summary.
+
+One process runs the plant, the drives of the chosen arms and the mode manager
+(:class:`exo_pneumatic.ros.bringup.Stack`), the MCAP recorder, and the session script
+(:mod:`exo_pneumatic.session.script`), which plays the scenario
+(:mod:`exo_pneumatic.session.scenario`: settle, patient_1, robot, patient_2) only through the
+package's topics, as a lab user would.  This module holds the command: its options, the
+output folder and the bag, the run and its summary.
+
+Every phase scales with ``--duration``.  The summary (per mode and joint: interaction torque,
+stiffness measured from the motion, tracking error, peak pressures, air used; per switch:
+torque step and excursion) is printed, written to ``summary.json`` and plotted; see
+:mod:`exo_pneumatic.session.session_report` and docs/session.md.
+"""
+
+import argparse
+import math
+import os
+import sys
+import time
+
+from exo_pneumatic.bag.lock import BagLockedError
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.ros import spinning
+from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.bringup import with_default_params_file
+from exo_pneumatic.session import session_report
+from exo_pneumatic.session.scenario import MIN_DURATION_S
+from exo_pneumatic.session.scenario import Scenario
+from exo_pneumatic.session.script import SessionScript
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
+from rclpy.utilities import remove_ros_args
+
+
+def build_parser():
+    """Return the argument parser of ``session``."""
+    parser = argparse.ArgumentParser(
+        prog='session',
+        description='The simulated exoskeleton session: settle, patient in charge, robot in '
+                    'charge (reach and back), patient in charge; records a bag, prints and '
+                    'writes a summary (summary.json) and plots. ROS arguments go after '
+                    '--ros-args; the package parameter file is loaded unless --params-file '
+                    'is given.')
+    parser.add_argument('--duration', type=float, default=30.0, metavar='S',
+                        help='simulated time, s (default 30; the phases scale with it; '
+                             'at least {:g})'.format(MIN_DURATION_S))
+    parser.add_argument('--arms', nargs='+', choices=('left', 'right'),
+                        default=['left', 'right'], help='which arms to run (default both)')
+    parser.add_argument('--out', default=os.path.join('out', 'session'), metavar='DIR',
+                        help='output folder (default out/session; its summary.json and PNGs '
+                             'are overwritten, its bag/ too if it is a finalised bag and '
+                             'nothing else)')
+    parser.add_argument('--realtime', action='store_true',
+                        help='run the plant on the wall clock (default: lockstep, as fast '
+                             'as possible)')
+    parser.add_argument('--seed', type=int, default=0,
+                        help='seed of the patient motion variation and the plant noise')
+    parser.add_argument('--no-bag', action='store_true',
+                        help='do not record a bag (write session.csv instead)')
+    return parser
+
+
+def _prepare_out(out_dir):
+    """
+    Create ``out_dir`` and delete the outputs of a previous session in it.
+
+    ``<out_dir>/bag`` is deleted only when it is a finalised rosbag2 MCAP bag and nothing more
+    (:func:`exo_pneumatic.bag.recovery.remove_bag`).
+
+    :raises exo_pneumatic.bag.recovery.NotABagError: when ``<out_dir>/bag`` is anything else.
+    :raises exo_pneumatic.bag.lock.BagLockedError: when a live process is writing it.
+    """
+    from exo_pneumatic.bag.recovery import remove_bag
+    os.makedirs(out_dir, exist_ok=True)
+    remove_bag(os.path.join(out_dir, 'bag'))
+    ours = {name + '.png' for name, _ in session_report.PLOTS} | {'summary.json', 'session.csv'}
+    for name in os.listdir(out_dir):
+        if name in ours:
+            os.remove(os.path.join(out_dir, name))
+
+
+def _make_recorder(context, out_dir, log):
+    """Return a Recorder writing ``out_dir/bag``, or None (the reason is logged)."""
+    try:
+        from exo_pneumatic.bag.record_node import Recorder
+    except ImportError as error:
+        log('session: no recorder ({}); writing CSV instead'.format(error))
+        return None
+    return Recorder(context=context, output=os.path.join(out_dir, 'bag'),
+                    topics=['/joint_states', '/exo/*'])
+
+
+def run_session(context, options, out=print):
+    """
+    Run a session on an initialised ``context`` and write its outputs.
+
+    :param context: an initialised rclpy Context (its args may carry ``--params-file``).
+    :param options: the parsed options (:func:`build_parser`).
+    :param out: callable taking one line of output.
+    :returns: the summary dict (also written to ``<out>/summary.json``).
+    :raises ValueError: for invalid options.
+    """
+    joints = arm_joints(options.arms)
+    out_dir = options.out
+    _prepare_out(out_dir)
+    stack = Stack(context=context, joints=joints, realtime=options.realtime,
+                  plant_params={'seed': int(options.seed)}, manager_params={})
+    try:
+        scenario = Scenario(options.duration, joints, seed=options.seed,
+                            brake_s=float(getattr(stack.plant, 'startup_brake_s', 0.0)))
+    except ValueError:
+        stack.shutdown()
+        raise
+    recorder = None
+    script = None
+    wall_start = time.monotonic()
+    completed = False
+    try:
+        plant = stack.plant.plant
+        script = SessionScript(context, scenario, air_used_kg=lambda: plant.air_used_kg,
+                               progress=out,
+                               progress_period_s=max(1.0, round(options.duration / 10.0)))
+        stack.add_node(script)
+        # After the script, so that its publishers are there when the recorder looks.
+        if not options.no_bag:
+            recorder = _make_recorder(context, out_dir, out)
+            if recorder is not None:
+                stack.add_node(recorder)
+        out('session: {} joints ({}), {:g} s simulated, {}, output {}'.format(
+            len(joints), ' '.join(options.arms), options.duration,
+            'real time' if options.realtime else 'lockstep', out_dir))
+        timeout = 60.0 + (2.0 if options.realtime else 20.0) * options.duration
+        completed = stack.spin_until(lambda: script.done, timeout)
+        script.finish()
+        if recorder is not None:
+            from exo_pneumatic.bag.record_node import drain
+            drain(stack.executor, recorder)
+            recorder.close()
+    finally:
+        stack.shutdown()
+    wall = time.monotonic() - wall_start
+    if not completed:
+        raise RuntimeError(
+            'the session did not reach {:g} s of simulated time within the wall-time limit '
+            '(reached {:.2f} s)'.format(options.duration, script.sim_time_s))
+    data = script.data
+    data.trim()
+    gravity = {name: GravityModel(mass_kg=d.spec.mass_kg, com_m=d.spec.com_m,
+                                  horizontal_rad=d.spec.horizontal_rad)
+               for name, d in stack.drives.items()}
+    summary = session_report.summarise(data, scenario, gravity, script.air_at_phase_start)
+    summary.update({
+        'duration_s': options.duration, 'arms': list(options.arms), 'joints': list(joints),
+        'realtime': bool(options.realtime), 'seed': int(options.seed),
+        'wall_time_s': wall, 'cycles': int(data.seen.sum()),
+        'cycles_per_s': float(data.seen.sum() / wall),
+        'mode_changes': [{'time_s': t, 'mode': m} for t, m in script.mode_changes],
+        'scenario': scenario.to_dict(),
+    })
+    if recorder is not None:
+        summary['bag'] = os.path.join(out_dir, 'bag')
+        summary['bag_messages'] = int(sum(recorder.message_counts.values()))
+    else:
+        summary['bag'] = None
+        summary['csv'] = session_report.write_csv(data, os.path.join(out_dir, 'session.csv'))
+    try:
+        summary['plots'] = session_report.write_plots(data, scenario, out_dir)
+    except ImportError as error:
+        summary['plots'] = []
+        out('session: no plots ({}); install matplotlib (the plots extra)'.format(error))
+    session_report.write_json(summary, os.path.join(out_dir, 'summary.json'))
+    out(session_report.format_summary(summary))
+    return summary
+
+
+def ros_args(argv):
+    """Return the rclpy init arguments of ``session [argv]`` (the parameter file first)."""
+    return with_default_params_file(['session'] + list(argv))
+
+
+def main(argv=None):
+    """
+    Run the session (``ros2 run exo_pneumatic session [options] [--ros-args ...]``).
+
+    :param argv: arguments without the program name (default ``sys.argv[1:]``).
+    :returns: 0 on success, 1 when the session could not complete, 2 for bad options.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    options = parser.parse_args(remove_ros_args(['session'] + argv)[1:])
+    if not math.isfinite(options.duration) or options.duration < MIN_DURATION_S:
+        parser.error('--duration must be >= {:g} s, got {:g}'.format(
+            MIN_DURATION_S, options.duration))
+    context = Context()
+    spinning.init(args=ros_args(argv), context=context)
+    try:
+        run_session(context, options)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        print('session: interrupted', file=sys.stderr)
+        return 1
+    except RuntimeError as error:
+        print('session: {}'.format(error), file=sys.stderr)
+        return 1
+    except (ValueError, FileExistsError, BagLockedError) as error:
+        print('session: error: {}'.format(error), file=sys.stderr)
+        return 2
+    finally:
+        rclpy.try_shutdown(context=context)
+    return 0

@@ -1,0 +1,132 @@
+"""
+The session's scenario: the timeline of its phases, a pure function of the simulated time.
+
+* **settle**: the stack starts in ``patient_in_charge`` (the mode manager's default
+  ``initial_mode``) with the arm on the plant's startup brake (``startup_brake_s``) while the
+  drives build their pressures from atmosphere, then rests on the drives for a second;
+* **patient_1**: the simulated patient moves the shoulders (J3) and elbows (J5): smooth
+  sinusoids of a few tenths of a rad on ``/exo/patient_target``;
+* **robot**: ``robot_in_charge`` requested, the patient relaxed (targets cleared); a reach
+  (J3, J5 to a reach pose, the other joints home) and back on ``/exo/joint_command``; then
+  the patient tries his phase-1 motion against the stiff robot (the paper's comparison);
+* **patient_2**: ``patient_in_charge`` again, the patient moving again.
+
+Every phase scales with the duration.  No ROS here: :mod:`exo_pneumatic.session.script`
+plays the timeline on a stack; see docs/session.md.
+"""
+
+import math
+
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+import numpy as np
+
+MOVED = (3, 5)
+"""Joint numbers the simulated patient moves: shoulder J3, elbow J5."""
+AMPLITUDE_RAD = {3: 0.3, 5: 0.4}
+FREQUENCY_HZ = {3: 0.25, 5: 0.3}
+REACH_POSE_RAD = {3: 0.5, 5: 0.8}
+"""Robot phase reach pose; the other joints of the arm are commanded home (0 rad)."""
+PATIENT_STIFFNESS_NM_PER_RAD = 30.0
+PATIENT_DAMPING_NMS_PER_RAD = 2.0
+MIN_DURATION_S = 6.0
+
+
+class Scenario:
+    """
+    The session's timeline, a pure function of the simulated time.
+
+    :param duration_s: total simulated time, s (>= :data:`MIN_DURATION_S`).
+    :param joints: joint names run.
+    :param seed: varies the patient's amplitudes and frequencies by up to +-10 %.
+    :param brake_s: the plant's startup brake, s; the settle phase lasts at least 1 s more.
+    :raises ValueError: for a too short duration.
+    """
+
+    def __init__(self, duration_s, joints, seed=0, brake_s=2.0):
+        if not math.isfinite(duration_s) or duration_s < MIN_DURATION_S:
+            raise ValueError('duration must be >= {:g} s, got {!r}'.format(
+                MIN_DURATION_S, duration_s))
+        self.duration_s = float(duration_s)
+        self.joints = tuple(joints)
+        settle = max(brake_s + 1.0, 0.1 * duration_s)
+        if duration_s - settle < 0.5 * duration_s:
+            raise ValueError('duration must be at least twice the settle time {:g} s (the '
+                             'startup brake + 1 s), got {!r}'.format(settle, duration_s))
+        # patient phases 5/18 and the robot phase 8/18 of the rest
+        length = (duration_s - settle) * 5.0 / 18.0
+        robot = (duration_s - settle) * 8.0 / 18.0
+        self.switch_window_s = min(2.0, 0.2 * length)
+        t1, t2, t3 = settle, settle + length, settle + length + robot
+        self.phases = [('settle', PATIENT_IN_CHARGE, 0.0, t1),
+                       ('patient_1', PATIENT_IN_CHARGE, t1, t2),
+                       ('robot', ROBOT_IN_CHARGE, t2, t3),
+                       ('patient_2', PATIENT_IN_CHARGE, t3, duration_s)]
+        self.mode_requests = [(t2, ROBOT_IN_CHARGE), (t3, PATIENT_IN_CHARGE)]
+        w = self.switch_window_s
+        # Patient motion segments: (start, end, the mode he moves in); he is relaxed for a
+        # switch window before and after every switch.
+        self.motion = [(t1, t2 - w, PATIENT_IN_CHARGE),
+                       (t2 + 0.6 * robot, t3 - w, ROBOT_IN_CHARGE),
+                       (t3 + w, duration_s, PATIENT_IN_CHARGE)]
+        reach = {}
+        home = {}
+        for name in self.joints:
+            k = int(name[-1])
+            reach[name] = REACH_POSE_RAD.get(k, 0.0)
+            home[name] = 0.0
+        # Robot phase: quiet switch window, reach, home, then the patient against the robot.
+        self.reach_start_s = t2 + w
+        self.reach_end_s = t2 + 0.6 * robot
+        self.commands = [(self.reach_start_s, reach),
+                         (0.5 * (self.reach_start_s + self.reach_end_s), home)]
+        rng = np.random.default_rng(seed)
+        self.moved = tuple(name for name in self.joints if int(name[-1]) in MOVED)
+        self.amplitude_rad = {}
+        self.frequency_hz = {}
+        for name in self.moved:
+            k = int(name[-1])
+            self.amplitude_rad[name] = AMPLITUDE_RAD[k] * (1.0 + 0.1 * rng.uniform(-1, 1))
+            self.frequency_hz[name] = FREQUENCY_HZ[k] * (1.0 + 0.1 * rng.uniform(-1, 1))
+
+    def phase_at(self, time_s):
+        """Return the index of the phase at ``time_s``."""
+        for i, (_, _, start, end) in enumerate(self.phases):
+            if time_s < end:
+                return i
+        return len(self.phases) - 1
+
+    def motion_at(self, time_s):
+        """Return the index of the patient-motion segment at ``time_s``, or None."""
+        for i, (start, end, _) in enumerate(self.motion):
+            if start <= time_s < end:
+                return i
+        return None
+
+    def patient_targets(self, time_s):
+        """
+        Return ``{joint: target_rad}`` of the moving patient, or None when he is relaxed.
+
+        Each segment starts at 0 rad and fades in over 1 s (``0.5 - 0.5 cos``).
+        """
+        segment = self.motion_at(time_s)
+        if segment is None:
+            return None
+        t = time_s - self.motion[segment][0]
+        envelope = 0.5 - 0.5 * math.cos(math.pi * min(t, 1.0))
+        return {name: envelope * self.amplitude_rad[name] * math.sin(
+            2.0 * math.pi * self.frequency_hz[name] * t) for name in self.moved}
+
+    def to_dict(self):
+        """Return the timeline as plain data (for summary.json)."""
+        return {
+            'phases': [{'name': n, 'mode': m, 'start_s': s, 'end_s': e}
+                       for n, m, s, e in self.phases],
+            'mode_requests': [{'time_s': t, 'mode': m} for t, m in self.mode_requests],
+            'patient_motion': [{'start_s': s, 'end_s': e, 'mode': m} for s, e, m in self.motion],
+            'commands': [{'time_s': t, 'positions_rad': dict(c)} for t, c in self.commands],
+            'patient': {name: {'amplitude_rad': self.amplitude_rad[name],
+                               'frequency_hz': self.frequency_hz[name]}
+                        for name in self.moved},
+            'switch_window_s': self.switch_window_s,
+        }
