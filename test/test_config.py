@@ -7,7 +7,7 @@ from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.ros.bringup import default_params_file
-from exo_pneumatic.ros.drive_node import TUNING
+from exo_pneumatic.ros.drive_params import TUNING
 from exo_pneumatic.ros.params import JOINT_FIELDS
 import pytest
 import yaml

@@ -3,8 +3,9 @@ The ROS 2 layer: the nodes and everything that touches rclpy, messages, QoS, top
 
 The nodes (``drive_node.JointDrive``, ``plant_node.SimPlant``, ``mode_manager_node.ModeManager``)
 are thin wrappers around ``control`` and ``plant``; ``bringup.Stack`` composes them in one
-process, ``spinning`` runs them, ``topics``, ``qos``, ``cdr``, ``raw_topics``, ``params``,
-``diagnostics`` and ``rejections`` hold what they share.
+process, ``spinning`` runs them, ``drive_params`` is the drive's parameter schema, ``topics``,
+``qos``, ``cdr``, ``raw_topics``, ``params``, ``diagnostics`` and ``rejections`` hold what they
+share.
 
 The names below are imported on first use, so that the rclpy-free modules (``topics``, ``cdr``,
 ``rejections``) import without rclpy.

@@ -22,41 +22,37 @@ reference is never resumed) and starts control; ``deactivate``, ``cleanup``, err
 activates itself; with ``autostart:=false`` it waits for a lifecycle manager
 (``ros2 lifecycle set /right_j5_drive activate``).
 
+The parameters (names, defaults, ranges, and what a set changes) are
+:mod:`exo_pneumatic.ros.drive_params`; this module is the node's wiring and its cycle.
+
 Run: ``ros2 run exo_pneumatic joint_drive --ros-args -p joint:=right_j5
 --params-file install/exo_pneumatic/share/exo_pneumatic/config/exo_pneumatic.yaml``.
 """
 
-import dataclasses
 import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from exo_pneumatic.control.drive_control import DriveController
-from exo_pneumatic.control.drive_control import DriveSettings
 from exo_pneumatic.control.drive_control import MODES
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.control.fault_monitor import FaultConfig
 from exo_pneumatic.control.fault_monitor import FaultMonitor
 from exo_pneumatic.control.fault_monitor import supervised_step
 from exo_pneumatic.model import valve_codes as valves
 from exo_pneumatic.model.joints import JOINT_NAMES
-from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.ros import authority
 from exo_pneumatic.ros import cdr
 from exo_pneumatic.ros import diagnostics
 from exo_pneumatic.ros import raw_topics
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
+from exo_pneumatic.ros.drive_params import DriveParameters
 from exo_pneumatic.ros.flood_guard import GuardedSubscription
-from exo_pneumatic.ros.params import declare
-from exo_pneumatic.ros.params import declare_geometry
-from exo_pneumatic.ros.params import declare_joint
 from exo_pneumatic.ros.qos import COMMAND_QOS
 from exo_pneumatic.ros.qos import LATCHED_QOS
 from exo_pneumatic.ros.qos import SENSOR_QOS
 from exo_pneumatic.ros.qos import STATE_QOS
 from exo_pneumatic.ros.rejections import RejectionLog
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.duration import Duration
@@ -102,39 +98,6 @@ LINK_RETRY_S = 0.3
 LINK_CONFIRM_PA = 2e3
 """A line moving this far while the drive runs confirms that its commands are applied, Pa."""
 
-# parameter -> (DriveSettings field, default, description, low, high)
-TUNING = {
-    'vacuum_floor_pa': ('p_floor_pa', 5e3, 'lowest line pressure ever commanded, Pa abs',
-                        0.0, 99e3),
-    'supply_ceiling_pa': ('p_ceil_pa', 600e3, 'highest line pressure ever commanded, Pa abs',
-                          101e3, 1.0e6),
-    'tolerance_pa': ('tolerance_pa', 1.5e3, 'a closed line further than this is re-trimmed, Pa',
-                     100.0, 50e3),
-    'patient_stiffness_nm_per_rad': ('patient_stiffness_nm_per_rad', 0.0,
-                                     'stiffness asked for in patient_in_charge (0 = least)',
-                                     0.0, 100.0),
-    'robot_stiffness_nm_per_rad': ('robot_stiffness_nm_per_rad', 15.0,
-                                   'stiffness asked for in robot_in_charge, N m/rad',
-                                   0.0, 100.0),
-    'robot_damping_nms_per_rad': ('robot_damping_nms_per_rad', 0.0,
-                                  'damping added in robot_in_charge, N m s/rad', 0.0, 20.0),
-    'follow_threshold_rad': ('follow_threshold_rad', 0.1,
-                             'patient_in_charge re-traps beyond this deviation, rad', 0.005, 1.0),
-    'max_torque_step_nm': ('max_torque_step_nm', 0.5,
-                           'bound on the reference torque change per cycle, N m', 0.01, 5.0),
-    'ramp_rate_pa_s': ('ramp_rate_pa_s', 100e3, 'rate of a line reference change, Pa/s',
-                       1e3, 5e6),
-    'robot_max_velocity_rad_s': ('robot_max_velocity_rad_s', 0.6,
-                                 'speed of the robot_in_charge set position, rad/s', 0.01, 5.0),
-    'robot_max_acceleration_rad_s2': ('robot_max_acceleration_rad_s2', 2.0,
-                                      'the robot set position decelerates into its goal at '
-                                      'this rate, rad/s^2 (0 = no ramp)', 0.0, 100.0),
-    'slow_zone_rad': ('slow_zone_rad', 0.15,
-                      'robot_in_charge slows within this distance of the range ends, rad',
-                      0.0, 1.0),
-}
-
-
 VALVE_MESSAGES = {(a, b): cdr.pack_uint8_array((a, b))
                   for a in valves.VALVE_NAMES for b in valves.VALVE_NAMES}
 """The serialised valve command of every pair of codes."""
@@ -164,58 +127,20 @@ class JointDrive(LifecycleNode):
     def __init__(self, node_name='joint_drive', joint='', composed=False, clock=None,
                  wall_watchdog=True, **kwargs):
         super().__init__(node_name, **kwargs)
-        self.joint = declare(self, 'joint', joint,
-                             'the joint this drive runs: left_j1 ... right_j6', read_only=True)
-        validate_joint_name(self.joint)
-        geometry = declare_geometry(self)
-        self.spec = declare_joint(self, self.joint, fields=(
-            'lower_rad', 'upper_rad', 'stroke_centre_rad', 'set_position_rad', 'mass_kg',
-            'com_m', 'horizontal_rad'))
-        self.control_rate_hz = declare(self, 'control_rate_hz', 200.0,
-                                       'control rate, Hz (one cycle per joint state sample at '
-                                       'most this often)', 1.0, 2000.0, read_only=True)
-        self.stale_timeout_s = declare(self, 'stale_timeout_s', 0.025,
-                                       'inputs older than this put the drive in its safe '
-                                       'state, s (default 5 periods at 200 Hz)', 0.002, 10.0)
-        self.aux_divider = declare(self, 'aux_publish_divider', 10,
-                                   'publish pressure targets, set position and tracking '
-                                   'error every N cycles', 1, 1000, read_only=True)
-        self.valve_keepalive_s = declare(
-            self, 'valve_keepalive_s', 0.04,
-            'valve commands are published when they change and at least this often, s '
-            '(0 = every cycle, as a lockstep plant needs; keep it below the valve timeout of '
-            'the plant or driver, 0.1 s)', 0.0, 1.0)
-        initial_mode = declare(self, 'initial_mode', PATIENT_IN_CHARGE,
-                               'mode until /exo/mode says otherwise', read_only=True)
-        tuning = {}
-        for name, (field, default, text, low, high) in TUNING.items():
-            tuning[field] = declare(self, name, default, text, low, high)
-        self._tuning = dict(tuning)
-        self.settings = DriveSettings(geometry=geometry,
-                                      control_period_s=1.0 / self.control_rate_hz, **tuning)
-        self.controller = DriveController(self.spec, self.settings, mode=initial_mode)
-        defaults = FaultConfig()
-        self.monitor = FaultMonitor(self.spec, self.settings, FaultConfig(**{
-            field.name: declare(self, 'fault_monitor.' + field.name,
-                                getattr(defaults, field.name),
-                                'fault detection threshold (docs/reliability.md)',
-                                read_only=True)
-            for field in dataclasses.fields(FaultConfig)}))
+        # The schema (drive_params) sets the attributes its tables name: control_rate_hz,
+        # stale_timeout_s, aux_divider, valve_keepalive_s, initial_mode, diagnostics_period_s,
+        # valve_link_settle_s, graph_check_period_s, autostart; a set updates the writable
+        # ones and the settings.
+        self.parameters = DriveParameters(self, joint)
+        self.joint = self.parameters.joint
+        self.spec = self.parameters.spec
+        self.settings = self.parameters.settings
+        self.controller = DriveController(self.spec, self.settings, mode=self.initial_mode)
+        self.monitor = FaultMonitor(self.spec, self.settings, self.parameters.fault_config)
         self.mode_received = False
-        self.diagnostics_period_s = declare(
-            self, 'diagnostics_period_s', 1.0, 'period of the /diagnostics status, s (node clock)',
-            0.05, 60.0, read_only=True)
-        self.valve_link_settle_s = declare(
-            self, 'valve_link_settle_s', 0.1,
-            'after the plant or driver subscribed to the valve commands, wait this long before '
-            'acting (its side of the match may lag), s (drive clock)', 0.0, 10.0)
-        self.graph_check_period_s = declare(
-            self, 'graph_check_period_s', 0.25,
-            "how often the graph is checked for a second publisher of this drive's topics, s",
-            0.01, 10.0, read_only=True)
         self.rejections = RejectionLog(self.get_logger().warning)
-        self.add_on_set_parameters_callback(self._validate_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.add_on_set_parameters_callback(self.parameters.validate)
+        self.add_post_set_parameters_callback(self.parameters.apply)
 
         j = self.joint
         # Graph state first: the matched events below may fire while subscribing.
@@ -305,9 +230,6 @@ class JointDrive(LifecycleNode):
         self._index_seen = None
         self.active = False
         self._inactive_reason = 'inactive'
-        self.autostart = declare(self, 'autostart', True,
-                                 'configure and activate at start (false: wait for a '
-                                 'lifecycle manager)', read_only=True)
         self._publish_state('hold: inactive' if not self.autostart
                             else 'hold: waiting for /joint_states and pressures')
         # Steady clock: under use_sim_time a node-clock timer would stop with /clock, exactly
@@ -365,46 +287,6 @@ class JointDrive(LifecycleNode):
         self.active = False
         self._inactive_reason = reason
         self._enter_hold(reason)
-
-    # -- parameters ---------------------------------------------------------------------------
-
-    def _tuning_with(self, params):
-        tuning = dict(self._tuning)
-        for param in params:
-            if param.name in TUNING:
-                tuning[TUNING[param.name][0]] = param.value
-        return tuning
-
-    def _validate_parameters(self, params):
-        # Validation only (rclpy has checked the ranges): a combination DriveSettings refuses
-        # is rejected before anything changes.
-        try:
-            DriveSettings(geometry=self.settings.geometry,
-                          control_period_s=self.settings.control_period_s,
-                          **self._tuning_with(params))
-        except ValueError as error:
-            return SetParametersResult(successful=False, reason=str(error))
-        return SetParametersResult(successful=True)
-
-    def _apply_parameters(self, params):
-        """Apply accepted parameters; only a stiffness parameter changes its stiffness target."""
-        tuning = self._tuning_with(params)
-        self._tuning = tuning
-        self.settings = DriveSettings(geometry=self.settings.geometry,
-                                      control_period_s=self.settings.control_period_s, **tuning)
-        self.controller.settings = self.settings
-        self.monitor.settings = self.settings
-        stiffness_modes = {'patient_stiffness_nm_per_rad': 'patient_in_charge',
-                           'robot_stiffness_nm_per_rad': 'robot_in_charge'}
-        for param in params:
-            if param.name in stiffness_modes:
-                self.controller.stiffness_targets[stiffness_modes[param.name]] = param.value
-            elif param.name == 'stale_timeout_s':
-                self.stale_timeout_s = param.value
-            elif param.name == 'valve_keepalive_s':
-                self.valve_keepalive_s = param.value
-            elif param.name == 'valve_link_settle_s':
-                self.valve_link_settle_s = param.value
 
     # -- inputs -------------------------------------------------------------------------------
 

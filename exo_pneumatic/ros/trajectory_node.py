@@ -46,7 +46,7 @@ from exo_pneumatic.ros import authority
 from exo_pneumatic.ros import cdr
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.drive_node import TUNING
+from exo_pneumatic.ros.drive_params import TUNING
 from exo_pneumatic.ros.params import declare
 from exo_pneumatic.ros.params import declare_joint
 from exo_pneumatic.ros.qos import COMMAND_QOS
