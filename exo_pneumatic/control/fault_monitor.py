@@ -44,11 +44,22 @@ faults latch until :meth:`FaultMonitor.reset`; a leak warning clears itself afte
 ``leak_clear_s`` without a new drift.
 """
 
+from __future__ import annotations
+
 import collections
+from collections.abc import Iterable
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 from exo_pneumatic.model import valve_codes as valves
+
+if TYPE_CHECKING:  # the annotations only (drive_control does not import this module)
+    from exo_pneumatic.control.drive_control import DriveController
+    from exo_pneumatic.control.drive_control import DriveOutput
+    from exo_pneumatic.control.drive_control import DriveSettings
+    from exo_pneumatic.model.geometry import DriveGeometry
+    from exo_pneumatic.model.joints import JointSpec
 
 LINES = ('a', 'b')
 OK, WARN, ERROR = 0, 1, 2
@@ -61,7 +72,7 @@ reset after reset, must not grow a drive's memory; :attr:`FaultMonitor.event_cou
 
 _RESERVOIR = {valves.SUPPLY: 'supply', valves.VACUUM: 'vacuum', valves.ATMOSPHERE: 'atmosphere'}
 _LEAK_KEYS = tuple('leak_' + line for line in LINES)
-_NO_LINES = frozenset()
+_NO_LINES: frozenset[int] = frozenset()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +122,7 @@ class FaultConfig:
     limit_margin_pa: float = 10e3
     max_gap_s: float = 0.1
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if (isinstance(value, bool) or not isinstance(value, (int, float))
@@ -143,7 +154,7 @@ class Fault:
     rate_pa_s: float = math.nan
 
     @property
-    def key(self):
+    def key(self) -> str:
         """Return ``<kind>_<line>``, the fault's identity."""
         return '{}_{}'.format(self.kind, self.line)
 
@@ -151,20 +162,20 @@ class Fault:
 class _Line:
     """What the monitor tracks of one line."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.command = valves.CLOSED
         self.command_before = valves.CLOSED
         self.seg_drift = 0.0
         self.seg_time = 0.0
         self.beyond = 0
-        self.recent = collections.deque(maxlen=2)
+        self.recent: collections.deque[tuple[float, float]] = collections.deque(maxlen=2)
         self.same = 0
         self.same_predicted = 0.0
         self.open_same = True
         self.open_time = 0.0
         self.open_moved = 0.0
         self.frozen = 0
-        self.leak_hits = []
+        self.leak_hits: list[float] = []
         self.off_target_s = 0.0
 
 
@@ -176,26 +187,31 @@ class FaultMonitor:
     :data:`MAX_EVENTS` faults detected, oldest first, and :attr:`event_count` how many were
     detected in all.
 
-    :param spec: the joint (:class:`exo_pneumatic.joints.JointSpec`): its stroke centre.
-    :param settings: the drive's :class:`exo_pneumatic.drive_control.DriveSettings`
+    :param spec: the joint (:class:`exo_pneumatic.model.joints.JointSpec`): its stroke centre.
+    :param settings: the drive's :class:`exo_pneumatic.control.drive_control.DriveSettings`
         (geometry, pressure floor and ceiling).
     :param config: the thresholds (:class:`FaultConfig`).
     """
 
-    def __init__(self, spec, settings, config=FaultConfig()):
+    def __init__(self, spec: JointSpec, settings: DriveSettings,
+                 config: FaultConfig = FaultConfig()) -> None:
         self.spec = spec
         self.settings = settings
         self.config = config
-        self.faults = {}
-        self.events = collections.deque(maxlen=MAX_EVENTS)
+        self.faults: dict[str, Fault] = {}
+        self.events: collections.deque[Fault] = collections.deque(maxlen=MAX_EVENTS)
         self.event_count = 0
         self._lines = [_Line(), _Line()]
-        self._prev = None
-        self._targets = (math.nan, math.nan)
+        self._prev: tuple[float, tuple[float, float], tuple[float, float]] | None = None
+        self._targets: tuple[float, ...] = (math.nan, math.nan)
+        # DriveGeometry.volume_coefficients of the geometry and spec they were taken from
+        self._volumes_of: tuple[DriveGeometry, JointSpec] | None = None
+        self._volume_coefficients = (0.0, 0.0, 0.0, 0.0)
 
     # -- inputs -------------------------------------------------------------------------------
 
-    def commanded(self, code_a, code_b, targets_pa=(math.nan, math.nan)):
+    def commanded(self, code_a: int, code_b: int,
+                  targets_pa: Iterable[float] = (math.nan, math.nan)) -> None:
         """
         Record the valve codes commanded after the last observed sample.
 
@@ -208,11 +224,11 @@ class FaultMonitor:
         line_b.command_before = line_b.command
         line_b.command = code_b
 
-    def interrupt(self):
+    def interrupt(self) -> None:
         """Forget the last sample (the inputs were invalid or stale): no interval spans a gap."""
         self._prev = None
 
-    def reset(self):
+    def reset(self) -> None:
         """Clear every fault (an operator's reset) and start over."""
         self.faults = {}
         self._lines = [_Line(), _Line()]
@@ -221,12 +237,12 @@ class FaultMonitor:
     # -- results ------------------------------------------------------------------------------
 
     @property
-    def level(self):
+    def level(self) -> int:
         """Return the highest level of the active faults (:data:`OK` when none)."""
         return max((f.level for f in self.faults.values()), default=OK)
 
     @property
-    def lost_lines(self):
+    def lost_lines(self) -> frozenset[int]:
         """Return the indices (0 a, 1 b) of the lines lost to a ``degrade`` fault."""
         if not self.faults:
             return _NO_LINES
@@ -234,7 +250,7 @@ class FaultMonitor:
                          if f.action == DEGRADE)
 
     @property
-    def hold_reason(self):
+    def hold_reason(self) -> str | None:
         """Return why the drive must hold (a ``hold`` fault, or both lines lost), or None."""
         if not self.faults:
             return None
@@ -245,13 +261,14 @@ class FaultMonitor:
             return 'both lines lost'
         return None
 
-    def summary(self):
+    def summary(self) -> str:
         """Return the active faults as one short text ('' when none)."""
         return '; '.join(f.message for f in sorted(self.faults.values(), key=lambda f: f.key))
 
     # -- the cycle ----------------------------------------------------------------------------
 
-    def observe(self, time_s, position_rad, pa_pa, pb_pa):
+    def observe(self, time_s: float, position_rad: float, pa_pa: float,
+                pb_pa: float) -> list[Fault]:
         """
         Check one valid sample against the previous one and the commanded valves.
 
@@ -263,13 +280,17 @@ class FaultMonitor:
         """
         s, c = self.settings, self.config
         g = s.geometry
-        # The chamber volumes V_a, V_b at this angle (eq. 5, 8 plus the dead volumes).
-        x = (position_rad - self.spec.stroke_centre_rad) * g.reel_radius_m
-        area = g.area_m2
-        volumes = (area * (g.x0_m - x) + g.dead_volume_a_m3,
-                   area * (g.length_m - g.x0_m + x) + g.dead_volume_b_m3)
+        # The chamber volumes V_a, V_b at this angle, DriveGeometry.chamber_volumes_m3 (eq. 5,
+        # 8 plus the dead volumes): slope q + base, with the coefficients of the geometry
+        # kept until it changes (a call per cycle would cost more than the two products).
+        volumes_of = self._volumes_of
+        if volumes_of is None or volumes_of[0] is not g or volumes_of[1] is not self.spec:
+            self._volumes_of = (g, self.spec)
+            self._volume_coefficients = g.volume_coefficients(self.spec.stroke_centre_rad)
+        slope_a, base_a, slope_b, base_b = self._volume_coefficients
+        volumes = (slope_a * position_rad + base_a, slope_b * position_rad + base_b)
         pressures = (pa_pa, pb_pa)
-        new = []
+        new: list[Fault] = []
         lost = self.lost_lines
         low, high = s.p_floor_pa - c.limit_margin_pa, s.p_ceil_pa + c.limit_margin_pa
         for k in (0, 1):
@@ -301,14 +322,16 @@ class FaultMonitor:
 
     # -- internals ----------------------------------------------------------------------------
 
-    def _fault(self, kind, k, level, action, message, time_s, rate=math.nan):
+    def _fault(self, kind: str, k: int, level: int, action: str, message: str, time_s: float,
+               rate: float = math.nan) -> list[Fault]:
         key = '{}_{}'.format(kind, LINES[k])
         if key in self.faults and self.faults[key].level >= level:
             return []
         return [Fault(kind, LINES[k], level, action, 'line {}: {}'.format(LINES[k], message),
                       time_s, rate)]
 
-    def _check_line(self, k, time_s, dt, p_prev, predicted, p, target):
+    def _check_line(self, k: int, time_s: float, dt: float, p_prev: float, predicted: float,
+                    p: float, target: float) -> list[Fault]:
         c = self.config
         line = self._lines[k]
         residual = p - predicted
@@ -320,7 +343,7 @@ class FaultMonitor:
             return self._fault('jump', k, ERROR, HOLD,
                                'reading jumped by {:.0f} Pa in one sample'.format(residual),
                                time_s)
-        new = []
+        new: list[Fault] = []
         if p == p_prev:
             line.same += 1
             line.same_predicted += abs(predicted - p_prev)
@@ -354,12 +377,13 @@ class FaultMonitor:
         return new
 
     @staticmethod
-    def _end_segment(line):
+    def _end_segment(line: _Line) -> None:
         line.seg_drift = line.seg_time = 0.0
         line.beyond = 0
         line.recent.clear()
 
-    def _closed_drift(self, k, line, time_s, p_prev, p):
+    def _closed_drift(self, k: int, line: _Line, time_s: float, p_prev: float,
+                      p: float) -> list[Fault]:
         """Judge a closed segment (summed into ``line``) that drifted ``drift_pa`` or more."""
         c = self.config
         p_atm = self.settings.geometry.p_atm_pa
@@ -391,7 +415,8 @@ class FaultMonitor:
             'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
                 abs(rate)), time_s, rate)
 
-    def _open_interval(self, k, line, time_s, dt, p_prev, p, residual):
+    def _open_interval(self, k: int, line: _Line, time_s: float, dt: float, p_prev: float,
+                       p: float, residual: float) -> list[Fault]:
         c, s = self.config, self.settings
         p_atm = s.geometry.p_atm_pa
         code = line.command
@@ -445,7 +470,8 @@ class FaultMonitor:
             'moved {:.0f} Pa in {:.2f} s with the {} valve open (valve stuck closed, or {} '
             'lost)'.format(moved, window, reservoir, reservoir), time_s)
 
-    def _check_keep_up(self, k, line, time_s, dt, p, target):
+    def _check_keep_up(self, k: int, line: _Line, time_s: float, dt: float, p: float,
+                       target: float) -> list[Fault]:
         c = self.config
         leak = self.faults.get(_LEAK_KEYS[k])
         if leak is None or math.isnan(target) or abs(p - target) <= c.keep_up_pa:
@@ -459,7 +485,7 @@ class FaultMonitor:
                            'for {:.1f} s'.format(p - target, line.off_target_s), time_s,
                            leak.rate_pa_s)
 
-    def _expire_leaks(self, time_s):
+    def _expire_leaks(self, time_s: float) -> None:
         c = self.config
         for key, line in zip(_LEAK_KEYS, self._lines):
             fault = self.faults.get(key)
@@ -470,7 +496,9 @@ class FaultMonitor:
                 del self.faults[key]
 
 
-def supervised_step(controller, monitor, time_s, position_rad, velocity_rad_s, pa_pa, pb_pa):
+def supervised_step(controller: DriveController, monitor: FaultMonitor, time_s: float,
+                    position_rad: float, velocity_rad_s: float, pa_pa: float,
+                    pb_pa: float) -> tuple[DriveOutput | None, str | None]:
     """
     One control cycle of a drive under its fault monitor (the policy of the module table).
 
@@ -478,7 +506,7 @@ def supervised_step(controller, monitor, time_s, position_rad, velocity_rad_s, p
     safe state, a lost line degrades it, otherwise the controller runs as usual.  The valve
     codes returned are recorded in the monitor as the command of this cycle.
 
-    :param controller: the :class:`exo_pneumatic.drive_control.DriveController`.
+    :param controller: the :class:`exo_pneumatic.control.drive_control.DriveController`.
     :param monitor: its :class:`FaultMonitor`.
     :returns: ``(output, hold_reason)``: the controller's :class:`DriveOutput` (None when
         holding) and the reason of a fault hold (None when running).
