@@ -5,7 +5,8 @@ The parameter list is read from the node itself, so it cannot drift from the cod
 is built on a private context with discovery off (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``: no
 other participant can see it, and it sees none), its declared parameters are listed with
 their defaults, ranges and descriptions, and it is destroyed.  Nothing is published into the
-lab's graph and nothing is written to disk.
+lab's graph and nothing is written to disk (no log file: the logging library's file output is
+off, :data:`HELP_ROS_ARGS`).
 """
 
 import argparse
@@ -14,6 +15,10 @@ import os
 from rclpy.utilities import remove_ros_args
 
 HELP_FLAGS = ('-h', '--help')
+
+HELP_ROS_ARGS = ['help', '--ros-args', '--log-level', 'fatal', '--disable-external-lib-logs',
+                 '--disable-rosout-logs']
+"""The arguments of the help's context: quiet, and no log file or ``/rosout`` either."""
 
 
 def wants_help(argv):
@@ -55,7 +60,8 @@ def describe_node(factory):
     from rclpy.context import Context
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'OFF'
     context = Context()
-    rclpy.init(context=context, args=['help', '--ros-args', '--log-level', 'fatal'])
+    # No log file (~/.ros/log) and no /rosout: the help writes nothing anywhere.
+    rclpy.init(context=context, args=HELP_ROS_ARGS)
     try:
         node = factory(context=context)
         try:
