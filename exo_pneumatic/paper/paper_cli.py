@@ -279,11 +279,23 @@ def _add_gravity(parser, top=False):
                         help='centre-of-mass distance, m (default 0.25493: Q_g = -5 N m)')
 
 
+EPILOG = """\
+examples:
+  paper                                  # profile table, transparency A vs C, summary
+  paper profiles --format csv            # Figures 3-6 as CSV
+  paper solve --torque 5 --stiffness 20  # a chamber configuration for Q* and K*
+  paper figures --out plots/             # PNGs of Figures 3-9 and the envelope
+
+Each command has its own --help (paper solve --help). No ROS parameters: the ROS
+graph is not used. Bad input: a message on stderr, exit status 2."""
+
+
 def build_parser():
     """Return the argparse parser of ``paper``."""
     parser = argparse.ArgumentParser(
         prog=PROG, description='Reproduce the paper (Venev, Chakarov, Veneva: joint stiffness '
-        'adjustment of a pneumatic driven exoskeleton) and solve for drive configurations.')
+        'adjustment of a pneumatic driven exoskeleton) and solve for drive configurations.',
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_geometry(parser, top=True)
     _add_gravity(parser, top=True)
     parser.set_defaults(func=_cmd_default, format='table')

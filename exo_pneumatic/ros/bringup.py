@@ -13,6 +13,7 @@ the process share one ``/joint_states`` subscription, one watchdog and one diagn
 import argparse
 import os
 import sys
+import textwrap
 import time
 
 from ament_index_python.packages import get_package_share_directory
@@ -337,14 +338,51 @@ class Stack:
                 node.destroy_node()
 
 
+def stack_parameters_help(sets, extra=()):
+    """
+    Return the ``--help`` text on the ROS parameters of a stack's nodes (bringup, session).
+
+    :param sets: a sentence on the parameters the executable sets itself.
+    :param extra: ``(node, what)`` of the executable's nodes beyond the stack's.
+    """
+    params_file = default_params_file()
+    params_file = os.path.normpath(params_file) if params_file else '(not found)'
+    lines = ['ROS parameters (after --ros-args; -p NAME:=VALUE sets one on every node of the',
+             'process, --params-file FILE replaces the package parameter file): those of the',
+             "stack's nodes, each listed by its executable's --help:"]
+    for node, what in (('sim_plant', 'the simulated plant (sim_plant --help)'),
+                       ('<joint>_drive', 'one drive per joint (joint_drive --help)'),
+                       ('mode_manager', 'the active mode (mode_manager --help)'),
+                       ('trajectory_follower', '/exo/joint_trajectory (trajectory_follower '
+                                               '--help)')) + tuple(extra):
+        lines.append(textwrap.fill(what, 79, initial_indent='  {:<22}'.format(node),
+                                   subsequent_indent=' ' * 24))
+    lines.append(textwrap.fill(
+        '{} Everything else comes from the parameter file, {}, unless --params-file is '
+        'given.'.format(sets, params_file), 79))
+    return '\n'.join(lines)
+
+
 def build_parser():
     """Return the argument parser of ``bringup``."""
+    epilog = '\n'.join([
+        stack_parameters_help(
+            'bringup sets the joint names of the plant, the mode manager and the follower '
+            "(--arms), the plant's realtime (not --fast), and with --fast use_sim_time and "
+            'valve_keepalive_s:=0.0 (lockstep).'),
+        '',
+        'examples:',
+        '  ros2 run exo_pneumatic bringup                 # both arms, real time',
+        '  exo-pneumatic bringup --arms right --fast      # lockstep, as fast as possible',
+        '  ros2 run exo_pneumatic bringup --no-plant --ros-args -p stale_timeout_s:=0.05',
+        '                                                 # against the hardware driver',
+    ])
     parser = argparse.ArgumentParser(
-        prog='bringup',
-        description='Run the simulated plant (unless --no-plant), the drives and the mode '
-                    'manager in one process. '
-                    'ROS arguments go after --ros-args; the package parameter file is loaded '
-                    'unless --params-file is given.')
+        prog='bringup', formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog,
+        description=textwrap.fill(
+            'Run the simulated plant (unless --no-plant), the drives and the mode manager in '
+            'one process. ROS arguments go after --ros-args; the package parameter file is '
+            'loaded unless --params-file is given.', 79))
     parser.add_argument('--arms', nargs='+', choices=('left', 'right'),
                         default=['left', 'right'], help='which arms to run (default both)')
     parser.add_argument('--fast', action='store_true',
@@ -358,9 +396,6 @@ def build_parser():
     parser.add_argument('--discovery-wait', type=float, default=DISCOVERY_WAIT_S,
                         metavar='SECONDS',
                         help='how long to look for a running stack first (default %(default)s)')
-    parser.epilog = ('ROS parameters: those of sim_plant, joint_drive and mode_manager (see '
-                     'their --help), from the package parameter file. Example: '
-                     'ros2 run exo_pneumatic bringup --no-plant')
     return parser
 
 

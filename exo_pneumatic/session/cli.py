@@ -18,6 +18,7 @@ import argparse
 import math
 import os
 import sys
+import textwrap
 import time
 
 from exo_pneumatic.bag.lock import BagLockedError
@@ -25,6 +26,7 @@ from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.bringup import stack_parameters_help
 from exo_pneumatic.ros.bringup import with_default_params_file
 from exo_pneumatic.session import session_report
 from exo_pneumatic.session.scenario import MIN_DURATION_S
@@ -38,13 +40,27 @@ from rclpy.utilities import remove_ros_args
 
 def build_parser():
     """Return the argument parser of ``session``."""
+    epilog = '\n'.join([
+        stack_parameters_help(
+            "session sets the joint names (--arms), the plant's realtime (--realtime) and "
+            'seed (--seed), and in lockstep use_sim_time and valve_keepalive_s:=0.0.',
+            extra=[('recorder', 'the MCAP recorder, unless --no-bag (record --help; session '
+                                'sets its output, <out>/bag, and its topics)')]),
+        '',
+        'examples:',
+        '  ./exo.sh session                               # 30 s, both arms, out/session/',
+        '  exo-pneumatic session --duration 60 --arms right --out /tmp/run1 --seed 2',
+        '  ros2 run exo_pneumatic session --ros-args -p ramp_rate_pa_s:=50000.0',
+        '',
+        'Exit status: 0 done, 1 interrupted or not completed in time, 2 bad options.',
+    ])
     parser = argparse.ArgumentParser(
-        prog='session',
-        description='The simulated exoskeleton session: settle, patient in charge, robot in '
-                    'charge (reach and back), patient in charge; records a bag, prints and '
-                    'writes a summary (summary.json) and plots. ROS arguments go after '
-                    '--ros-args; the package parameter file is loaded unless --params-file '
-                    'is given.')
+        prog='session', formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog,
+        description=textwrap.fill(
+            'The simulated exoskeleton session: settle, patient in charge, robot in charge '
+            '(reach and back), patient in charge; records a bag, prints and writes a summary '
+            '(summary.json) and plots. ROS arguments go after --ros-args; the package '
+            'parameter file is loaded unless --params-file is given.', 79))
     parser.add_argument('--duration', type=float, default=30.0, metavar='S',
                         help='simulated time, s (default 30; the phases scale with it; '
                              'at least {:g})'.format(MIN_DURATION_S))
