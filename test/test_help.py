@@ -1,0 +1,173 @@
+"""
+``-h`` and ``--help`` of every executable: the usage, exit status 0, no node, no file.
+
+Each executable of :data:`exo_pneumatic.executables.EXECUTABLES` runs as
+``python -m exo_pneumatic <name> --help`` (and ``-h``) in a subprocess with the tests' ROS
+environment (:func:`lab_graph.ros_env`), in an empty temporary directory that is also its
+``HOME`` (so that a log file under ``~/.ros/log`` or a cache under ``~/.cache`` would show).
+It must exit 0 within :data:`HELP_BOUND_S`, print a usage with the options, the ROS parameters
+it takes (or that it takes none) and an example, and leave the directory empty.  The node
+executables list their parameters as the node declares them (built with discovery off by
+``exo_pneumatic/ros/node_help.py``).
+
+While it runs, an observer node in the test process (its own Context, the tests' domain and
+discovery) polls ``get_node_names_and_namespaces()``: no new node may appear.  A node that
+lives for a tenth of a second, as the help's does, is gone before discovery would show it
+(measured: never seen), so for the node executables the help is also run with its node held
+for :data:`HOLD_S` while the parameters are listed (:data:`HELD`), and the same held help with
+the discovery left on is the control: the observer must see that one.
+"""
+
+import os
+import re
+import subprocess
+import sys
+import time
+
+from exo_pneumatic.executables import EXECUTABLES
+from lab_graph import ros_env
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+
+NODES = ('joint_drive', 'mode_manager', 'sim_plant', 'trajectory_follower')
+"""The executables that run one node; their help lists its declared parameters."""
+
+HELP_BOUND_S = 30.0
+"""Longest a ``--help`` may take, wall s (measured 0.2-1.1 s on two shared cores)."""
+
+HOLD_S = 4.0
+"""
+How long the held help keeps its node, s: discovery shows the control 0.35-2.3 s after its
+start (measured, two shared cores; a held second would miss it now and then).
+"""
+
+TAIL_S = 0.3
+"""The observer keeps looking this long after the child has exited, s."""
+
+OBSERVER = 'help_test_observer'
+
+HELD = """
+import sys
+import time
+
+from exo_pneumatic.ros import node_help
+
+lines = node_help.parameter_lines
+
+
+def held(node):
+    time.sleep({hold_s})
+    return lines(node)
+
+
+node_help.parameter_lines = held
+if {visible}:
+    class Environ:
+        environ = {{}}  # the help's discovery OFF goes here: the node is visible
+
+    node_help.os = Environ
+from exo_pneumatic.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+"""A child that runs ``exo-pneumatic <args>`` with the help's node held for ``hold_s``."""
+
+
+@pytest.fixture(scope='module')
+def observer():
+    """Yield a node on a private context that watches the graph of the tests' domain."""
+    context = Context()
+    rclpy.init(context=context)
+    node = Node(OBSERVER, context=context)
+    try:
+        time.sleep(0.5)  # discovery of what already runs
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def node_names(node):
+    """Return the full names of the nodes ``node`` sees, itself left out."""
+    return {'{}/{}'.format(ns.rstrip('/'), name)
+            for name, ns in node.get_node_names_and_namespaces() if name != OBSERVER}
+
+
+def run_watched(observer, command, directory):
+    """
+    Run ``command`` in ``directory`` (also its HOME) while ``observer`` watches the graph.
+
+    :returns: ``(returncode, output, seconds, nodes that appeared)``.
+    """
+    before = node_names(observer)
+    env = ros_env(HOME=directory)
+    for name in ('ROS_HOME', 'ROS_LOG_DIR', 'XDG_CACHE_HOME', 'XDG_CONFIG_HOME',
+                 'MPLCONFIGDIR'):
+        env.pop(name, None)
+    start = time.monotonic()
+    child = subprocess.Popen(command, cwd=directory, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+    appeared = set()
+    output = ''
+    try:
+        while child.poll() is None and time.monotonic() - start < HELP_BOUND_S:
+            appeared |= node_names(observer) - before
+            time.sleep(0.01)
+        output, _ = child.communicate(timeout=max(HELP_BOUND_S - (time.monotonic() - start),
+                                                  0.1))
+    except subprocess.TimeoutExpired:
+        child.kill()
+        output, _ = child.communicate()
+        return None, output, time.monotonic() - start, appeared
+    seconds = time.monotonic() - start
+    tail = time.monotonic() + TAIL_S
+    while time.monotonic() < tail:
+        appeared |= node_names(observer) - before
+        time.sleep(0.01)
+    return child.returncode, output, seconds, appeared
+
+
+def held_command(name, visible):
+    return [sys.executable, '-c', HELD.format(hold_s=HOLD_S, visible=visible), name, '--help']
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('flag', ['--help', '-h'])
+@pytest.mark.parametrize('name', sorted(EXECUTABLES))
+def test_help_prints_the_usage_and_touches_nothing(name, flag, tmp_path, observer):
+    directory = str(tmp_path)
+    status, output, seconds, appeared = run_watched(
+        observer, [sys.executable, '-m', 'exo_pneumatic', name, flag], directory)
+    print('{} {}: {:.2f} s, {} lines'.format(name, flag, seconds, len(output.splitlines())))
+    assert status == 0, output
+    assert seconds < HELP_BOUND_S
+    assert 'usage:' in output, output
+    assert 'ROS parameters' in output, output  # the ones it takes, or that it takes none
+    assert re.search(r'(?im)^examples?:', output), output
+    if name in NODES:
+        assert 'ROS parameters (name = default' in output, output
+        assert re.search(r'(?m)^  use_sim_time = False$', output), output  # from the node
+    assert os.listdir(directory) == [], 'the help wrote {}'.format(os.listdir(directory))
+    assert not appeared, 'nodes in the graph during {} {}: {}'.format(name, flag, appeared)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', NODES)
+def test_a_held_help_node_stays_out_of_the_graph(name, tmp_path, observer):
+    status, output, seconds, appeared = run_watched(
+        observer, held_command(name, visible=False), str(tmp_path))
+    assert status == 0, output
+    assert seconds >= HOLD_S
+    assert 'ROS parameters (name = default' in output, output
+    assert not appeared, 'nodes in the graph during {} --help: {}'.format(name, appeared)
+    assert os.listdir(str(tmp_path)) == []
+
+
+@pytest.mark.slow
+def test_the_observer_sees_a_held_help_node_with_discovery_on(tmp_path, observer):
+    # The control of the test above: the same child, the discovery left as the tests have it.
+    status, output, _, appeared = run_watched(
+        observer, held_command('mode_manager', visible=True), str(tmp_path))
+    assert status == 0, output
+    assert '/mode_manager' in appeared, appeared
