@@ -165,7 +165,7 @@ def test_client_publish_on_a_non_command_topic_is_refused(live):
 
 def test_bringup_and_session_options():
     from exo_pneumatic.ros.bringup import build_parser
-    from exo_pneumatic.session.session import build_parser as session_parser
+    from exo_pneumatic.session.cli import build_parser as session_parser
     options = build_parser().parse_args(['--foxglove', '--foxglove-port', '9001',
                                          '--foxglove-host', '0.0.0.0'])
     assert (options.foxglove, options.foxglove_port, options.foxglove_host) == (
