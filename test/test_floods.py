@@ -235,6 +235,11 @@ def test_a_garbage_flood_holds_the_arm_and_leaves_no_backlog(ros_context):
         print('flood: {} messages in {:.2f} s'.format(sent, end_s - start_s))
         assert sent / (end_s - start_s) > MIN_FLOOD_RATE_HZ
         assert bringup.poll() is None, 'bringup died in the flood'
+        # The flooder leaves the graph: while it published /joint_states beside the plant the
+        # drives held for the conflict too; the recovery is counted from its exit.
+        flood.stdin.close()
+        flood.wait(timeout=10)
+        end_s = time.monotonic()
 
         # Control back: every drive ok, the plant's simulated time at real-time rate.
         assert watcher.spin_until(watcher.all_ok, RECOVERY_S), \

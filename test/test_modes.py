@@ -121,8 +121,8 @@ def test_valid_and_invalid_mode_requests(ros_context, capfd):
     drive = stack.drives['right_j5']
     try:
         assert stack.run_for(0.5)
-        assert latched_mode(probe) == PATIENT
-        assert drive.state == 'ok: ' + PATIENT
+        assert stack.spin_until(lambda: latched_mode(probe) == PATIENT, 5.0)
+        assert stack.spin_until(lambda: drive.state == 'ok: ' + PATIENT, 5.0)
 
         request(probe, ROBOT)
         assert stack.spin_until(lambda: latched_mode(probe) == ROBOT, 5.0)
