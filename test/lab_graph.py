@@ -53,17 +53,15 @@ def stop(proc, signum=signal.SIGINT, timeout_s=15.0):
     """Send ``signum``, wait for the exit and return ``(returncode, output)``."""
     if proc.poll() is None:
         proc.send_signal(signum)
-    try:
-        output, _ = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        output, _ = proc.communicate(timeout=10)
-        return None, output
-    return proc.returncode, output
+    return finish(proc, timeout_s)
 
 
 def finish(proc, timeout_s=60.0):
-    """Wait (bounded) for ``proc`` to exit by itself; return ``(returncode, output)``."""
+    """
+    Wait (bounded) for ``proc`` to exit; return ``(returncode, output)``.
+
+    :returns: returncode None when it did not exit in time (it is then killed).
+    """
     try:
         output, _ = proc.communicate(timeout=timeout_s)
     except subprocess.TimeoutExpired:
