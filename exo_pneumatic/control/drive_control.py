@@ -54,6 +54,7 @@ from exo_pneumatic.model.valve_codes import VACUUM
 
 PATIENT_IN_CHARGE = 'patient_in_charge'
 ROBOT_IN_CHARGE = 'robot_in_charge'
+ASSIST_AS_NEEDED = 'assist_as_needed'
 MODES = (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE)
 ATMOSPHERE_MARGIN_PA = 10e3
 """Atmosphere fills or vents a line only this far from p_atm; beyond: supply or vacuum, Pa."""
