@@ -10,6 +10,7 @@ import math
 import struct
 import time
 
+from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.drive_node import JointDrive
 from exo_pneumatic.ros.qos import LATCHED_QOS
@@ -443,3 +444,31 @@ def test_a_destroyed_drive_leaves_the_graph(ros_context):
         assert not present()
     finally:
         observer.destroy_node()
+
+
+def test_the_subscriptions_remade_while_spinning_have_no_event_handler(ros_context):
+    # Destroying an entity with event handlers under the EventsExecutor can crash the
+    # process (ros2/rclpy#1644): a flooded /joint_states subscription is paused and made
+    # anew, the /exo/mode subscription is made anew after a conflict.
+    drive = JointDrive(joint='right_j5', context=ros_context)
+    executor = make_executor([drive], context=ros_context)
+    try:
+        guard = drive.joint_states
+        deadline = time.monotonic() + 5.0
+        while not guard.attached and time.monotonic() < deadline:
+            spinning.spin(executor, ros_context, duration_s=0.05)
+        assert guard.attached
+        first = guard.subscription
+        guard.pause('test')
+        assert guard.paused
+        deadline = time.monotonic() + 5.0
+        while guard.paused and time.monotonic() < deadline:
+            spinning.spin(executor, ros_context, duration_s=0.05)
+        assert not guard.paused and guard.subscription is not first
+        remade = [sub for sub in guard.node.subscriptions] + [
+            sub for sub in drive.subscriptions if sub.topic_name == topics.MODE]
+        assert len(remade) == 2
+        assert all(sub.event_handlers == [] for sub in remade)
+    finally:
+        executor.shutdown()
+        drive.destroy_node()

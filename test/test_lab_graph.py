@@ -137,7 +137,7 @@ def test_a_second_stack_is_refused_and_the_first_is_untouched(lab):
         assert '/right_j5_drive' in output and '/mode_manager' in output, output
         code, output = lab_graph.finish(start('mode_manager'))
         assert code == 2, output
-        assert 'another node publishes /exo/mode: /mode_manager' in output, output
+        assert 'another mode manager runs: /mode_manager' in output, output
         lab.spin_for(1.0)
         assert lab.all_ok(RIGHT)
         _no_fault_and_held(lab, joints=RIGHT)

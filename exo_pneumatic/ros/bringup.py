@@ -36,7 +36,6 @@ from exo_pneumatic.ros.trajectory_node import TrajectoryFollower
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -109,8 +108,7 @@ class DriveFanout(Node):
         self._decode = raw_topics.joint_state_decoder()
         self.joint_states = GuardedSubscription(
             self, JointState, topics.JOINT_STATES, self._on_joint_states, SENSOR_QOS,
-            self.rejections, 'joint_states', event_callbacks=SubscriptionEventCallbacks(
-                matched=lambda info: self.check_shared_topics()))
+            self.rejections, 'joint_states')
         self.watchdog_timer = None
         self.diagnostics_timer = None
         self.graph_timer = None

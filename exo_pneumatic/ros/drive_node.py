@@ -48,6 +48,7 @@ from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.drive_params import DriveParameters
 from exo_pneumatic.ros.flood_guard import GuardedSubscription
+from exo_pneumatic.ros.flood_guard import without_events
 from exo_pneumatic.ros.qos import COMMAND_QOS
 from exo_pneumatic.ros.qos import LATCHED_QOS
 from exo_pneumatic.ros.qos import SENSOR_QOS
@@ -177,16 +178,13 @@ class JointDrive(LifecycleNode):
                 self, JointState, topics.JOINT_STATES,
                 lambda data: self.handle_joint_states(
                     raw_topics.decode(decode, data, self.rejections, 'joint_states')),
-                SENSOR_QOS, self.rejections, 'joint_states',
-                event_callbacks=SubscriptionEventCallbacks(
-                    matched=lambda info: self.check_graph(check_shared=True)))
+                SENSOR_QOS, self.rejections, 'joint_states')
         self._pressure_topics = [topics.joint_topic(j, leaf) for leaf in PRESSURE_TOPICS]
         for line in (0, 1):
             self.create_subscription(
                 FluidPressure, self._pressure_topics[line],
                 lambda data, line=line: self._on_pressure_data(line, data), SENSOR_QOS,
                 raw=True, event_callbacks=graph_events)
-        self._graph_events = graph_events
         self._mode_subscription = self._subscribe_mode()
         self.stopped = False
         self.create_subscription(Bool, topics.STOPPED, self._on_stopped, LATCHED_QOS)
@@ -564,8 +562,9 @@ class JointDrive(LifecycleNode):
             self._announce_conflict(problem)
 
     def _subscribe_mode(self):
+        # Destroyed and made anew while spinning: no event handler (see flood_guard).
         return self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS,
-                                        event_callbacks=self._graph_events)
+                                        event_callbacks=without_events())
 
     def _set_graph_problem(self, problem):
         if problem != self._graph_problem:

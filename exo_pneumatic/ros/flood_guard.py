@@ -38,6 +38,7 @@ import time
 from exo_pneumatic.ros import spinning
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -53,6 +54,18 @@ PAUSE_S = 0.25
 QUIET_S = 1.0
 """Memory freed during a flood is given back after this long without a pause or a rejected
 message on the topic, s (steady clock)."""
+
+
+def without_events():
+    """
+    Return event callbacks that create no event handler, not even rclpy's default ones.
+
+    For a subscription destroyed while the EventsExecutor runs: destroying an entity with
+    event handlers then can crash the process (ros2/rclpy#1644; seen here, a segmentation
+    fault under a flood whose subscription was paused and made anew).  Its graph checks are
+    polled instead of following matched events.
+    """
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 def release_memory():
@@ -86,12 +99,10 @@ class GuardedSubscription:
         logged as a rejection, rate-limited).
     :param what: the topic's short name, for the log.
     :param pause_s: time out of the executor, s.
-    :param event_callbacks: the subscription's ``SubscriptionEventCallbacks`` (the owner's
-        graph checks), given to every reader it creates.
     """
 
     def __init__(self, owner, msg_type, topic, callback, qos, rejections, what,
-                 pause_s=PAUSE_S, event_callbacks=None):
+                 pause_s=PAUSE_S):
         self.owner = owner
         self.callback = callback
         self.rejections = rejections
@@ -110,7 +121,6 @@ class GuardedSubscription:
         self._quiet_timer = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._subscribe = (msg_type, topic, qos)
-        self._event_callbacks = event_callbacks
         self.node = Node(
             '{}_{}'.format(owner.get_name(), topic.strip('/').replace('/', '_')),
             namespace=owner.get_namespace(), context=owner.context, enable_rosout=False,
@@ -132,7 +142,7 @@ class GuardedSubscription:
         msg_type, topic, qos = self._subscribe
         self.subscription = self.node.create_subscription(
             msg_type, topic, self._callbacks[0], qos, raw=True,
-            event_callbacks=self._event_callbacks)
+            event_callbacks=without_events())
 
     def _on_message(self, data):
         self._count += 1

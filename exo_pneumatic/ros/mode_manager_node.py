@@ -23,8 +23,9 @@ A burst of requests costs one switch: a switch is followed by at least
 the last one is applied if it differs from the active mode (the last request wins).  One log
 line per switch and one per coalesced burst.
 
-One authority: a manager that finds another publisher of ``/exo/mode`` on the domain when it
-starts refuses to run (exit status 2, naming it); the drives hold while two publish.
+One authority: a manager that finds another publisher of ``/exo/mode``, or another node of its
+name, on the domain when it starts refuses to run (exit status 2, naming it); the drives hold
+while two publish.
 
 Services (``std_srvs/Trigger``; the answer says whether it was done and, when not, why):
 
@@ -287,18 +288,28 @@ class ModeManager(Node):
         self.get_logger().info('active mode: {}'.format(mode))
 
 
-def other_mode_publishers(context, wait_s):
+def other_mode_publishers(context, wait_s, node_name='mode_manager'):
     """
-    Look, for up to ``wait_s``, for publishers of ``/exo/mode`` already on the domain.
+    Look, for up to ``wait_s``, for another mode authority already on the domain.
+
+    That is a publisher of ``/exo/mode``, or a node named ``node_name``: a stack's node names
+    are known as soon as its participant is, its endpoints only once each has been announced,
+    which for a whole stack can take seconds on a loaded machine.
 
     :returns: their full node names (empty: none seen).
     """
     probe = Node('exo_mode_manager_probe', context=context)
-    try:
+
+    def others():
         # Until its node's name has been discovered too, an endpoint has no name to give.
-        return (authority.wait_for_discovery(
-            lambda: authority.named_publishers(probe, topics.MODE), wait_s)
-            or authority.publisher_names(probe, topics.MODE))
+        named = authority.named_publishers(probe, topics.MODE)
+        namesakes = [authority.full_name(namespace, name)
+                     for name, namespace in probe.get_node_names_and_namespaces()
+                     if name == node_name]
+        return sorted(set(named) | set(namesakes))
+    try:
+        return (authority.wait_for_discovery(others, wait_s)
+                or authority.publisher_names(probe, topics.MODE))
     finally:
         probe.destroy_node()
 
@@ -306,8 +317,8 @@ def other_mode_publishers(context, wait_s):
 def _refuse_a_second_authority():
     others = other_mode_publishers(None, DISCOVERY_WAIT_S)
     if others:
-        return ('another node publishes {}: {}. One mode authority per domain: stop it '
-                'first.'.format(topics.MODE, ', '.join(others)))
+        return ('another mode manager runs: {} (it publishes {} or has this name). One mode '
+                'authority per domain: stop it first.'.format(', '.join(others), topics.MODE))
     return None
 
 
@@ -317,6 +328,7 @@ def main(args=None):
         'mode_manager', ModeManager, args=args, preflight=_refuse_a_second_authority,
         description='Patient in charge or robot in charge, for every drive at once: takes '
                     '/exo/mode_request, latches /exo/mode and the stiffness targets. Refuses '
-                    'to start (exit status 2) when another node publishes /exo/mode.',
+                    'to start (exit status 2) when another node publishes /exo/mode or is named '
+                    'mode_manager.',
         example='ros2 run exo_pneumatic mode_manager --ros-args '
                 '-p initial_mode:=patient_in_charge')
