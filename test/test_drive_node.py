@@ -448,7 +448,7 @@ def test_a_destroyed_drive_leaves_the_graph(ros_context):
 
 def test_the_subscriptions_remade_while_spinning_have_no_event_handler(ros_context):
     # Destroying an entity with event handlers under the EventsExecutor can crash the
-    # process (ros2/rclpy#1644): a flooded /joint_states subscription is paused and made
+    # process (an open rclpy bug): a flooded /joint_states subscription is paused and made
     # anew, the /exo/mode subscription is made anew after a conflict.
     drive = JointDrive(joint='right_j5', context=ros_context)
     executor = make_executor([drive], context=ros_context)
@@ -465,7 +465,7 @@ def test_the_subscriptions_remade_while_spinning_have_no_event_handler(ros_conte
         while guard.paused and time.monotonic() < deadline:
             spinning.spin(executor, ros_context, duration_s=0.05)
         assert not guard.paused and guard.subscription is not first
-        remade = [sub for sub in guard.node.subscriptions] + [
+        remade = list(guard.node.subscriptions) + [
             sub for sub in drive.subscriptions if sub.topic_name == topics.MODE]
         assert len(remade) == 2
         assert all(sub.event_handlers == [] for sub in remade)

@@ -61,9 +61,10 @@ def without_events():
     Return event callbacks that create no event handler, not even rclpy's default ones.
 
     For a subscription destroyed while the EventsExecutor runs: destroying an entity with
-    event handlers then can crash the process (ros2/rclpy#1644; seen here, a segmentation
-    fault under a flood whose subscription was paused and made anew).  Its graph checks are
-    polled instead of following matched events.
+    event handlers then can crash the process (an open rclpy bug, 'EventsExecutor segmentation
+    faults due to pub/sub destruction with event_callbacks'; seen here under a flood whose
+    subscription was paused and made anew).  Its graph checks are polled instead of following
+    matched events.
     """
     return SubscriptionEventCallbacks(use_default_callbacks=False)
 
