@@ -16,6 +16,7 @@ EXECUTABLES = {
     'session': 'exo_pneumatic.session.cli:main',
     'record': 'exo_pneumatic.bag.record_node:main',
     'bag': 'exo_pneumatic.bag.bag_cli:main',
+    'calibrate': 'exo_pneumatic.calibration.calibrate_cli:main',
 }
 
 PREFIXED_ENTRY = 'exo-pneumatic'

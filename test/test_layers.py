@@ -41,6 +41,7 @@ ALLOWED = {
     'session': {'model', 'plant', 'control', 'sim', 'ros', 'bag', 'session'},
     'paper': {'model', 'paper'},
     'bag': {'bag', 'ros'},
+    'calibration': {'model', 'control', 'ros', 'calibration'},
     'top': {'top'},
 }
 """The layers each layer may import (the root package, for ``__version__``, is always allowed)."""
