@@ -22,6 +22,7 @@ import textwrap
 
 from exo_pneumatic.calibration.calibrator import CalibrationPlan
 from exo_pneumatic.calibration.calibrator import Calibrator
+from exo_pneumatic.calibration.calibrator import GRAPH_WAIT_S
 from exo_pneumatic.control.gravity_calibration import CalibrationError
 from exo_pneumatic.control.gravity_calibration import SettleConfig
 from exo_pneumatic.model.geometry import DriveGeometry
@@ -184,7 +185,7 @@ def calibrate(context, executor, joints, params_files, options, log=print, node=
         positions=options.positions, margin_rad=options.margin, approach_rad=options.approach,
         settle=SettleConfig(options.settle_tolerance, options.settle_window,
                             options.settle_timeout),
-        max_residual_nm=options.max_residual)
+        max_residual_nm=options.max_residual, graph_wait_s=options.wait)
     calibrator = Calibrator(specs, geometry, plan, log=log, context=context)
     executor.add_node(calibrator)
     try:
@@ -254,6 +255,9 @@ def build_parser():
     parser.add_argument('--max-residual', type=float, default=0.1, metavar='NM',
                         help='the largest RMS fit residual accepted, N m (default '
                              '%(default)s)')
+    parser.add_argument('--wait', type=float, default=GRAPH_WAIT_S, metavar='S',
+                        help='how long to wait for the stack (joint states, the mode manager, '
+                             'the drives), wall s (default %(default)s)')
     return parser
 
 
@@ -270,7 +274,7 @@ def check_options(options):
     if options.positions < 3:
         raise ValueError('--positions must be at least 3, got {}'.format(options.positions))
     for name in ('margin', 'approach', 'settle_tolerance', 'settle_window', 'settle_timeout',
-                 'max_residual'):
+                 'max_residual', 'wait'):
         value = getattr(options, name)
         if not (value == value and 0.0 <= value < float('inf')):
             raise ValueError('--{} must be a finite number >= 0, got {}'.format(
@@ -305,7 +309,7 @@ def main(args=None):
         joints = options.joints
         if not joints:
             node = Node('exo_calibrate_probe')
-            joints = running_drive_joints(node, DISCOVERY_WAIT_S)
+            joints = running_drive_joints(node, min(DISCOVERY_WAIT_S, options.wait))
             node.destroy_node()
             node = None
             if not joints:

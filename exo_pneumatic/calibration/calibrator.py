@@ -62,6 +62,8 @@ class CalibrationPlan:
         (at most a quarter of the joint's range).
     :param settle: the :class:`~exo_pneumatic.control.gravity_calibration.SettleConfig`.
     :param max_residual_nm: the largest RMS fit residual accepted, N m.
+    :param graph_wait_s: how long to wait for the graph (joint states, mode, services, a
+        drive's switch), wall s.
     """
 
     positions: int = 5
@@ -69,6 +71,7 @@ class CalibrationPlan:
     approach_rad: float = 0.1
     settle: SettleConfig = SettleConfig()
     max_residual_nm: float = 0.1
+    graph_wait_s: float = GRAPH_WAIT_S
 
 
 @dataclasses.dataclass
@@ -205,13 +208,13 @@ class Calibrator(Node):
         :raises CalibrationError: naming what is missing.
         """
         for joint in self.specs:
-            self.spin_until(lambda joint=joint: joint in self.torque, GRAPH_WAIT_S,
+            self.spin_until(lambda joint=joint: joint in self.torque, self.plan.graph_wait_s,
                             'the /joint_states and the pressures of {}'.format(joint))
-        self.spin_until(lambda: self.mode is not None, GRAPH_WAIT_S,
+        self.spin_until(lambda: self.mode is not None, self.plan.graph_wait_s,
                         'the active mode on {} (is the mode manager running?)'.format(
                             topics.MODE))
         for mode, client in self._mode_clients.items():
-            self.spin_until(client.service_is_ready, GRAPH_WAIT_S,
+            self.spin_until(client.service_is_ready, self.plan.graph_wait_s,
                             'the service {}'.format(topics.set_mode_service(mode)))
 
     def switch_mode(self, mode):
@@ -221,19 +224,19 @@ class Calibrator(Node):
         :raises CalibrationError: when it refuses (its answer says why) or does not switch.
         """
         future = self._mode_clients[mode].call_async(Trigger.Request())
-        self.spin_until(future.done, GRAPH_WAIT_S, 'the answer of {}'.format(
+        self.spin_until(future.done, self.plan.graph_wait_s, 'the answer of {}'.format(
             topics.set_mode_service(mode)))
         answer = future.result()
         if answer is None or not answer.success:
             raise CalibrationError('the mode manager refused {}: {}'.format(
                 mode, answer.message if answer is not None else 'no answer'))
-        self.spin_until(lambda: self.mode == mode, GRAPH_WAIT_S,
+        self.spin_until(lambda: self.mode == mode, self.plan.graph_wait_s,
                         '{} to become active'.format(mode))
         if mode == ROBOT_IN_CHARGE:
             for joint in self.specs:
                 self.spin_until(
                     lambda joint=joint: self.drive_state.get(joint) == 'ok: ' + mode,
-                    GRAPH_WAIT_S, 'the drive of {} to be "ok: {}" (it is "{}")'.format(
+                    self.plan.graph_wait_s, 'the drive of {} to be "ok: {}" (it is "{}")'.format(
                         joint, mode, self.drive_state.get(joint, 'unknown')))
 
     def command(self, joint, position_rad):
@@ -244,7 +247,8 @@ class Calibrator(Node):
         """
         Command ``joint`` to ``target_rad`` and wait until it is at rest there.
 
-        The settle window starts once the drive's set position has reached the command.
+        The settle timeout runs from the moment the drive's set position has reached the
+        command (the set position itself must get there within the timeout too).
 
         :returns: the :class:`~exo_pneumatic.control.gravity_calibration.RestSample`.
         :raises CalibrationError: when the joint does not settle within the timeout, or its
@@ -267,7 +271,12 @@ class Calibrator(Node):
                 sent[0] = self.time_s
             if detector.rest is not None:
                 return True
-            if self.time_s - start_s > config.timeout_s:
+            if detector.started_s is None and self.time_s - start_s > config.timeout_s:
+                raise CalibrationError(
+                    '{}: the drive\'s set position did not reach {:.3f} rad within {:.1f} s '
+                    '(it is at {:.3f} rad)'.format(joint, target, config.timeout_s,
+                                                   self.set_position.get(joint, math.nan)))
+            if detector.timed_out(self.time_s):
                 raise CalibrationError(
                     '{} did not settle at {:.3f} rad within {:.1f} s: position band {:.4f} '
                     'rad over the last {:.1f} s, more than {:.4f} rad'.format(

@@ -181,7 +181,8 @@ class SettleConfig:
 
     :param tolerance_rad: the position must stay within a band this wide, rad (> 0).
     :param window_s: for this long (measurement time), s (> 0).
-    :param timeout_s: give up after this long without settling, s (> window).
+    :param timeout_s: give up after this long without settling (from the first sample), s
+        (> window).
     """
 
     tolerance_rad: float = 0.003
@@ -266,6 +267,11 @@ class SettleDetector:
         """Return True when ``timeout_s`` has passed since the first sample, unsettled."""
         return (self.rest is None and self._start_s is not None
                 and time_s - self._start_s > self.config.timeout_s)
+
+    @property
+    def started_s(self) -> float | None:
+        """Return the time of the first sample, s (None before it)."""
+        return self._start_s
 
     @property
     def band_rad(self) -> float:
