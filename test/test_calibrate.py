@@ -45,20 +45,20 @@ HEAVIER = 1.3
 OFFSET_RAD = 0.1
 """The plant's horizontal angle minus the drives' (0), rad."""
 ML_TOLERANCE = 0.05
-"""Calibrated m l within this fraction of the plant's (the requirement; measured 0.03 %)."""
+"""Calibrated m l within this fraction of the plant's (the requirement; measured 0.01-0.03 %)."""
 RESIDUAL_BOUND_NM = 0.1
 """
 Largest torque the simulated patient supplies to hold the arm at rest in patient_in_charge
-with the calibrated drives, N m (the requirement; measured up to 0.01 N m, right_j3).
+with the calibrated drives, N m (the requirement; measured 0.002-0.035 N m, right_j3).
 """
 CONTROL_MIN_NM = 0.8
 """The same torque with the uncalibrated drives, at 0 rad, must exceed this (1.17 N m)."""
 HOLD_POSITIONS_RAD = (-0.8, 0.0, 0.8)
 """Where the residual is measured, rad (right_j3 spans +-1.047 rad)."""
 REST_S = 4.0
-"""After the switch to patient_in_charge the arm rests this long, simulated s; the last"""
+"""After the switch to patient_in_charge the arm rests this long, simulated s."""
 AVERAGE_S = 1.0
-"""second of it is averaged."""
+"""The last this much of the rest is averaged, simulated s."""
 PATIENT_STIFFNESS_NM_PER_RAD = 30.0
 PATIENT_DAMPING_NMS_PER_RAD = 2.0
 

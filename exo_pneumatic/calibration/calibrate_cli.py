@@ -126,8 +126,8 @@ def parameter_file_text(results, specs, sources=()):
         for field, value in (('mass_kg', mass), ('horizontal_rad', fit.horizontal_rad)):
             _, low, high = JOINT_FIELDS[field]
             if not low <= value <= high:
-                raise CalibrationError('{}: the fitted {} {:.4g} is outside the drive\'s range '
-                                       '[{}, {}]'.format(joint, field, value, low, high))
+                raise CalibrationError('{}: the fitted {} {:.4g} is outside the range of the '
+                                       'drive, [{}, {}]'.format(joint, field, value, low, high))
         params[joint] = {'mass_kg': round(mass, 6), 'horizontal_rad': round(
             fit.horizontal_rad, 6)}
         lines.append('# {}: m g l = {:.4f} N m (com_m {:g} m), horizontal {:+.4f} rad, {} '
@@ -212,7 +212,7 @@ def build_parser():
             'ROS parameters: calibrate takes none (it is a client of the running stack); '
             'after --ros-args, --params-file FILE names the parameter file the drives load '
             '(their com_m, ranges and geometry are read from it; default the package '
-            'parameter file; give several in the drives\' order).', 79),
+            'parameter file; give several in the order the drives load them).', 79),
         '',
         'examples:',
         '  ./exo.sh calibrate --joints right_j3 right_j5 --out lab/gravity.yaml',

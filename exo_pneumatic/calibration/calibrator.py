@@ -21,7 +21,6 @@ from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.control.gravity_calibration import approach_sequence
 from exo_pneumatic.control.gravity_calibration import CalibrationError
 from exo_pneumatic.control.gravity_calibration import fit_gravity
-from exo_pneumatic.control.gravity_calibration import RestSample
 from exo_pneumatic.control.gravity_calibration import set_points
 from exo_pneumatic.control.gravity_calibration import SettleConfig
 from exo_pneumatic.control.gravity_calibration import SettleDetector
@@ -140,8 +139,9 @@ class Calibrator(Node):
                 String, topics.joint_topic(joint, 'drive_state'),
                 lambda msg, joint=joint: self.drive_state.__setitem__(joint, msg.data),
                 LATCHED_QOS)
-        self._mode_clients = {mode: self.create_client(Trigger, topics.set_mode_service(mode))
-                         for mode in (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE)}
+        self._mode_clients = {
+            mode: self.create_client(Trigger, topics.set_mode_service(mode))
+            for mode in (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE)}
 
     # -- inputs -----------------------------------------------------------------------------
 
@@ -273,7 +273,7 @@ class Calibrator(Node):
                 return True
             if detector.started_s is None and self.time_s - start_s > config.timeout_s:
                 raise CalibrationError(
-                    '{}: the drive\'s set position did not reach {:.3f} rad within {:.1f} s '
+                    "{}: the drive's set position did not reach {:.3f} rad within {:.1f} s "
                     '(it is at {:.3f} rad)'.format(joint, target, config.timeout_s,
                                                    self.set_position.get(joint, math.nan)))
             if detector.timed_out(self.time_s):

@@ -106,8 +106,8 @@ def fit_gravity(theta_rad: npt.ArrayLike, torque_nm: npt.ArrayLike,
     if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(torque))):
         raise CalibrationError('the samples hold non-finite values')
     if theta.size < min_points:
-        raise CalibrationError('too few points: {} (at least {})'.format(theta.size,
-                                                                          min_points))
+        raise CalibrationError('too few points: {} (at least {})'.format(
+            theta.size, min_points))
     span = float(np.ptp(theta))
     if span < min_span_rad:
         raise CalibrationError('the angles span {:.3f} rad, less than {:.3f} rad: the fit '
