@@ -14,6 +14,7 @@ the arm goes back to patient_in_charge; the command's own errors (bad options, n
 exit non-zero without a file.
 """
 
+import dataclasses
 import math
 import os
 import subprocess
@@ -23,7 +24,9 @@ import time
 from exo_pneumatic.calibration import calibrate_cli
 from exo_pneumatic.calibration.calibrator import CalibrationPlan
 from exo_pneumatic.calibration.calibrator import Calibrator
+from exo_pneumatic.calibration.calibrator import JointResult
 from exo_pneumatic.control.gravity_calibration import CalibrationError
+from exo_pneumatic.control.gravity_calibration import GravityFit
 from exo_pneumatic.control.gravity_calibration import SettleConfig
 from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import default_spec
@@ -160,11 +163,14 @@ def test_calibration_finds_the_heavier_plant_and_the_drives_then_carry_it(tmp_pa
         assert abs(control) > CONTROL_MIN_NM
 
         wall = time.monotonic()
+        lines = []
         results = calibrate_cli.calibrate(context, stack.executor, [JOINT], [config],
-                                          options(out))
+                                          options(out), log=lines.append)
         wall = time.monotonic() - wall
         result = results[JOINT]
-        # Put back as found: patient_in_charge (where the mover left it).
+        # Put back as found: at its start position (no error on the way), patient_in_charge.
+        assert not any('putting' in line for line in lines), lines
+        assert 'back at the start position, mode patient_in_charge' in lines[-3], lines
         assert stack.spin_until(lambda: stack.mode_manager.mode == 'patient_in_charge', 10.0)
         assert drive.controller.mode == 'patient_in_charge'
     finally:
@@ -272,3 +278,16 @@ def test_the_drive_model_follows_the_parameter_files_in_order(tmp_path):
     assert spec.lower_rad == pytest.approx(-1.047198)
     settle = SettleConfig()
     assert settle.timeout_s > settle.window_s
+
+
+def test_a_fit_outside_the_drives_parameter_ranges_is_refused():
+    fit = GravityFit(peak_torque_nm=200.0, horizontal_rad=0.0, residual_rms_nm=0.0,
+                     residual_max_nm=0.0, points=10, span_rad=1.0)
+    result = JointResult(JOINT, fit=fit)
+    with pytest.raises(CalibrationError, match='mass_kg 81.58 is outside'):
+        calibrate_cli.parameter_file_text({JOINT: result}, {JOINT: default_spec(JOINT)})
+    fit = dataclasses.replace(fit, peak_torque_nm=4.0)
+    text = calibrate_cli.parameter_file_text({JOINT: JointResult(JOINT, fit=fit)},
+                                             {JOINT: default_spec(JOINT)})
+    assert yaml.safe_load(text) == {'/**': {'ros__parameters': {JOINT: {
+        'mass_kg': round(4.0 / (9.80665 * 0.25), 6), 'horizontal_rad': 0.0}}}}

@@ -334,4 +334,6 @@ def main(args=None):
         if executor is not None:
             executor.shutdown()
         rclpy.try_shutdown()
+        if spinning.stopping():
+            spinning.ignore_stop_signals()
     return 0

@@ -340,18 +340,26 @@ class Calibrator(Node):
             self.switch_mode(ROBOT_IN_CHARGE)
             for joint in self.specs:
                 results[joint] = self.calibrate_joint(joint)
-        finally:
+        except KeyboardInterrupt:
+            # Stopped by the operator: no more motion, only the mode it was in.
+            self.restore(start, start_mode, move=False)
+            raise
+        except BaseException:
             self.restore(start, start_mode)
+            raise
+        self.restore(start, start_mode)
         return results
 
-    def restore(self, start, mode):
+    def restore(self, start, mode, move=True):
         """
         Command every joint back to its start position, then ask for the start mode.
 
         Best effort: a joint that does not settle there is logged, and the mode is asked for
         anyway (patient_in_charge is never refused).
+
+        :param move: False to ask for the mode only (after a stop signal).
         """
-        if self.mode == ROBOT_IN_CHARGE:
+        if move and self.mode == ROBOT_IN_CHARGE:
             for joint, position in start.items():
                 try:
                     self.hold_at(joint, position)
@@ -360,7 +368,7 @@ class Calibrator(Node):
         if mode in self._mode_clients and self.mode != mode:
             try:
                 self.switch_mode(mode)
-            except CalibrationError as error:
+            except (CalibrationError, KeyboardInterrupt) as error:
                 self.log('calibrate: back to {}: {}'.format(mode, error))
         self.log('calibrate: back at the start position{}, mode {}'.format(
             's' if len(start) > 1 else '', self.mode))
