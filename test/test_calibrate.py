@@ -105,8 +105,8 @@ def stop(context, stack):
 def arm(context, stack, params_files):
     """Return a Calibrator on the stack's executor, to move the arm with (it calibrates not)."""
     spec, geometry = calibrate_cli.drive_model(params_files, JOINT)
-    node = Calibrator({JOINT: spec}, geometry, CalibrationPlan(), log=lambda line: None,
-                      context=context)
+    node = Calibrator({JOINT: spec}, {JOINT: geometry}, CalibrationPlan(),
+                      log=lambda line: None, context=context)
     stack.add_node(node)
     node.executor = stack.executor
     node.wait_for_graph()
@@ -291,3 +291,14 @@ def test_a_fit_outside_the_drives_parameter_ranges_is_refused():
                                              {JOINT: default_spec(JOINT)})
     assert yaml.safe_load(text) == {'/**': {'ros__parameters': {JOINT: {
         'mass_kg': round(4.0 / (9.80665 * 0.25), 6), 'horizontal_rad': 0.0}}}}
+
+
+def test_the_default_joints_are_those_whose_drive_runs(ros_context):
+    stack = Stack(context=ros_context, joints=['right_j3', 'right_j5'], realtime=False,
+                  manager_params=None, with_description=False)
+    observer = Node('observer', context=ros_context)
+    try:
+        assert calibrate_cli.running_drive_joints(observer, 5.0) == ('right_j3', 'right_j5')
+    finally:
+        observer.destroy_node()
+        stack.shutdown()

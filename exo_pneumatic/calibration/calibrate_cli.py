@@ -19,6 +19,7 @@ import os
 import sys
 import tempfile
 import textwrap
+import time
 
 from exo_pneumatic.calibration.calibrator import CalibrationPlan
 from exo_pneumatic.calibration.calibrator import Calibrator
@@ -30,7 +31,6 @@ from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import JointSpec
 from exo_pneumatic.model.joints import validate_joint_name
-from exo_pneumatic.ros import authority
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros.bringup import default_params_file
 from exo_pneumatic.ros.params import JOINT_FIELDS
@@ -154,12 +154,30 @@ def write_file(path, text):
         raise
 
 
-def running_drive_joints(node, wait_s):
-    """Return the joints whose drive (``<joint>_drive``) is seen on the graph within ``wait_s``."""
-    def seen():
+def running_drive_joints(node, wait_s, quiet_s=1.0, poll_s=0.05):
+    """
+    Return the joints whose drive (``<joint>_drive``) runs, as the graph shows them.
+
+    Discovery is gradual: once a drive is seen, the set is taken when it has not grown for
+    ``quiet_s`` (bounded by ``wait_s + 5 s``).
+
+    :param node: a node on the graph.
+    :param wait_s: how long to wait for a first drive, s.
+    :returns: the joint names, in table order (empty: none seen).
+    """
+    start = time.monotonic()
+    seen = ()
+    changed = start
+    while True:
         names = {name for name, _ in node.get_node_names_and_namespaces()}
-        return tuple(j for j in JOINT_NAMES if j + '_drive' in names)
-    return authority.wait_for_discovery(seen, wait_s) or seen()
+        current = tuple(j for j in JOINT_NAMES if j + '_drive' in names)
+        now = time.monotonic()
+        if current != seen:
+            seen, changed = current, now
+        if (seen and now - changed >= quiet_s) or (not seen and now - start >= wait_s) or (
+                now - start >= wait_s + 5.0):
+            return seen
+        time.sleep(poll_s)
 
 
 def calibrate(context, executor, joints, params_files, options, log=print, node=None):
@@ -177,16 +195,15 @@ def calibrate(context, executor, joints, params_files, options, log=print, node=
     :raises ValueError: for invalid options or parameter files.
     """
     specs = {}
-    geometry = None
+    geometries = {}
     for joint in joints:
-        specs[joint], joint_geometry = drive_model(params_files, joint)
-        geometry = geometry or joint_geometry
+        specs[joint], geometries[joint] = drive_model(params_files, joint)
     plan = CalibrationPlan(
         positions=options.positions, margin_rad=options.margin, approach_rad=options.approach,
         settle=SettleConfig(options.settle_tolerance, options.settle_window,
                             options.settle_timeout),
         max_residual_nm=options.max_residual, graph_wait_s=options.wait)
-    calibrator = Calibrator(specs, geometry, plan, log=log, context=context)
+    calibrator = Calibrator(specs, geometries, plan, log=log, context=context)
     executor.add_node(calibrator)
     try:
         results = calibrator.run(executor)

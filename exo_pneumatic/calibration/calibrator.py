@@ -98,17 +98,17 @@ class Calibrator(Node):
     Hold joints at set points and fit their gravity model.
 
     :param specs: ``{joint: JointSpec}`` of the joints to calibrate (their ranges).
-    :param geometry: the drives' :class:`~exo_pneumatic.model.geometry.DriveGeometry` (the
-        torque from the pressures).
+    :param geometries: ``{joint: DriveGeometry}`` of the drives (the torque from the
+        pressures).
     :param plan: the :class:`CalibrationPlan`.
     :param log: callable taking one progress line.
     :param kwargs: passed to :class:`rclpy.node.Node` (``context``).
     """
 
-    def __init__(self, specs, geometry, plan=CalibrationPlan(), log=print, **kwargs):
+    def __init__(self, specs, geometries, plan=CalibrationPlan(), log=print, **kwargs):
         super().__init__('exo_calibrate', **kwargs)
         self.specs = dict(specs)
-        self.geometry = geometry
+        self.geometries = dict(geometries)
         self.plan = plan
         self.log = log
         self.executor = None
@@ -164,7 +164,8 @@ class Calibrator(Node):
             if pa is None or pb is None:
                 continue
             try:
-                self.torque[joint] = torque_at_pressures_nm(float(pa), float(pb), self.geometry)
+                self.torque[joint] = torque_at_pressures_nm(
+                    float(pa), float(pb), self.geometries[joint])
             except ValueError:
                 continue
             if self._detector is not None and self._detector[0] == joint:
