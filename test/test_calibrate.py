@@ -9,9 +9,9 @@ file loaded by the drives (``--params-file``, after the package file) the torque
 must supply to hold the arm at rest in patient_in_charge must be at most 0.1 N m over the
 range.  The same measure on the uncalibrated drives is the control (it must be large).
 
-Also: a joint that cannot settle (a tremor pushes it) is an error and no file is written,
-the arm goes back to patient_in_charge; the command's own errors (bad options, no stack)
-exit non-zero without a file.
+Also: a joint that cannot settle (a tremor pushes it), or a fit above its residual bound, is an
+error and no file is written, the arm goes back to patient_in_charge; the command's own errors
+(bad options, no stack) exit non-zero without a file (subprocesses: marked slow).
 """
 
 import dataclasses
@@ -244,6 +244,22 @@ def test_a_joint_that_does_not_settle_is_an_error_and_no_file_is_written(tmp_pat
     assert any('back at the start position' in line for line in lines), lines
 
 
+def test_a_fit_above_its_residual_bound_is_an_error_and_no_file_is_written(tmp_path):
+    # The fit residual on this plant is about 4 mN m: a bound of 0.5 mN m refuses it.
+    config = default_params_file()
+    out = tmp_path / 'gravity.yaml'
+    context, stack = start([config])
+    try:
+        with pytest.raises(CalibrationError, match='does not explain the data'):
+            calibrate_cli.calibrate(context, stack.executor, [JOINT], [config],
+                                    options(out, '--positions', '3', '--max-residual',
+                                            '0.0005'), log=lambda line: None)
+        assert stack.mode_manager.mode == 'patient_in_charge'
+    finally:
+        stop(context, stack)
+    assert os.listdir(tmp_path) == []
+
+
 def run_calibrate(tmp_path, *args):
     out = tmp_path / 'gravity.yaml'
     child = subprocess.run(
@@ -253,6 +269,7 @@ def run_calibrate(tmp_path, *args):
     return child, out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('args, status, message', [
     (['--joints', 'right_j9'], 2, 'unknown joint'),
     (['--positions', '2'], 2, 'at least 3'),
