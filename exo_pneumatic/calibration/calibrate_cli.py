@@ -79,8 +79,9 @@ def drive_parameters(paths, joint):
         if not isinstance(data, dict):
             raise ValueError('{}: not a ROS parameter file'.format(path))
         for section in ('/**', joint + '_drive', '/' + joint + '_drive'):
-            params = (data.get(section) or {}).get('ros__parameters')
-            if params is not None:
+            params = data.get(section)
+            params = params.get('ros__parameters') if isinstance(params, dict) else None
+            if isinstance(params, dict):
                 values.update(_flatten(params))
     return values
 
