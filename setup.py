@@ -33,6 +33,9 @@ setup(
          sorted(glob('config/foxglove/*.json'))),
         (os.path.join('share', package_name, 'config', 'plotjuggler'),
          sorted(glob('config/plotjuggler/*.xml'))),
+        # The example exercises (session --exercise, docs/exercises.md).
+        (os.path.join('share', package_name, 'config', 'exercises'),
+         sorted(glob('config/exercises/*.yaml'))),
     ],
     # Only what a system ROS 2 Jazzy does not provide: the PyPI ROS wheels are an extra, so
     # that `pip install` next to a system ROS never shadows its rclpy.

@@ -150,11 +150,14 @@ def test_colcon_installs_every_config_yaml_and_the_layouts(workspace):
     assert yamls, 'config/ holds no *.yaml to install'
     installed_dir = os.path.join(_prefix(workspace), 'share', PACKAGE, 'config')
     layouts = ['foxglove/exo_pneumatic.json', 'plotjuggler/exo_pneumatic.xml']
+    layouts += sorted('exercises/' + f for f in os.listdir(os.path.join(config, 'exercises'))
+                      if f.endswith('.yaml'))
     installed = sorted(f for f in os.listdir(installed_dir)
                        if os.path.isfile(os.path.join(installed_dir, f)))
     assert installed == yamls
     assert sorted(d for d in os.listdir(installed_dir)
-                  if os.path.isdir(os.path.join(installed_dir, d))) == ['foxglove', 'plotjuggler']
+                  if os.path.isdir(os.path.join(installed_dir, d))) == [
+        'exercises', 'foxglove', 'plotjuggler']
     for name in yamls + layouts:
         with open(os.path.join(installed_dir, name), 'rb') as installed_file, \
                 open(os.path.join(config, name), 'rb') as source:
