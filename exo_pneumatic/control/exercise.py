@@ -307,8 +307,9 @@ def _kind(node: yaml.Node) -> str:
     names = {_INT_TAG: 'the whole number', _FLOAT_TAG: 'the number', _STR_TAG: 'the text',
              'tag:yaml.org,2002:bool': 'the true/false value', 'tag:yaml.org,2002:null':
              'nothing (null)'}
-    value = node.value if node.value != '' else '(empty)'
-    return '{} {}'.format(names.get(node.tag, 'the value'), value)
+    if node.tag == 'tag:yaml.org,2002:null':
+        return names[node.tag]
+    return '{} {}'.format(names.get(node.tag, 'the value'), node.value)
 
 
 def parse_exercise(text: str, source: str = '<string>',
