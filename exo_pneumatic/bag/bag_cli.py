@@ -76,6 +76,10 @@ def info_text(path):
         'End:               {}'.format(_format_time(summary['end_ns'])),
         'Messages:          {}'.format(summary['message_count']),
     ]
+    custom = summary.get('custom_data') or {}
+    for index, key in enumerate(sorted(custom)):
+        lines.append('{}{}: {}'.format('Custom data:       ' if index == 0 else ' ' * 19, key,
+                                       custom[key]))
     topics = sorted(summary['topics'].items())
     width = max([len(name) for name, _ in topics] or [0])
     for index, (name, entry) in enumerate(topics):

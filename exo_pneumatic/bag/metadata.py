@@ -12,6 +12,9 @@ or anything with the same attributes)::
 - :func:`qos_yaml` gives the block-style YAML text of a list of such dicts: the MCAP channel
   metadata value ``offered_qos_profiles``; in ``metadata.yaml`` (version 9) the same list is a
   real YAML sequence under ``topic_metadata.offered_qos_profiles``.
+- :func:`validate_subject_id` checks a patient or subject id before it goes into a bag's
+  ``custom_data`` and its MCAP metadata record :data:`SESSION_RECORD` (``subject_id``,
+  ``exercise``).
 - :func:`metadata_yaml` renders a ``rosbag2_bagfile_information`` document from a dict with the
   keys rosbag2 uses; :func:`read_metadata` loads one (any version rosbag2 writes), normalising
   ``offered_qos_profiles`` to a list of dicts.
@@ -37,8 +40,48 @@ DURABILITY_NAMES = {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3:
 LIVELINESS_NAMES = {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
                     5: 'best_available'}
 
+SESSION_RECORD = 'exo_pneumatic'
+"""Name of the MCAP metadata record that holds the bag's ``custom_data`` in every file."""
+SUBJECT_KEY = 'subject_id'
+EXERCISE_KEY = 'exercise'
+MAX_SUBJECT_ID_LENGTH = 64
+_SUBJECT_ID = re.compile(r'[A-Za-z0-9][A-Za-z0-9._-]*')
+
 _PLAIN = re.compile(r'^[A-Za-z_/][A-Za-z0-9_/.\-]*$')
 _RESERVED = frozenset(('true', 'false', 'yes', 'no', 'on', 'off', 'null', 'y', 'n', '~'))
+
+
+def validate_subject_id(subject_id):
+    """
+    Return ``subject_id`` if it is a valid patient or subject id.
+
+    Accepted: 1 to :data:`MAX_SUBJECT_ID_LENGTH` ASCII letters, digits, ``.``, ``_`` and ``-``,
+    starting with a letter or a digit (``P017``, ``subject-3``, ``2026.12_A``): safe in a file
+    or folder name, a YAML scalar, a shell and a log line.  No names: an id keeps the bag
+    pseudonymous.
+
+    :raises ValueError: naming the problem (empty, a control character, another character
+        not allowed, a leading ``.`` or ``-``, too long).
+    """
+    if not isinstance(subject_id, str):
+        raise ValueError('subject id must be text, got {}'.format(type(subject_id).__name__))
+    if not subject_id:
+        raise ValueError('subject id must not be empty')
+    for index, char in enumerate(subject_id):
+        if not char.isprintable():
+            raise ValueError('subject id {!r}: control character {!r} at position {}'.format(
+                subject_id, char, index + 1))
+    if len(subject_id) > MAX_SUBJECT_ID_LENGTH:
+        raise ValueError('subject id: {} characters, at most {}'.format(
+            len(subject_id), MAX_SUBJECT_ID_LENGTH))
+    if not _SUBJECT_ID.fullmatch(subject_id):
+        if subject_id[0] in '.-':
+            raise ValueError('subject id {!r} must start with a letter or a digit'.format(
+                subject_id))
+        bad = next(c for c in subject_id if not re.fullmatch(r'[A-Za-z0-9._-]', c))
+        raise ValueError('subject id {!r}: {!r} is not allowed; use ASCII letters, digits, '
+                         '".", "_" and "-"'.format(subject_id, bad))
+    return subject_id
 
 
 def _policy_name(value, names):

@@ -112,7 +112,8 @@ def bag_summary(path):
     :returns: dict with ``files`` (paths), ``size_bytes``, ``start_ns``, ``end_ns``,
         ``duration_ns``, ``message_count``, ``topics`` (name -> dict with ``type``,
         ``count``, ``serialization_format``, ``offered_qos_profiles`` list, ``type_hash``),
-        ``storage`` and ``ros_distro`` (from ``metadata.yaml`` when there is one).
+        ``storage``, ``ros_distro`` and ``custom_data`` (from ``metadata.yaml`` when there is
+        one; ``custom_data`` else from the first file's ``exo_pneumatic`` metadata record).
     :raises BagError: when the bag is unreadable.
     """
     files = bag_files(path)
@@ -140,11 +141,16 @@ def bag_summary(path):
             ends.append(stats.message_end_time)
             total += stats.message_count
     distro = ''
+    custom_data = None
     if os.path.isdir(path):
         try:
-            distro = bag_metadata.read_metadata(path).get('ros_distro', '') or ''
+            info = bag_metadata.read_metadata(path)
+            distro = info.get('ros_distro', '') or ''
+            custom_data = info.get('custom_data')
         except (OSError, ValueError):
             distro = ''
+    if not isinstance(custom_data, dict):
+        custom_data = _session_record(files[0]) if files else {}
     start = min(starts) if starts else 0
     end = max(ends) if ends else 0
     return {
@@ -157,7 +163,23 @@ def bag_summary(path):
         'duration_ns': end - start,
         'message_count': total,
         'topics': topics,
+        'custom_data': {str(k): str(v) for k, v in custom_data.items()},
     }
+
+
+def _session_record(path):
+    """Return the ``exo_pneumatic`` metadata record of one MCAP file (``{}`` if none)."""
+    from exo_pneumatic.bag.recovery import corrupt_errors
+    from exo_pneumatic.bag.recovery import seeking_reader
+    try:
+        with open(path, 'rb') as stream:
+            size = os.fstat(stream.fileno()).st_size
+            for record in seeking_reader(stream, size).iter_metadata():
+                if record.name == bag_metadata.SESSION_RECORD:
+                    return dict(record.metadata)
+    except (OSError,) + tuple(corrupt_errors()):
+        return {}
+    return {}
 
 
 def message_class(type_name):

@@ -36,6 +36,10 @@ Parameters (keyword overrides of the constructor, or ``--ros-args -p``):
 - ``queue_depth`` (default 5000): keep-last depth of each subscription: messages a topic may
   queue while the recorder is busy (Fast DDS also caps a reader's history at 5000 samples by
   default).
+- ``subject_id``, ``exercise`` (default empty: none): the patient or subject id
+  (:func:`exo_pneumatic.bag.metadata.validate_subject_id`) and the exercise name
+  (:func:`exo_pneumatic.control.exercise.validate_exercise_name`), written into the bag's
+  ``custom_data`` and its MCAP metadata record ``exo_pneumatic``.
 
 Topics are subscribed as they appear (``raw=True``: the bytes written are those that came off the
 wire), with the QoS their publishers offer: reliable if every publisher is reliable (else best
@@ -56,6 +60,7 @@ from exo_pneumatic.bag.reader import message_class
 from exo_pneumatic.bag.writer import BagWriter
 from exo_pneumatic.bag.writer import COMPRESSIONS
 from exo_pneumatic.bag.writer import DEFAULT_CHUNK_SIZE_BYTES
+from exo_pneumatic.control.exercise import validate_exercise_name
 from exo_pneumatic.ros import spinning
 import rclpy
 import rclpy.exceptions
@@ -78,6 +83,8 @@ PARAMETERS = {
     'max_bag_duration_s': 0.0,
     'discovery_period_s': 0.5,
     'queue_depth': 5000,
+    'subject_id': '',
+    'exercise': '',
 }
 
 
@@ -94,6 +101,9 @@ PARAMETER_HELP = {
     'max_bag_duration_s': 'double: start a new .mcap file after this long; 0 = never',
     'discovery_period_s': 'double: how often the graph is polled for new topics',
     'queue_depth': 'int: keep-last depth of each subscription',
+    'subject_id': 'string: the patient or subject id, into the bag\'s metadata (letters, '
+                  'digits, . _ -; docs/recording.md#session-metadata); empty = none',
+    'exercise': 'string: the exercise name, into the bag\'s metadata; empty = none',
 }
 
 
@@ -110,6 +120,8 @@ def build_parser():
         'examples:',
         '  exo-pneumatic record --ros-args -p output:=/tmp/run1 \\',
         '      -p topics:="[\'/joint_states\', \'/exo/*\']"',
+        '  exo-pneumatic record --ros-args -p output:=/tmp/p017 -p subject_id:=P017 \\',
+        '      -p exercise:="Shoulder flexion"',
         '  ros2 run exo_pneumatic record --ros-args -p compression:=lz4 \\',
         '      -p max_bag_duration_s:=600.0',
         '',
@@ -213,6 +225,16 @@ class Recorder(Node):
         if values['queue_depth'] < 1:
             raise ValueError('queue_depth must be >= 1, got {}'.format(values['queue_depth']))
         self._queue_depth = int(values['queue_depth'])
+        custom_data = {'recorder': 'exo_pneumatic.bag.record_node'}
+        if values['subject_id']:
+            custom_data[bag_metadata.SUBJECT_KEY] = bag_metadata.validate_subject_id(
+                values['subject_id'])
+        if values['exercise']:
+            try:
+                validate_exercise_name(values['exercise'])
+            except ValueError as error:
+                raise ValueError('exercise: {}'.format(error)) from None
+            custom_data[bag_metadata.EXERCISE_KEY] = values['exercise']
         output = values['output'] or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
         self.writer = BagWriter(
             output, compression=values['compression'],
@@ -220,7 +242,7 @@ class Recorder(Node):
             max_bag_size_bytes=values['max_bag_size_bytes'],
             max_bag_duration_s=values['max_bag_duration_s'],
             chunk_max_age_s=values['chunk_max_age_s'],
-            custom_data={'recorder': 'exo_pneumatic.bag.record_node'})
+            custom_data=custom_data)
         self._closed = False
         self.output = output
         self.context.on_shutdown(self.close)

@@ -180,7 +180,10 @@ class BagWriter:
         first of the current file; 0 = never.
     :param chunk_max_age_s: close a chunk whose first message is this old (bounds what a hard
         kill loses on slow topics); 0 = only by size.
-    :param custom_data: str -> str dict stored as ``custom_data`` in ``metadata.yaml``.
+    :param custom_data: str -> str dict stored as ``custom_data`` in ``metadata.yaml`` (and
+        rosbag2's record) and as the MCAP metadata record
+        :data:`exo_pneumatic.bag.metadata.SESSION_RECORD` at the start of every file (so that
+        a killed recording keeps it too).
     :raises ValueError: for an invalid option.
     :raises FileExistsError: when ``bag_dir`` exists and is not empty.
     :raises exo_pneumatic.bag.lock.BagLockedError: when another writer starts in the same
@@ -402,6 +405,9 @@ class BagWriter:
         index = len(self._closed_files)
         path = os.path.join(self.bag_dir, '{}_{}.mcap'.format(self._name, index))
         self._file = _File(path, self.compression, self.chunk_size_bytes)
+        if self.custom_data:
+            self._file.writer.add_metadata(bag_metadata.SESSION_RECORD,
+                                           {str(k): str(v) for k, v in self.custom_data.items()})
         for topic in self._topics.values():
             self._file.add_topic(topic)
 

@@ -8,7 +8,10 @@ One process runs the plant, the drives of the chosen arms and the mode manager
 package's topics, as a lab user would.  This module holds the command: its options, the
 output folder and the bag, the run and its summary.
 
-Every phase scales with ``--duration``.  The summary (per mode and joint: interaction torque,
+Every phase scales with ``--duration``.  ``--exercise FILE`` plays an exercise file in the
+robot phase (:mod:`exo_pneumatic.session.exercise_play`, docs/exercises.md); ``--subject ID``
+puts a patient or subject id into the bag's metadata and ``summary.json``.  The summary (per
+mode and joint: interaction torque,
 stiffness measured from the motion, tracking error, peak pressures, air used; per switch:
 torque step and excursion) is printed, written to ``summary.json`` and plotted; see
 :mod:`exo_pneumatic.session.session_report` and docs/session.md.
@@ -22,6 +25,7 @@ import textwrap
 import time
 
 from exo_pneumatic.bag.lock import BagLockedError
+from exo_pneumatic.bag.metadata import validate_subject_id
 from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.ros import spinning
@@ -30,6 +34,7 @@ from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.bringup import stack_parameters_help
 from exo_pneumatic.ros.bringup import start_live_view
 from exo_pneumatic.ros.bringup import with_default_params_file
+from exo_pneumatic.session import exercise_play
 from exo_pneumatic.session import session_report
 from exo_pneumatic.session.scenario import MIN_DURATION_S
 from exo_pneumatic.session.scenario import Scenario
@@ -53,6 +58,8 @@ def build_parser():
         '  ./exo.sh session                               # 30 s, both arms, out/session/',
         '  exo-pneumatic session --duration 60 --arms right --out /tmp/run1 --seed 2',
         '  ros2 run exo_pneumatic session --ros-args -p ramp_rate_pa_s:=50000.0',
+        '  ./exo.sh session --arms right --subject P017 \\',
+        '      --exercise config/exercises/shoulder_flexion.yaml',
         '',
         'Exit status: 0 done, 1 interrupted or not completed in time, 2 bad options.',
     ])
@@ -79,6 +86,15 @@ def build_parser():
                         help='seed of the patient motion variation and the plant noise')
     parser.add_argument('--no-bag', action='store_true',
                         help='do not record a bag (write session.csv instead)')
+    parser.add_argument('--exercise', metavar='FILE',
+                        help='play this exercise file (YAML, docs/exercises.md) in the robot '
+                             'phase, in its mode, instead of the reach; its length sets the '
+                             "phase's length (the session lasts longer or shorter by the "
+                             'difference)')
+    parser.add_argument('--subject', metavar='ID',
+                        help='patient or subject id, into the bag metadata and summary.json: '
+                             '1-64 ASCII letters, digits, ".", "_", "-", starting with a '
+                             'letter or digit')
     add_live_view_arguments(parser, '--live')
     return parser
 
@@ -102,15 +118,19 @@ def _prepare_out(out_dir):
             os.remove(os.path.join(out_dir, name))
 
 
-def _make_recorder(context, out_dir, log):
-    """Return a Recorder writing ``out_dir/bag``, or None (the reason is logged)."""
+def _make_recorder(context, out_dir, log, **metadata):
+    """
+    Return a Recorder writing ``out_dir/bag``, or None (the reason is logged).
+
+    :param metadata: ``subject_id``, ``exercise`` for the bag's metadata (empty: none).
+    """
     try:
         from exo_pneumatic.bag.record_node import Recorder
     except ImportError as error:
         log('session: no recorder ({}); writing CSV instead'.format(error))
         return None
     return Recorder(context=context, output=os.path.join(out_dir, 'bag'),
-                    topics=['/joint_states', '/exo/*'])
+                    topics=['/joint_states', '/exo/*'], **metadata)
 
 
 def run_session(context, options, out=print):
@@ -124,6 +144,12 @@ def run_session(context, options, out=print):
     :raises ValueError: for invalid options.
     """
     joints = arm_joints(options.arms)
+    subject = getattr(options, 'subject', None)
+    if subject is not None:
+        validate_subject_id(subject)
+    exercise_path = getattr(options, 'exercise', None)
+    if exercise_path is not None:
+        exercise_play.load(exercise_path)  # a bad file fails before anything starts
     out_dir = options.out
     _prepare_out(out_dir)
     stack = Stack(context=context, joints=joints, realtime=options.realtime,
@@ -131,6 +157,9 @@ def run_session(context, options, out=print):
     try:
         scenario = Scenario(options.duration, joints, seed=options.seed,
                             brake_s=float(getattr(stack.plant, 'startup_brake_s', 0.0)))
+        player = None
+        if exercise_path is not None:
+            player = exercise_play.make_player(context, stack, scenario, exercise_path)
     except ValueError:
         stack.shutdown()
         raise
@@ -144,16 +173,20 @@ def run_session(context, options, out=print):
                                progress=out,
                                progress_period_s=max(1.0, round(options.duration / 10.0)))
         stack.add_node(script)
+        if player is not None:
+            stack.add_node(player)
         # After the script, so that its publishers are there when the recorder looks.
         if not options.no_bag:
-            recorder = _make_recorder(context, out_dir, out)
+            recorder = _make_recorder(
+                context, out_dir, out, subject_id=subject or '',
+                exercise=player.exercise.name if player is not None else '')
             if recorder is not None:
                 stack.add_node(recorder)
         start_live_view(stack, options)
         out('session: {} joints ({}), {:g} s simulated, {}, output {}'.format(
             len(joints), ' '.join(options.arms), options.duration,
             'real time' if options.realtime else 'lockstep', out_dir))
-        timeout = 60.0 + (2.0 if options.realtime else 20.0) * options.duration
+        timeout = 60.0 + (2.0 if options.realtime else 20.0) * scenario.duration_s
         completed = stack.spin_until(lambda: script.done, timeout)
         script.finish()
         if recorder is not None:
@@ -166,7 +199,7 @@ def run_session(context, options, out=print):
     if not completed:
         raise RuntimeError(
             'the session did not reach {:g} s of simulated time within the wall-time limit '
-            '(reached {:.2f} s)'.format(options.duration, script.sim_time_s))
+            '(reached {:.2f} s)'.format(scenario.duration_s, script.sim_time_s))
     data = script.data
     data.trim()
     gravity = {name: GravityModel(mass_kg=d.spec.mass_kg, com_m=d.spec.com_m,
@@ -174,12 +207,14 @@ def run_session(context, options, out=print):
                for name, d in stack.drives.items()}
     summary = session_report.summarise(data, scenario, gravity, script.air_at_phase_start)
     summary.update({
-        'duration_s': options.duration, 'arms': list(options.arms), 'joints': list(joints),
+        'duration_s': scenario.duration_s, 'arms': list(options.arms), 'joints': list(joints),
         'realtime': bool(options.realtime), 'seed': int(options.seed),
         'wall_time_s': wall, 'cycles': int(data.seen.sum()),
         'cycles_per_s': float(data.seen.sum() / wall),
         'mode_changes': [{'time_s': t, 'mode': m} for t, m in script.mode_changes],
         'scenario': scenario.to_dict(),
+        'subject_id': subject,
+        'exercise': player.summary() if player is not None else None,
     })
     if recorder is not None:
         summary['bag'] = os.path.join(out_dir, 'bag')
@@ -194,6 +229,8 @@ def run_session(context, options, out=print):
         out('session: no plots ({}); install matplotlib (the plots extra)'.format(error))
     session_report.write_json(summary, os.path.join(out_dir, 'summary.json'))
     out(session_report.format_summary(summary))
+    if player is not None:
+        out(exercise_play.format_exercise(summary['exercise']))
     return summary
 
 
