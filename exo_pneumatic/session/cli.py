@@ -252,6 +252,14 @@ def main(argv=None):
     if not math.isfinite(options.duration) or options.duration < MIN_DURATION_S:
         parser.error('--duration must be >= {:g} s, got {:g}'.format(
             MIN_DURATION_S, options.duration))
+    # Checked before anything starts; run_session checks them again (it is an API too).
+    for option, check in (('subject', validate_subject_id), ('exercise', exercise_play.load)):
+        value = getattr(options, option)
+        try:
+            if value is not None:
+                check(value)
+        except ValueError as error:
+            parser.error('--{}: {}'.format(option, error))
     context = Context()
     spinning.init(args=ros_args(argv), context=context)
     try:
