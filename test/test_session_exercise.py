@@ -179,6 +179,26 @@ def test_the_writer_puts_the_metadata_in_every_file_even_unfinished(tmp_path):
     assert info['rosbag2_bagfile_information']['custom_data'] == custom
 
 
+def test_a_killed_recording_keeps_the_metadata_through_recover(tmp_path):
+    import shutil
+    from exo_pneumatic.bag.recovery import recover
+    custom = {'subject_id': 'P017', 'exercise': 'Elbow flexion-extension'}
+    writer = BagWriter(str(tmp_path / 'live'), custom_data=custom, chunk_size_bytes=64)
+    writer.add_topic('/x', 'std_msgs/msg/Float64', '', definition='float64 data')
+    for k in range(20):
+        writer.write('/x', b'\x00\x01\x00\x00' + bytes(8), 1000 + k)
+    writer.flush()
+    # what a SIGKILL leaves: the file as written so far, no summary, no metadata.yaml
+    (tmp_path / 'killed').mkdir()
+    shutil.copy(tmp_path / 'live' / 'live_0.mcap', tmp_path / 'killed' / 'killed_0.mcap')
+    writer.close()
+    result = recover(str(tmp_path / 'killed'))
+    assert result['repaired'] == ['killed_0.mcap']
+    info = yaml.safe_load((tmp_path / 'killed' / 'metadata.yaml').read_text())
+    assert info['rosbag2_bagfile_information']['custom_data'] == custom
+    assert _mcap_metadata(str(tmp_path / 'killed' / 'killed_0.mcap'))['exo_pneumatic'] == custom
+
+
 def test_the_recorder_refuses_a_bad_subject_id(ros_context, tmp_path):
     from exo_pneumatic.bag.record_node import Recorder
     with pytest.raises(ValueError, match="'/' is not allowed"):

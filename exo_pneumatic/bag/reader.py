@@ -18,6 +18,7 @@ import os
 
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag.recovery import file_order
+from exo_pneumatic.bag.recovery import session_record
 
 
 class BagError(Exception):
@@ -150,7 +151,7 @@ def bag_summary(path):
         except (OSError, ValueError):
             distro = ''
     if not isinstance(custom_data, dict):
-        custom_data = _session_record(files[0]) if files else {}
+        custom_data = session_record(files[0]) if files else {}
     start = min(starts) if starts else 0
     end = max(ends) if ends else 0
     return {
@@ -166,19 +167,6 @@ def bag_summary(path):
         'custom_data': {str(k): str(v) for k, v in custom_data.items()},
     }
 
-
-def _session_record(path):
-    """Return the ``exo_pneumatic`` metadata record of one MCAP file (``{}`` if none)."""
-    from exo_pneumatic.bag.recovery import corrupt_errors
-    from exo_pneumatic.bag.recovery import seeking_reader
-    try:
-        with open(path, 'rb') as stream:
-            size = os.fstat(stream.fileno()).st_size
-            for record in seeking_reader(stream, size).iter_metadata():
-                if record.name == bag_metadata.SESSION_RECORD:
-                    return dict(record.metadata)
-    except (OSError,) + tuple(corrupt_errors()):
-        return {}
     return {}
 
 

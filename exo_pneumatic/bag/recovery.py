@@ -51,6 +51,30 @@ def seeking_reader(stream, size):
     return SeekingReader(stream, validate_crcs=True, record_size_limit=max(size, 1))
 
 
+def session_record(path):
+    """
+    Return the ``exo_pneumatic`` metadata record of one MCAP file, or ``{}``.
+
+    The writer puts it right after the header, so only the start of the file is read: this
+    works on a finalised file and on one cut off by a kill.
+    """
+    from mcap.records import Header
+    from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
+    try:
+        with open(path, 'rb') as stream:
+            size = os.fstat(stream.fileno()).st_size
+            for record in StreamReader(stream, record_size_limit=max(size, 1)).records:
+                if isinstance(record, Metadata):
+                    if record.name == bag_metadata.SESSION_RECORD:
+                        return dict(record.metadata)
+                elif not isinstance(record, Header):
+                    break
+    except (OSError,) + tuple(corrupt_errors()):
+        return {}
+    return {}
+
+
 def _file_state(path):
     """
     Return ``'intact'`` (readable summary section) or ``'damaged'`` (truncated or corrupt).
@@ -369,6 +393,9 @@ def _recover_locked(bag_dir, custom_data):
             replaced.append(name)
         if rewrites:
             _fsync_directory(bag_dir)
+        if not custom_data:
+            # after a kill there is no metadata.yaml: the first file's own record has it
+            custom_data = session_record(os.path.join(bag_dir, names[0]))
         info = writer.bag_information(files, list(topics.values()), custom_data)
         bag_metadata.write_metadata(bag_dir, info)
     except OSError as error:
