@@ -1,6 +1,8 @@
 """
-Exercise files (exo_pneumatic/control/exercise.py): parsing, every class of bad file, the
-trajectory, and the closed-loop play in the plant without ROS (exo_pneumatic/sim/loop.py).
+Exercise files (exo_pneumatic/control/exercise.py), without ROS.
+
+Parsing, every class of bad file, the trajectory, and the closed-loop play in the plant
+(exo_pneumatic/sim/loop.py).
 """
 
 import os
@@ -286,8 +288,8 @@ def test_the_joint_follows_the_waypoints_in_the_plant():
     rms = float(np.sqrt(np.mean(error ** 2)))
     peak = float(np.max(np.abs(error)))
     arrivals, positions = ex.arrivals()
-    at_arrival = [abs(measured[int(round(t * 200)), 0] - p[0]) for t, p in zip(arrivals,
-                                                                              positions)]
+    at_arrival = [abs(measured[int(round(t * 200)), 0] - p[0])
+                  for t, p in zip(arrivals, positions)]
     held = [abs(measured[int(round((t + 0.5) * 200)) - 1, 0] - p[0])
             for t, p in zip(arrivals, positions)]
     # it moved: the waypoints were reached, not just commanded

@@ -203,7 +203,7 @@ def test_the_recorder_refuses_a_bad_subject_id(ros_context, tmp_path):
     from exo_pneumatic.bag.record_node import Recorder
     with pytest.raises(ValueError, match="'/' is not allowed"):
         Recorder(context=ros_context, output=str(tmp_path / 'bag'), subject_id='P0/x')
-    with pytest.raises(ValueError, match='exercise: control character'):
+    with pytest.raises(ValueError, match='exercise .*: control character'):
         Recorder(context=ros_context, output=str(tmp_path / 'bag2'), exercise='a\x1bb')
     assert not (tmp_path / 'bag').exists() and not (tmp_path / 'bag2').exists()
 
@@ -277,4 +277,3 @@ def test_the_subject_and_exercise_are_in_the_summary_and_the_bag(exercise_sessio
     text = info_text(str(bag))
     assert 'Custom data:       exercise: Shoulder flexion' in text
     assert 'subject_id: P017' in text
-

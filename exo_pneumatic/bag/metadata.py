@@ -12,9 +12,9 @@ or anything with the same attributes)::
 - :func:`qos_yaml` gives the block-style YAML text of a list of such dicts: the MCAP channel
   metadata value ``offered_qos_profiles``; in ``metadata.yaml`` (version 9) the same list is a
   real YAML sequence under ``topic_metadata.offered_qos_profiles``.
-- :func:`validate_subject_id` checks a patient or subject id before it goes into a bag's
-  ``custom_data`` and its MCAP metadata record :data:`SESSION_RECORD` (``subject_id``,
-  ``exercise``).
+- :func:`validate_subject_id` and :func:`validate_metadata_text` check a patient or subject
+  id and an exercise's name before they go into a bag's ``custom_data`` and its MCAP metadata
+  record :data:`SESSION_RECORD` (``subject_id``, ``exercise``).
 - :func:`metadata_yaml` renders a ``rosbag2_bagfile_information`` document from a dict with the
   keys rosbag2 uses; :func:`read_metadata` loads one (any version rosbag2 writes), normalising
   ``offered_qos_profiles`` to a list of dicts.
@@ -82,6 +82,29 @@ def validate_subject_id(subject_id):
         raise ValueError('subject id {!r}: {!r} is not allowed; use ASCII letters, digits, '
                          '".", "_" and "-"'.format(subject_id, bad))
     return subject_id
+
+
+def validate_metadata_text(text, what, max_length=200):
+    """
+    Return ``text`` if it may go into a bag's metadata as a value (an exercise's name).
+
+    Not blank, printable characters only (no control characters: they would corrupt
+    ``metadata.yaml`` and log lines), at most ``max_length`` characters.
+
+    :param what: its name in the error message.
+    :raises ValueError: naming the problem.
+    """
+    if not isinstance(text, str):
+        raise ValueError('{} must be text, got {}'.format(what, type(text).__name__))
+    if not text.strip():
+        raise ValueError('{} must not be empty'.format(what))
+    for index, char in enumerate(text):
+        if not char.isprintable():
+            raise ValueError('{} {!r}: control character {!r} at position {}'.format(
+                what, text, char, index + 1))
+    if len(text) > max_length:
+        raise ValueError('{}: {} characters, at most {}'.format(what, len(text), max_length))
+    return text
 
 
 def _policy_name(value, names):

@@ -38,7 +38,7 @@ Parameters (keyword overrides of the constructor, or ``--ros-args -p``):
   default).
 - ``subject_id``, ``exercise`` (default empty: none): the patient or subject id
   (:func:`exo_pneumatic.bag.metadata.validate_subject_id`) and the exercise name
-  (:func:`exo_pneumatic.control.exercise.validate_exercise_name`), written into the bag's
+  (:func:`exo_pneumatic.bag.metadata.validate_metadata_text`), written into the bag's
   ``custom_data`` and its MCAP metadata record ``exo_pneumatic``.
 
 Topics are subscribed as they appear (``raw=True``: the bytes written are those that came off the
@@ -60,7 +60,6 @@ from exo_pneumatic.bag.reader import message_class
 from exo_pneumatic.bag.writer import BagWriter
 from exo_pneumatic.bag.writer import COMPRESSIONS
 from exo_pneumatic.bag.writer import DEFAULT_CHUNK_SIZE_BYTES
-from exo_pneumatic.control.exercise import validate_exercise_name
 from exo_pneumatic.ros import spinning
 import rclpy
 import rclpy.exceptions
@@ -101,9 +100,9 @@ PARAMETER_HELP = {
     'max_bag_duration_s': 'double: start a new .mcap file after this long; 0 = never',
     'discovery_period_s': 'double: how often the graph is polled for new topics',
     'queue_depth': 'int: keep-last depth of each subscription',
-    'subject_id': 'string: the patient or subject id, into the bag\'s metadata (letters, '
+    'subject_id': "string: the patient or subject id, into the bag's metadata (letters, "
                   'digits, . _ -; docs/recording.md#session-metadata); empty = none',
-    'exercise': 'string: the exercise name, into the bag\'s metadata; empty = none',
+    'exercise': "string: the exercise name, into the bag's metadata; empty = none",
 }
 
 
@@ -230,11 +229,8 @@ class Recorder(Node):
             custom_data[bag_metadata.SUBJECT_KEY] = bag_metadata.validate_subject_id(
                 values['subject_id'])
         if values['exercise']:
-            try:
-                validate_exercise_name(values['exercise'])
-            except ValueError as error:
-                raise ValueError('exercise: {}'.format(error)) from None
-            custom_data[bag_metadata.EXERCISE_KEY] = values['exercise']
+            custom_data[bag_metadata.EXERCISE_KEY] = bag_metadata.validate_metadata_text(
+                values['exercise'], 'exercise')
         output = values['output'] or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
         self.writer = BagWriter(
             output, compression=values['compression'],
