@@ -52,7 +52,8 @@ def build_parser():
             "session sets the joint names (--arms), the plant's realtime (--realtime) and "
             'seed (--seed), and in lockstep use_sim_time and valve_keepalive_s:=0.0.',
             extra=[('recorder', 'the MCAP recorder, unless --no-bag (record --help; session '
-                                'sets its output, <out>/bag, and its topics)')]),
+                                'sets its output, <out>/bag, its topics, and its subject_id '
+                                'and exercise from --subject and --exercise)')]),
         '',
         'examples:',
         '  ./exo.sh session                               # 30 s, both arms, out/session/',
