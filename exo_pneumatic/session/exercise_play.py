@@ -8,12 +8,13 @@ the exercise runs, then :data:`TAIL_S` at its last waypoint, then the patient's 
 the robot as without an exercise.  The exercise's length sets the phase's length; the phases
 after it move by the difference (the other phases keep the lengths ``--duration`` gives them).
 
-:class:`ExercisePlayer` is a node: at the exercise's start it sends the whole exercise,
-repetitions unrolled, as one ``trajectory_msgs/JointTrajectory`` on ``/exo/joint_trajectory``
-(the stack's trajectory follower, :mod:`exo_pneumatic.ros.trajectory_node`, interpolates it
-and commands the drives), and it records, per cycle of ``/joint_states``, the exercise joints'
-positions and the follower's commands on ``/exo/joint_command``.  :meth:`ExercisePlayer.summary`
-gives per joint the tracking of the commands and of the waypoints (docs/exercises.md).
+:class:`ExercisePlayer` is a node: at the exercise's start (once ``/exo/mode`` says the
+exercise's mode) it sends the whole exercise, repetitions unrolled, as one
+``trajectory_msgs/JointTrajectory`` on ``/exo/joint_trajectory`` (the stack's trajectory
+follower, :mod:`exo_pneumatic.ros.trajectory_node`, interpolates it and commands the
+drives), and it records, per cycle of ``/joint_states``, the exercise joints' positions and
+the follower's commands on ``/exo/joint_command``.  :meth:`ExercisePlayer.summary` gives per
+joint the tracking of the commands and of the waypoints (docs/exercises.md).
 """
 
 import math
@@ -23,10 +24,12 @@ from exo_pneumatic.control import exercise as exercise_file
 from exo_pneumatic.control.drive_control import MODES
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.qos import COMMAND_QOS
+from exo_pneumatic.ros.qos import LATCHED_QOS
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
 
@@ -170,6 +173,11 @@ class ExercisePlayer(Node):
                                           COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, DEEP)
         self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, DEEP)
+        self.mode = None
+        self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS)
+
+    def _on_mode(self, msg):
+        self.mode = msg.data
 
     def _on_command(self, msg):
         for name, position in zip(msg.name, msg.position):
@@ -188,7 +196,9 @@ class ExercisePlayer(Node):
             if name in names:
                 self.position_rad[k, j] = msg.position[names.index(name)]
         self.command_rad[k] = self._command
-        if self.sent_at_s is None and t + 1e-9 >= self.start_s:
+        # the follower refuses a trajectory before the exercise's mode is active
+        due = t + 1e-9 >= self.start_s and self.mode == self.exercise.mode
+        if self.sent_at_s is None and due:
             self._pub.publish(trajectory_message(self.exercise))
             self.sent_at_s = t
 
@@ -212,10 +222,11 @@ class ExercisePlayer(Node):
             data['played'] = False
             return data
         origin = self.sent_at_s
-        window = (self.time_s >= origin - 1e-9) & (self.time_s <= self.end_s + TAIL_S + 1e-9)
+        end = origin + ex.duration_s + TAIL_S
+        window = (self.time_s >= origin - 1e-9) & (self.time_s <= end + 1e-9)
         arrivals, at = ex.arrivals()
         rows = np.round((arrivals + origin) * self.rate_hz).astype(int)
-        last = int(round((self.end_s + TAIL_S) * self.rate_hz))
+        last = int(round(end * self.rate_hz))
         per_joint = {}
         for name, j in self._index.items():
             q = self.position_rad[window, j]
