@@ -11,10 +11,10 @@ output folder and the bag, the run and its summary.
 Every phase scales with ``--duration``.  ``--exercise FILE`` plays an exercise file in the
 robot phase (:mod:`exo_pneumatic.session.exercise_play`, docs/exercises.md); ``--subject ID``
 puts a patient or subject id into the bag's metadata and ``summary.json``.  The summary (per
-mode and joint: interaction torque,
-stiffness measured from the motion, tracking error, peak pressures, air used; per switch:
-torque step and excursion) is printed, written to ``summary.json`` and plotted; see
-:mod:`exo_pneumatic.session.session_report` and docs/session.md.
+mode and joint: interaction torque, stiffness measured from the motion, tracking error, peak
+pressures, air used; per switch: torque step and excursion) is printed, written to
+``summary.json`` and plotted; see :mod:`exo_pneumatic.session.session_report` and
+docs/session.md.
 """
 
 import argparse
@@ -185,7 +185,7 @@ def run_session(context, options, out=print):
                 stack.add_node(recorder)
         start_live_view(stack, options)
         out('session: {} joints ({}), {:g} s simulated, {}, output {}'.format(
-            len(joints), ' '.join(options.arms), options.duration,
+            len(joints), ' '.join(options.arms), scenario.duration_s,
             'real time' if options.realtime else 'lockstep', out_dir))
         timeout = 60.0 + (2.0 if options.realtime else 20.0) * scenario.duration_s
         completed = stack.spin_until(lambda: script.done, timeout)
