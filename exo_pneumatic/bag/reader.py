@@ -18,6 +18,7 @@ import os
 
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag.recovery import file_order
+from exo_pneumatic.bag.recovery import session_record
 
 
 class BagError(Exception):
@@ -112,7 +113,8 @@ def bag_summary(path):
     :returns: dict with ``files`` (paths), ``size_bytes``, ``start_ns``, ``end_ns``,
         ``duration_ns``, ``message_count``, ``topics`` (name -> dict with ``type``,
         ``count``, ``serialization_format``, ``offered_qos_profiles`` list, ``type_hash``),
-        ``storage`` and ``ros_distro`` (from ``metadata.yaml`` when there is one).
+        ``storage``, ``ros_distro`` and ``custom_data`` (from ``metadata.yaml`` when there is
+        one; ``custom_data`` else from the first file's ``exo_pneumatic`` metadata record).
     :raises BagError: when the bag is unreadable.
     """
     files = bag_files(path)
@@ -140,11 +142,16 @@ def bag_summary(path):
             ends.append(stats.message_end_time)
             total += stats.message_count
     distro = ''
+    custom_data = None
     if os.path.isdir(path):
         try:
-            distro = bag_metadata.read_metadata(path).get('ros_distro', '') or ''
+            info = bag_metadata.read_metadata(path)
+            distro = info.get('ros_distro', '') or ''
+            custom_data = info.get('custom_data')
         except (OSError, ValueError):
             distro = ''
+    if not isinstance(custom_data, dict):
+        custom_data = session_record(files[0]) if files else {}
     start = min(starts) if starts else 0
     end = max(ends) if ends else 0
     return {
@@ -157,7 +164,10 @@ def bag_summary(path):
         'duration_ns': end - start,
         'message_count': total,
         'topics': topics,
+        'custom_data': {str(k): str(v) for k, v in custom_data.items()},
     }
+
+    return {}
 
 
 def message_class(type_name):
