@@ -254,3 +254,43 @@ def test_sim_time_drive_holds_without_clock_and_when_the_clock_stops(lab):
         _stop_all([plant])
         lab.executor.remove_node(drive)
         drive.destroy_node()
+
+
+def _watch_session(lab, graph, out_dir):
+    """Run a short one-arm session on ``graph``; return (exit status, output, stack nodes seen)."""
+    proc = start('session', '--graph', graph, '--duration', '8', '--arms', 'right', '--no-bag',
+                 '--out', str(out_dir))
+    wanted = {'sim_plant', 'mode_manager', 'drive_fanout', 'right_j5_drive'}
+    seen = set()
+    deadline = time.monotonic() + 90.0
+    while proc.poll() is None and time.monotonic() < deadline:
+        lab.spin_for(0.2)
+        seen |= wanted & set(lab.observer.get_node_names())
+    code, output = lab_graph.finish(proc)
+    return code, output, seen
+
+
+def test_a_session_is_private_unless_asked_to_share_the_graph(lab, tmp_path):
+    # Shared: on the domain like bringup, the observer sees its stack and its /joint_states.
+    code, output, seen = _watch_session(lab, 'shared', tmp_path / 'shared')
+    assert code == 0 and 'session summary' in output, output
+    assert seen == {'sim_plant', 'mode_manager', 'drive_fanout', 'right_j5_drive'}, seen
+    assert lab.observer.samples
+    # Private (the default): discovery off, nothing of it on the graph, not one message.
+    lab.observer.samples.clear()
+    code, output, seen = _watch_session(lab, 'private', tmp_path / 'private')
+    assert code == 0 and 'session summary' in output, output
+    assert seen == set() and lab.observer.samples == []
+
+
+def test_a_shared_session_is_refused_while_a_stack_runs(lab, tmp_path):
+    other = Node('mode_manager', context=lab.context)
+    try:
+        lab.spin_for(0.5)
+        code, output = lab_graph.finish(start('session', '--graph', 'shared', '--out',
+                                              str(tmp_path)))
+        assert code == 2, output
+        assert 'a stack already runs' in output and '/mode_manager' in output, output
+        assert not (tmp_path / 'summary.json').exists()
+    finally:
+        other.destroy_node()

@@ -30,6 +30,8 @@ from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros.bringup import add_live_view_arguments
+from exo_pneumatic.ros.bringup import DISCOVERY_WAIT_S
+from exo_pneumatic.ros.bringup import find_running_stack
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.bringup import stack_parameters_help
 from exo_pneumatic.ros.bringup import start_live_view
@@ -96,8 +98,34 @@ def build_parser():
                         help='patient or subject id, into the bag metadata and summary.json: '
                              '1-64 ASCII letters, digits, ".", "_", "-", starting with a '
                              'letter or digit')
+    parser.add_argument('--graph', choices=('private', 'shared'), default='private',
+                        help='private (default): ROS discovery off, the simulated stack '
+                             "talks to no other process, so it can neither command a lab's "
+                             'hardware on this domain nor be disturbed by another stack; '
+                             'shared: on the ROS domain like bringup (ros2 topic echo, rviz), '
+                             'refused while a stack already runs there')
     add_live_view_arguments(parser, '--live')
     return parser
+
+
+def _keep_off_the_graph():
+    """
+    Turn ROS discovery off for this process (a private session), before ``rclpy.init``.
+
+    rcl reads ``ROS_AUTOMATIC_DISCOVERY_RANGE`` at init; with ``OFF`` the nodes of the
+    process still discover one another (the stack is one process) and no other process.
+    """
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'OFF'
+
+
+def _refusal_to_share(context, options):
+    """Return why a shared session must not start (a stack runs on the domain), or None."""
+    running = find_running_stack(context, arm_joints(options.arms), DISCOVERY_WAIT_S)
+    if running:
+        return ('a stack already runs on ROS_DOMAIN_ID {}: {}. Stop it, use another domain or '
+                '--graph private.'.format(os.environ.get('ROS_DOMAIN_ID', '0'),
+                                          ', '.join(running)))
+    return None
 
 
 def _prepare_out(out_dir):
@@ -261,9 +289,16 @@ def main(argv=None):
                 check(value)
         except ValueError as error:
             parser.error('--{}: {}'.format(option, error))
+    if options.graph == 'private':
+        _keep_off_the_graph()
     context = Context()
     spinning.init(args=ros_args(argv), context=context)
     try:
+        if options.graph == 'shared':
+            refusal = _refusal_to_share(context, options)
+            if refusal is not None:
+                print('session: {}'.format(refusal), file=sys.stderr)
+                return 2
         run_session(context, options)
     except (KeyboardInterrupt, ExternalShutdownException):
         print('session: interrupted', file=sys.stderr)
