@@ -64,10 +64,12 @@ def held(node):
 
 node_help.parameter_lines = held
 if {visible}:
-    class Environ:
-        environ = {{}}  # the help's discovery OFF goes here: the node is visible
+    import contextlib
 
-    node_help.os = Environ
+    from exo_pneumatic.ros import spinning
+
+    # The help's discovery OFF is never set: the node is visible.
+    spinning.discovery_range = lambda value: contextlib.nullcontext()
 from exo_pneumatic.cli import main
 sys.exit(main(sys.argv[1:]))
 """

@@ -10,7 +10,6 @@ off, :data:`HELP_ROS_ARGS`).
 """
 
 import argparse
-import os
 
 from rclpy.utilities import remove_ros_args
 
@@ -56,12 +55,13 @@ def describe_node(factory):
     :param factory: callable ``factory(context=...)`` returning the node.
     :returns: the lines of :func:`parameter_lines`.
     """
+    from exo_pneumatic.ros.spinning import discovery_range
     import rclpy
     from rclpy.context import Context
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'OFF'
     context = Context()
     # No log file (~/.ros/log) and no /rosout: the help writes nothing anywhere.
-    rclpy.init(context=context, args=HELP_ROS_ARGS)
+    with discovery_range('OFF'):
+        rclpy.init(context=context, args=HELP_ROS_ARGS)
     try:
         node = factory(context=context)
         try:

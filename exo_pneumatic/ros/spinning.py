@@ -24,6 +24,7 @@ taking a node out takes effect only when that request's turn in the queue comes;
 subscription (:mod:`exo_pneumatic.ros.flood_guard`) cannot wait that long.
 """
 
+import contextlib
 import os
 import signal
 import sys
@@ -45,6 +46,9 @@ from rclpy.task import Future
 # notes the signal; check_stop() (between two rounds of spin(), and in the stack's own loops)
 # raises KeyboardInterrupt once.
 _state = {'signal': None, 'count': 0, 'raised': False}
+
+DISCOVERY_RANGE_VARIABLE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+"""The environment variable rcl reads the discovery range from."""
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """The signals that stop an executable cleanly."""
@@ -104,6 +108,27 @@ def restore_handlers(previous):
     """Give back the handlers :func:`install_stop_handlers` returned."""
     for signum, handler in previous.items():
         signal.signal(signum, handler)
+
+
+@contextlib.contextmanager
+def discovery_range(value):
+    """
+    Set ``ROS_AUTOMATIC_DISCOVERY_RANGE`` to ``value`` (None: leave it) for the block.
+
+    rcl reads it at ``rclpy.init``: a context initialised inside keeps it, and the process
+    (a test calling a ``main``, the children it starts later) is left as it was.  With ``OFF``
+    the nodes of one process still discover one another, and no other process.
+    """
+    previous = os.environ.get(DISCOVERY_RANGE_VARIABLE)
+    if value is not None:
+        os.environ[DISCOVERY_RANGE_VARIABLE] = value
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop(DISCOVERY_RANGE_VARIABLE, None)
+        else:
+            os.environ[DISCOVERY_RANGE_VARIABLE] = previous
 
 
 def init(args=None, context=None):

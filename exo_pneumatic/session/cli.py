@@ -108,16 +108,6 @@ def build_parser():
     return parser
 
 
-def _keep_off_the_graph():
-    """
-    Turn ROS discovery off for this process (a private session), before ``rclpy.init``.
-
-    rcl reads ``ROS_AUTOMATIC_DISCOVERY_RANGE`` at init; with ``OFF`` the nodes of the
-    process still discover one another (the stack is one process) and no other process.
-    """
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'OFF'
-
-
 def _refusal_to_share(context, options):
     """Return why a shared session must not start (a stack runs on the domain), or None."""
     running = find_running_stack(context, arm_joints(options.arms), DISCOVERY_WAIT_S)
@@ -289,10 +279,9 @@ def main(argv=None):
                 check(value)
         except ValueError as error:
             parser.error('--{}: {}'.format(option, error))
-    if options.graph == 'private':
-        _keep_off_the_graph()
     context = Context()
-    spinning.init(args=ros_args(argv), context=context)
+    with spinning.discovery_range('OFF' if options.graph == 'private' else None):
+        spinning.init(args=ros_args(argv), context=context)
     try:
         if options.graph == 'shared':
             refusal = _refusal_to_share(context, options)
