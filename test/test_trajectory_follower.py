@@ -236,7 +236,7 @@ def test_trajectories_are_refused_in_patient_in_charge(ros_context):
         q0 = probe.joint_position(joint)
         t0 = stack.plant.plant.time_s
         send(trajectory_msg([joint], [(2.0, [q0 - 0.4])]))
-        key = 'joint_trajectory: not in robot_in_charge'
+        key = 'joint_trajectory: not in a commanded mode'
         assert stack.spin_until(lambda: follower.rejections.counts.get(key) == 1, 5.0)
         assert stack.run_for(2.5)
         assert follower.started == 0 and commands_of(probe, joint).size == 0

@@ -18,6 +18,9 @@ Targets:
 * ``robot_in_charge``: the same torque with high stiffness (profile C's principle) at a set
   position that moves towards the commanded position at a bounded speed (slowing near the
   ends of the range): the stiff air spring pulls the joint along.
+* ``assist_as_needed``: the set position moves as in robot_in_charge, with a stiffness adapted
+  every cycle from the tracking error (:mod:`exo_pneumatic.control.assist`) between the
+  patient_in_charge target and this mode's target (the ceiling), starting from the former.
 
 Bumpless transfer: the reference never jumps.  On a new target it moves towards the solver's
 configuration at a bounded rate, both lines arriving together, so the reference torque changes
@@ -36,6 +39,8 @@ from collections.abc import Iterable
 import dataclasses
 import math
 
+from exo_pneumatic.control.assist import adapt_stiffness
+from exo_pneumatic.control.assist import AssistSettings
 from exo_pneumatic.model.chamber import closed_pressure_a_pa
 from exo_pneumatic.model.chamber import closed_pressure_b_pa
 from exo_pneumatic.model.chamber import stiffness_at_pressures_nm_per_rad
@@ -55,7 +60,9 @@ from exo_pneumatic.model.valve_codes import VACUUM
 PATIENT_IN_CHARGE = 'patient_in_charge'
 ROBOT_IN_CHARGE = 'robot_in_charge'
 ASSIST_AS_NEEDED = 'assist_as_needed'
-MODES = (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE)
+MODES = (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE, ASSIST_AS_NEEDED)
+COMMANDED_MODES = (ROBOT_IN_CHARGE, ASSIST_AS_NEEDED)
+"""The modes whose set position follows the commanded position (the drives move the arm)."""
 ATMOSPHERE_MARGIN_PA = 10e3
 """Atmosphere fills or vents a line only this far from p_atm; beyond: supply or vacuum, Pa."""
 
@@ -98,6 +105,7 @@ class DriveSettings:
         rate, rad/s^2 (a stiff spring behind a stopping set position would overshoot).
     :param degraded_stiffness_nm_per_rad: with a line lost, the torque servo of the other line
         adds this spring towards the position where the loss was found, N m/rad.
+    :param assist: the assist_as_needed adaptation (:class:`AssistSettings`).
     """
 
     geometry: DriveGeometry = PAPER_GEOMETRY
@@ -115,12 +123,15 @@ class DriveSettings:
     slow_zone_rad: float = 0.15
     robot_max_acceleration_rad_s2: float = 2.0
     degraded_stiffness_nm_per_rad: float = 5.0
+    assist: AssistSettings = AssistSettings()
 
     def __post_init__(self) -> None:
         if not isinstance(self.geometry, DriveGeometry):
             raise ValueError('geometry must be a DriveGeometry, got {!r}'.format(self.geometry))
-        finite_fields(self, (f.name for f in dataclasses.fields(self) if f.name != 'geometry'),
-                      minimum=0.0)
+        if not isinstance(self.assist, AssistSettings):
+            raise ValueError('assist must be an AssistSettings, got {!r}'.format(self.assist))
+        finite_fields(self, (f.name for f in dataclasses.fields(self)
+                             if f.name not in ('geometry', 'assist')), minimum=0.0)
         finite_fields(self, ('tolerance_pa', 'control_period_s', 'max_torque_step_nm',
                              'ramp_rate_pa_s'), minimum=0.0, open_min=True)
         p_atm = self.geometry.p_atm_pa
@@ -158,7 +169,8 @@ class DriveOutput:
     :param target_pa_pa: line a pressure the drive regulates to now (NaN when open), Pa.
     :param target_pb_pa: line b pressure the drive regulates to now (NaN when open), Pa.
     :param set_position_rad: the set position theta_s, rad.
-    :param tracking_error_rad: command minus position in robot_in_charge, else NaN.
+    :param tracking_error_rad: command minus position in robot_in_charge and
+        assist_as_needed, else NaN.
     :param reference_torque_nm: torque of the reference at the set position, N m.
     """
 
@@ -192,7 +204,10 @@ class DriveController:
         self.command_rad: float | None = None
         self.robot_goal_rad = spec.set_position_rad
         self.stiffness_targets = {PATIENT_IN_CHARGE: settings.patient_stiffness_nm_per_rad,
-                                  ROBOT_IN_CHARGE: settings.robot_stiffness_nm_per_rad}
+                                  ROBOT_IN_CHARGE: settings.robot_stiffness_nm_per_rad,
+                                  ASSIST_AS_NEEDED: settings.assist.max_stiffness_nm_per_rad}
+        # The adapted stiffness of assist_as_needed (its target is the ceiling), N m/rad.
+        self.assist_stiffness_nm_per_rad = settings.patient_stiffness_nm_per_rad
         self.set_position_rad = spec.set_position_rad
         self.reference: LineReference | None = None
         self.torque_clipped = False
@@ -219,10 +234,15 @@ class DriveController:
 
         :raises ValueError: for an unknown mode.
         """
-        if mode == ROBOT_IN_CHARGE and self.mode != ROBOT_IN_CHARGE:
+        validate_mode(mode)
+        if mode in COMMANDED_MODES and self.mode not in COMMANDED_MODES:
             # Without a command the robot holds where the patient left the joint.
             self.robot_goal_rad = self.set_position_rad
-        self.mode = validate_mode(mode)
+        if mode == ASSIST_AS_NEEDED and self.mode != ASSIST_AS_NEEDED:
+            # Assistance starts from the least and rises only as needed; the reference ramps
+            # to it from wherever it is, bumplessly.
+            self.assist_stiffness_nm_per_rad = self._assist_bounds()[0]
+        self.mode = mode
         if mode == PATIENT_IN_CHARGE:
             self.command_rad = None
 
@@ -311,6 +331,10 @@ class DriveController:
                 ref = self._resync(position_rad, pa_pa, pb_pa)
         else:
             self._advance_set_position(dt)
+        if mode == ASSIST_AS_NEEDED:
+            error = 0.0 if self.command_rad is None else self.command_rad - position_rad
+            self.assist_stiffness_nm_per_rad = adapt_stiffness(
+                self.assist_stiffness_nm_per_rad, error, dt, s.assist, *self._assist_bounds())
 
         target = self._target_reference()
         if ref is not target:
@@ -355,7 +379,7 @@ class DriveController:
         # clamp at 0.
         effort = torque_at_pressures_nm(pa_pa, pb_pa, geom)
         stiffness = stiffness_at_pressures_nm_per_rad(pa_pa, pb_pa, x, geom, a_open, b_open)
-        if mode == ROBOT_IN_CHARGE and self.command_rad is not None:
+        if mode != PATIENT_IN_CHARGE and self.command_rad is not None:
             tracking = self.command_rad - position_rad
         else:
             tracking = math.nan
@@ -396,6 +420,11 @@ class DriveController:
 
     # -- internals --------------------------------------------------------------------------
 
+    def _assist_bounds(self) -> tuple[float, float]:
+        """Return ``(K_min, K_max)`` of assist_as_needed: the patient target, the ceiling."""
+        low = self.stiffness_targets[PATIENT_IN_CHARGE]
+        return low, max(low, self.stiffness_targets[ASSIST_AS_NEEDED])
+
     def _clip(self, pressure_pa: float) -> float:
         return _clamp(pressure_pa, self.settings.p_floor_pa, self.settings.p_ceil_pa)
 
@@ -433,7 +462,8 @@ class DriveController:
     def _target_reference(self) -> LineReference:
         """Return the solver's configuration for the current mode at the set position."""
         s = self.settings
-        stiffness = self.stiffness_targets[self.mode]
+        stiffness = (self.assist_stiffness_nm_per_rad if self.mode == ASSIST_AS_NEEDED
+                     else self.stiffness_targets[self.mode])
         key = (self.mode, self.set_position_rad, stiffness)
         target = self._target
         if target is not None and key == self._target_key:

@@ -21,6 +21,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
 from exo_pneumatic.control import fault_monitor
+from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
 
 VALVE_NAMES = ('closed', 'supply', 'vacuum', 'atmosphere')
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
@@ -89,6 +90,10 @@ def drive_status(drive):
         ]
     values += [
         ('stiffness', _number(out.stiffness_nm_per_rad if out else None, 'N m/rad')),
+        # the stiffness assist_as_needed adapts (what the drive asks for), n/a in other modes
+        ('assist_stiffness', _number(drive.controller.assist_stiffness_nm_per_rad
+                                     if drive.controller.mode == ASSIST_AS_NEEDED else None,
+                                     'N m/rad')),
         ('effort', _number(out.effort_nm if out else None, 'N m')),
         ('set_position', _number(out.set_position_rad if out else None, 'rad')),
         ('faults', monitor.summary() or 'none'),

@@ -9,6 +9,8 @@ The schema is declarative, one table per group, declared on a
 * :data:`CYCLE_PARAMETERS`: the rates and timeouts of the cycle, the mode at start;
 * :data:`TUNING`: the :class:`~exo_pneumatic.control.drive_control.DriveSettings` fields that
   may change while the drive runs;
+* :data:`ASSIST`: ``assist.<field>``, the
+  :class:`~exo_pneumatic.control.assist.AssistSettings` of assist_as_needed (writable);
 * ``fault_monitor.<field>`` for every :class:`~exo_pneumatic.control.fault_monitor.FaultConfig`
   field (read-only);
 * :data:`SUPERVISION_PARAMETERS`: diagnostics, the valve link, the graph checks, autostart.
@@ -24,6 +26,8 @@ control cycle, which reads plain attributes of the node.
 
 import dataclasses
 
+from exo_pneumatic.control.assist import AssistSettings
+from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
 from exo_pneumatic.control.drive_control import DriveSettings
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
@@ -91,8 +95,28 @@ TUNING = {
                       0.0, 1.0),
 }
 
+# parameter -> (AssistSettings field, default, description, low, high)
+ASSIST = {
+    'assist.gain_nm_per_rad2_s': ('gain_nm_per_rad2_s', 60.0,
+                                  'assist_as_needed: stiffness rise per rad of tracking error '
+                                  'beyond the deadband, N m/rad per (rad s)', 0.0, 1000.0),
+    'assist.forgetting_time_s': ('forgetting_time_s', 2.5,
+                                 'assist_as_needed: time constant of the decay to the '
+                                 'patient_in_charge stiffness, s', 0.05, 600.0),
+    'assist.deadband_rad': ('deadband_rad', 0.03,
+                            'assist_as_needed: tracking errors up to this do not raise the '
+                            'stiffness, rad', 0.0, 0.5),
+    'assist.max_rate_nm_per_rad_s': ('max_rate_nm_per_rad_s', 10.0,
+                                     'assist_as_needed: bound on the stiffness change, '
+                                     'N m/rad per s', 0.1, 1000.0),
+    'assist.max_stiffness_nm_per_rad': ('max_stiffness_nm_per_rad', 15.0,
+                                        'assist_as_needed: ceiling of the adapted stiffness '
+                                        '(its stiffness target), N m/rad', 0.0, 100.0),
+}
+
 STIFFNESS_MODES = {'patient_stiffness_nm_per_rad': PATIENT_IN_CHARGE,
-                   'robot_stiffness_nm_per_rad': ROBOT_IN_CHARGE}
+                   'robot_stiffness_nm_per_rad': ROBOT_IN_CHARGE,
+                   'assist.max_stiffness_nm_per_rad': ASSIST_AS_NEEDED}
 """The tuning parameters that, when set, also set that mode's stiffness target."""
 
 FAULT_MONITOR_DESCRIPTION = 'fault detection threshold (docs/reliability.md)'
@@ -146,6 +170,9 @@ class DriveParameters:
         self.tuning = {}
         for name, (field, default, text, low, high) in TUNING.items():
             self.tuning[field] = declare(node, name, default, text, low, high)
+        self.assist = {}
+        for name, (field, default, text, low, high) in ASSIST.items():
+            self.assist[field] = declare(node, name, default, text, low, high)
         self.settings = self._settings(self.tuning)
         defaults = FaultConfig()
         self.fault_config = FaultConfig(**{
@@ -160,8 +187,9 @@ class DriveParameters:
             setattr(self.node, attribute,
                     declare(self.node, name, default, text, low, high, read_only=read_only))
 
-    def _settings(self, tuning):
+    def _settings(self, tuning, assist=None):
         return DriveSettings(geometry=self.geometry, control_period_s=self.control_period_s,
+                             assist=AssistSettings(**(self.assist if assist is None else assist)),
                              **tuning)
 
     def _tuning_with(self, params):
@@ -171,18 +199,25 @@ class DriveParameters:
                 tuning[TUNING[param.name][0]] = param.value
         return tuning
 
+    def _assist_with(self, params):
+        assist = dict(self.assist)
+        for param in params:
+            if param.name in ASSIST:
+                assist[ASSIST[param.name][0]] = param.value
+        return assist
+
     def validate(self, params):
         """
         Accept or reject a set (the on-set-parameters callback), changing nothing.
 
-        rclpy has checked the ranges; a combination :class:`DriveSettings` refuses is
-        rejected here, before anything changes.
+        rclpy has checked the ranges; a combination :class:`DriveSettings` or
+        :class:`AssistSettings` refuses is rejected here, before anything changes.
 
         :param params: the :class:`rclpy.parameter.Parameter` list being set.
         :returns: a ``SetParametersResult``.
         """
         try:
-            self._settings(self._tuning_with(params))
+            self._settings(self._tuning_with(params), self._assist_with(params))
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
@@ -199,6 +234,7 @@ class DriveParameters:
         """
         node = self.node
         self.tuning = self._tuning_with(params)
+        self.assist = self._assist_with(params)
         self.settings = self._settings(self.tuning)
         node.settings = self.settings
         node.controller.settings = self.settings

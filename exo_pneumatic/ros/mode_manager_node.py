@@ -1,8 +1,8 @@
 """
-``mode_manager``: patient in charge or robot in charge, for every drive at once.
+``mode_manager``: patient in charge, robot in charge or assist as needed, for every drive.
 
-Users request a mode on ``/exo/mode_request`` (``std_msgs/String``: ``patient_in_charge`` or
-``robot_in_charge``); anything else is rejected with a log line naming the allowed values and
+Users request a mode on ``/exo/mode_request`` (``std_msgs/String``: ``patient_in_charge``,
+``robot_in_charge`` or ``assist_as_needed``); anything else is rejected with a log line naming the allowed values and
 the active mode does not change.  The active mode is latched on ``/exo/mode`` (reliable,
 transient local, depth 1), so a late joiner or a restarted drive learns it at once.
 
@@ -10,7 +10,9 @@ The targets of each mode are split between the manager and the drives:
 
 * the manager publishes, latched, the stiffness each joint must have in each mode on
   ``/exo/stiffness_targets/<mode>`` (``sensor_msgs/JointState``: ``name`` = joints,
-  ``effort`` = stiffness in N m/rad; 0 = the least the drive can make);
+  ``effort`` = stiffness in N m/rad; 0 = the least the drive can make); in
+  assist_as_needed the target is the ceiling of the stiffness the drives adapt (from the
+  patient_in_charge target up);
 * each drive computes its torque target from its own gravity model (compensation at its set
   position) and, in robot_in_charge, from the commanded position.
 
@@ -28,20 +30,24 @@ starts refuses to run (exit status 2, naming it); the drives hold while two publ
 
 Services (``std_srvs/Trigger``; the answer says whether it was done and, when not, why):
 
-* ``/exo/set_mode/patient_in_charge`` and ``/exo/set_mode/robot_in_charge``: as a request on
-  ``/exo/mode_request``; robot_in_charge is refused while the exoskeleton is stopped, while
-  the dead-man input is enabled and not held, or while a drive holds with a latched fault,
-  is degraded or sees a conflict (the answer names the joint and its state);
+* ``/exo/set_mode/patient_in_charge``, ``/exo/set_mode/robot_in_charge`` and
+  ``/exo/set_mode/assist_as_needed``: as a request on ``/exo/mode_request``; the two modes in
+  which the drives move the arm (robot_in_charge, assist_as_needed) are refused while the
+  exoskeleton is stopped, while the dead-man input is enabled and not held, or while a drive
+  holds with a latched fault, is degraded or sees a conflict (the answer names the joint and
+  its state);
 * ``/exo/stop``: every drive to its safe state (both valves closed), latched on
   ``/exo/stopped`` (``std_msgs/Bool``) so that a drive started later holds too, until
 * ``/exo/resume``: the drives resynchronise to the measured pressures (bumpless) and run on.
 
-Dead-man (``deadman_timeout_s`` > 0): in robot_in_charge an operator must keep publishing
+Dead-man (``deadman_timeout_s`` > 0): in robot_in_charge and assist_as_needed an operator must keep publishing
 ``true`` on ``/exo/deadman`` (``std_msgs/Bool``); when no ``true`` has come for the timeout (or
 a ``false`` comes) the manager falls back to patient_in_charge, bumplessly, and says so.
 """
 
 
+from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
+from exo_pneumatic.control.drive_control import COMMANDED_MODES
 from exo_pneumatic.control.drive_control import MODES
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
@@ -62,7 +68,9 @@ from std_msgs.msg import Bool
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-DEFAULT_STIFFNESS_NM_PER_RAD = {PATIENT_IN_CHARGE: 0.0, ROBOT_IN_CHARGE: 15.0}
+DEFAULT_STIFFNESS_NM_PER_RAD = {PATIENT_IN_CHARGE: 0.0, ROBOT_IN_CHARGE: 15.0,
+                                ASSIST_AS_NEEDED: 15.0}
+"""Stiffness targets per mode, N m/rad; assist_as_needed's is the ceiling it adapts up to."""
 
 DISCOVERY_WAIT_S = 2.5
 """How long ``mode_manager`` looks for another publisher of ``/exo/mode`` before starting, s."""
@@ -83,7 +91,7 @@ class ModeManager(Node):
     def __init__(self, node_name='mode_manager', **kwargs):
         super().__init__(node_name, **kwargs)
         initial = declare(self, 'initial_mode', PATIENT_IN_CHARGE,
-                          'mode at start-up: patient_in_charge or robot_in_charge',
+                          'mode at start-up: ' + ', '.join(MODES),
                           read_only=True)
         validate_mode(initial)
         names = declare(self, 'joint_names', list(JOINT_NAMES),
@@ -103,8 +111,9 @@ class ModeManager(Node):
             'it are coalesced, the last one wins, s', 0.0, 60.0)
         self.deadman_timeout_s = declare(
             self, 'deadman_timeout_s', 0.0,
-            'robot_in_charge needs a true on /exo/deadman at least this often, else the manager '
-            'falls back to patient_in_charge, s (0 = no dead-man)', 0.0, 60.0)
+            'robot_in_charge and assist_as_needed need a true on /exo/deadman at least this '
+            'often, else the manager falls back to patient_in_charge, s (0 = no dead-man)',
+            0.0, 60.0)
         self.rejections = RejectionLog(self.get_logger().warning)
         self._pub_mode = self.create_publisher(String, topics.MODE, LATCHED_QOS)
         self._pub_stopped = self.create_publisher(Bool, topics.STOPPED, LATCHED_QOS)
@@ -171,7 +180,7 @@ class ModeManager(Node):
 
     def refusal(self, mode):
         """Return why a switch to ``mode`` is refused now, or None."""
-        if mode != ROBOT_IN_CHARGE:
+        if mode not in COMMANDED_MODES:
             return None  # patient_in_charge is the way back: never refused
         if self.stopped:
             return 'the exoskeleton is stopped: call {} first'.format(topics.RESUME_SERVICE)
@@ -243,7 +252,7 @@ class ModeManager(Node):
                 and self._now_s() - self._deadman_s <= self.deadman_timeout_s)
 
     def _check_deadman(self):
-        if (self.deadman_timeout_s > 0.0 and self.mode == ROBOT_IN_CHARGE
+        if (self.deadman_timeout_s > 0.0 and self.mode in COMMANDED_MODES
                 and not self._deadman_held()):
             self.get_logger().warning('dead-man {} lapsed: falling back to {}'.format(
                 topics.DEADMAN, PATIENT_IN_CHARGE))
@@ -315,7 +324,8 @@ def main(args=None):
     """Run the mode manager (``ros2 run exo_pneumatic mode_manager``)."""
     return spinning.run_node(
         'mode_manager', ModeManager, args=args, preflight=_refuse_a_second_authority,
-        description='Patient in charge or robot in charge, for every drive at once: takes '
+        description='Patient in charge, robot in charge or assist as needed, for every drive '
+                    'at once: takes '
                     '/exo/mode_request, latches /exo/mode and the stiffness targets. Refuses '
                     'to start (exit status 2) when another node publishes /exo/mode.',
         example='ros2 run exo_pneumatic mode_manager --ros-args '

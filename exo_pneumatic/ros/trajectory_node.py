@@ -3,7 +3,8 @@
 
 The topic interface of a joint_trajectory_controller for the drives: a
 ``trajectory_msgs/JointTrajectory`` naming any of the joints is validated and interpolated
-(:mod:`exo_pneumatic.control.trajectory`), and in robot_in_charge the follower publishes its
+(:mod:`exo_pneumatic.control.trajectory`), and in robot_in_charge and assist_as_needed (the
+commanded modes, ``COMMANDED_MODES``) the follower publishes its
 positions, sampled on the node clock (simulated time under ``use_sim_time``), on
 ``/exo/joint_command`` every control period (``control_rate_hz``, 200 Hz).  The drives move
 their set positions to each command within their own velocity and deceleration limits, so a
@@ -11,7 +12,7 @@ trajectory within those limits is tracked with the lag those limits imply.
 
 * **Start.** The trajectory starts from where the joints' commands are: the running
   trajectory's position and velocity for its joints, else the last command seen on
-  ``/exo/joint_command`` since robot_in_charge began (the follower's own or anyone's), else
+  ``/exo/joint_command`` since a commanded mode began (the follower's own or anyone's), else
   the drive's ``/exo/<joint>/set_position``; an implicit first point at ``t = 0``.
 * **Stamp.** ``header.stamp`` zero: now.  In the future (at most ``max_start_delay_s``): the
   trajectory waits and the running one goes on until then; it then starts from where the
@@ -24,9 +25,10 @@ trajectory within those limits is tracked with the lag those limits imply.
   moves, a running trajectory goes on): anything
   :func:`exo_pneumatic.control.trajectory.make_waypoints` and
   :func:`~exo_pneumatic.control.trajectory.check_limits` refuse, any trajectory while the
-  mode (latched ``/exo/mode``) is not robot_in_charge, a start too far in the future, and a
+  mode (latched ``/exo/mode``) is not a commanded mode, a start too far in the future, and a
   joint with no known set position.
-* **Aborts.** Leaving robot_in_charge stops everything; a direct ``/exo/joint_command`` from
+* **Aborts.** Leaving the commanded modes stops everything (a switch between
+  robot_in_charge and assist_as_needed goes on: the drives keep their command); a direct ``/exo/joint_command`` from
   another publisher for a joint of the running trajectory ends it (the others stop where
   they are).  While idle the follower publishes nothing: direct commands work as before.
 
@@ -38,8 +40,8 @@ import collections
 import math
 
 from exo_pneumatic.control import trajectory
+from exo_pneumatic.control.drive_control import COMMANDED_MODES
 from exo_pneumatic.control.drive_control import MODES
-from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.ros import authority
@@ -218,10 +220,12 @@ class TrajectoryFollower(Node):
             return
         if msg.data == self.mode:
             return  # re-asserted: the drives change nothing either
+        entered = self.mode not in COMMANDED_MODES
         self.mode = msg.data
-        # A switch resets every drive's goal to its set position.
-        self._last_command.clear()
-        if msg.data != ROBOT_IN_CHARGE and (self.running or self.pending):
+        if entered:
+            # Entering a commanded mode resets every drive's goal to its set position.
+            self._last_command.clear()
+        if msg.data not in COMMANDED_MODES and (self.running or self.pending):
             self.get_logger().warning('joint_trajectory: stopped, mode {}'.format(msg.data))
             self.running = self.pending = None
             self._holds.clear()
@@ -236,7 +240,7 @@ class TrajectoryFollower(Node):
             while self._sent.popleft() != key:
                 pass
             return
-        if self.mode != ROBOT_IN_CHARGE or len(positions) != len(names):
+        if self.mode not in COMMANDED_MODES or len(positions) != len(names):
             return  # the drives ignore it too
         taken = []
         for name, position in zip(names, positions):
@@ -278,8 +282,8 @@ class TrajectoryFollower(Node):
                 self.get_logger().info('joint_trajectory: no points, stopping where it is')
                 self._stop(now)
             return
-        if self.mode != ROBOT_IN_CHARGE:
-            self.rejections.reject('joint_trajectory: not in robot_in_charge',
+        if self.mode not in COMMANDED_MODES:
+            self.rejections.reject('joint_trajectory: not in a commanded mode',
                                    'mode {}'.format(self.mode or 'unknown (no /exo/mode yet)'))
             return
         if now == 0:
@@ -461,7 +465,7 @@ def main(args=None):
     return spinning.run_node(
         NODE_NAME, TrajectoryFollower, args=args, preflight=_refuse_a_second_follower,
         description='Follows /exo/joint_trajectory (trajectory_msgs/JointTrajectory) in '
-                    'robot_in_charge by publishing its sampled positions on '
+                    'robot_in_charge and assist_as_needed by publishing its sampled positions on '
                     '/exo/joint_command every control period. bringup composes one: run this '
                     'only without bringup (refuses to start next to another follower).',
         example='ros2 run exo_pneumatic trajectory_follower --ros-args --params-file '
