@@ -44,7 +44,7 @@ def controller_target(controller):
     return config
 
 
-@pytest.mark.parametrize('mode', ['patient_in_charge', 'robot_in_charge'])
+@pytest.mark.parametrize('mode', ['patient_in_charge', 'robot_in_charge', 'assist_as_needed'])
 def test_valid_modes(mode):
     assert validate_mode(mode) == mode
 

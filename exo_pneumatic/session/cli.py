@@ -4,13 +4,15 @@
 One process runs the plant, the drives of the chosen arms and the mode manager
 (:class:`exo_pneumatic.ros.bringup.Stack`), the MCAP recorder, and the session script
 (:mod:`exo_pneumatic.session.script`), which plays the scenario
-(:mod:`exo_pneumatic.session.scenario`: settle, patient_1, robot, patient_2) only through the
+(:mod:`exo_pneumatic.session.scenario`: settle, patient_1, robot, assist, patient_2) only
+through the
 package's topics, as a lab user would.  This module holds the command: its options, the
 output folder and the bag, the run and its summary.
 
 Every phase scales with ``--duration``.  The summary (per mode and joint: interaction torque,
 stiffness measured from the motion, tracking error, peak pressures, air used; per switch:
-torque step and excursion) is printed, written to ``summary.json`` and plotted; see
+torque step and excursion; per phase: the drive stiffness at start / max / end and the
+tracking RMS) is printed, written to ``summary.json`` and plotted; see
 :mod:`exo_pneumatic.session.session_report` and docs/session.md.
 """
 
@@ -50,7 +52,7 @@ def build_parser():
                                 'sets its output, <out>/bag, and its topics)')]),
         '',
         'examples:',
-        '  ./exo.sh session                               # 30 s, both arms, out/session/',
+        '  ./exo.sh session                               # 40 s, both arms, out/session/',
         '  exo-pneumatic session --duration 60 --arms right --out /tmp/run1 --seed 2',
         '  ros2 run exo_pneumatic session --ros-args -p ramp_rate_pa_s:=50000.0',
         '',
@@ -60,11 +62,11 @@ def build_parser():
         prog='session', formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog,
         description=textwrap.fill(
             'The simulated exoskeleton session: settle, patient in charge, robot in charge '
-            '(reach and back), patient in charge; records a bag, prints and writes a summary '
+            '(reach and back), assist as needed (passive, then active), patient in charge; records a bag, prints and writes a summary '
             '(summary.json) and plots. ROS arguments go after --ros-args; the package '
             'parameter file is loaded unless --params-file is given.', 79))
-    parser.add_argument('--duration', type=float, default=30.0, metavar='S',
-                        help='simulated time, s (default 30; the phases scale with it; '
+    parser.add_argument('--duration', type=float, default=40.0, metavar='S',
+                        help='simulated time, s (default 40; the phases scale with it; '
                              'at least {:g})'.format(MIN_DURATION_S))
     parser.add_argument('--arms', nargs='+', choices=('left', 'right'),
                         default=['left', 'right'], help='which arms to run (default both)')

@@ -4,7 +4,8 @@ The session script: a node that plays the scenario on a stack and records what i
 It plays a :class:`~exo_pneumatic.session.scenario.Scenario` into
 :class:`~exo_pneumatic.session.data.SessionData`, driving the scenario only through the
 package's topics, as a lab user would: mode requests on ``/exo/mode_request``, commands on
-``/exo/joint_command``, the patient on ``/exo/patient_target``; it records
+``/exo/joint_command`` (the assist phase's exercise every cycle), the patient on
+``/exo/patient_target``; it records
 ``/joint_states``, the interaction torque, the mode and the per-joint pressures, stiffness
 and set position.
 """
@@ -171,6 +172,12 @@ class SessionScript(Node):
                 name=names, position=[float(positions[n]) for n in names]))
             for name in names:
                 self._command[self._index[name]] = positions[name]
+        exercise = self.scenario.exercise_reference(t)
+        if exercise is not None:
+            self._pub_command.publish(JointState(
+                name=list(exercise), position=[float(v) for v in exercise.values()]))
+            for name, value in exercise.items():
+                self._command[self._index[name]] = value
         targets = self.scenario.patient_targets(t)
         if targets is not None:
             self._pub_patient.publish(JointState(

@@ -16,13 +16,17 @@ Metrics, per mode and joint (see docs/session.md):
 * peak line pressures, air drawn from the supply;
 
 and per mode switch: the largest per-cycle change of ``Q_p`` and the largest excursion of the
-joint from where it was at the switch, within the switch window.
+joint from where it was at the switch, within the switch window; per phase (and per part of
+the assist phase: passive, active) and joint: the drive's stiffness ``/exo/<joint>/stiffness``
+at the start, its maximum and at the end, and the tracking RMS ``command - q`` where a command
+stands.
 """
 
 import csv
 import json
 import math
 
+from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
 from exo_pneumatic.control.drive_control import MODES
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
@@ -153,6 +157,36 @@ def _tracking(data, scenario, i, settle_s=1.5):
             'reach_time_s': _f(max(reach_times), 3)}
 
 
+def stiffness_by_phase(data, scenario):
+    """
+    Return, per phase (settle excluded) and assist part, per joint: the drive's stiffness.
+
+    :returns: ``{part: {joint: {'stiffness_start_nm_per_rad', 'stiffness_max_nm_per_rad',
+        'stiffness_end_nm_per_rad', 'tracking_rms_rad'}}}`` (None where nothing was seen; the
+        tracking RMS only in the commanded modes, where a command stands).
+    """
+    parts = [(name, mode, start, end) for name, mode, start, end in scenario.phases
+             if name != 'settle']
+    parts += [(name, ASSIST_AS_NEEDED, start, end) for name, start, end in scenario.assist_parts]
+    result = {}
+    for part, mode, start, end in parts:
+        rows = np.flatnonzero(_time_mask(data, start, end))
+        per_joint = {}
+        for i, name in enumerate(data.joints):
+            k = data.stiffness_nm_per_rad[rows, i]
+            k = k[np.isfinite(k)]
+            per_joint[name] = {
+                'stiffness_start_nm_per_rad': _f(k[0], 3) if k.size else None,
+                'stiffness_max_nm_per_rad': _f(k.max(), 3) if k.size else None,
+                'stiffness_end_nm_per_rad': _f(k[-1], 3) if k.size else None,
+                'tracking_rms_rad': _f(_rms(data.command_rad[rows, i]
+                                            - data.position_rad[rows, i]), 5)
+                if mode != PATIENT_IN_CHARGE else None,
+            }
+        result[part] = per_joint
+    return result
+
+
 def summarise(data, scenario, gravity, air_at_phase_start=None):
     """
     Return the session summary (plain data, JSON-ready).
@@ -255,6 +289,7 @@ def summarise(data, scenario, gravity, air_at_phase_start=None):
         'air_used_kg': {name: _f(value) for name, value in
                         zip(joints, air_at_phase_start[-1])} if air_at_phase_start else None,
         'air_used_by_phase_kg': {name: _f(v.sum()) for name, v in air_phase.items()},
+        'stiffness_by_phase': stiffness_by_phase(data, scenario),
     }
 
 
@@ -303,6 +338,18 @@ def format_summary(summary):
             s['start_s'], s['end_s'], s['mode']) + ', '.join(
                 '{} {:.3f} N m'.format(j, v) for j, v in s['interaction_rms_nm'].items()
                 if v is not None))
+    stiffness = summary.get('stiffness_by_phase') or {}
+    if stiffness:
+        lines.append('drive stiffness K_drv start / max / end, N m/rad, and tracking RMS, rad, '
+                     'by phase:')
+        for part, joints in stiffness.items():
+            lines.append('  {:<15} '.format(part) + ', '.join(
+                '{} {}/{}/{} trk {}'.format(
+                    j, _cell(v['stiffness_start_nm_per_rad'], fmt='{:.1f}'),
+                    _cell(v['stiffness_max_nm_per_rad'], fmt='{:.1f}'),
+                    _cell(v['stiffness_end_nm_per_rad'], fmt='{:.1f}'),
+                    _cell(v['tracking_rms_rad'], fmt='{:.3f}'))
+                for j, v in joints.items() if j[-1] in '35'))
     by_phase = summary.get('air_used_by_phase_kg') or {}
     if by_phase:
         lines.append('air used: ' + ', '.join('{} {:.3f} g'.format(name, 1e3 * v)
@@ -353,7 +400,7 @@ PLOTS = (
 
 def write_plots(data, scenario, out_dir):
     """
-    Write one PNG per quantity against time, one panel per arm, robot phases shaded.
+    Write one PNG per quantity against time, one panel per arm, robot and assist shaded.
 
     matplotlib is imported here, with the Agg canvas and no pyplot (no global state).
 
@@ -399,13 +446,17 @@ def write_plots(data, scenario, out_dir):
             for phase, mode, start, end in scenario.phases:
                 if mode == ROBOT_IN_CHARGE:
                     ax.axvspan(start, end, color='tab:red', alpha=0.08, lw=0)
+                elif mode == ASSIST_AS_NEEDED:
+                    ax.axvspan(start, end, color='tab:green', alpha=0.08, lw=0)
+                    ax.axvline(scenario.assist_active_s, color='tab:green', lw=0.8, ls='--')
                 ax.axvline(start, color='k', lw=0.5, alpha=0.4)
                 ax.text(start, 1.0, ' ' + phase, transform=ax.get_xaxis_transform(),
                         va='top', fontsize=7)
             ax.set_ylabel(arm)
             ax.grid(True, alpha=0.3)
             ax.legend(loc='upper right', fontsize=7, ncol=6)
-        axes[0].set_title(title + ' (shaded: robot_in_charge)', fontsize=9)
+        axes[0].set_title(title + ' (shaded: robot_in_charge red, assist_as_needed green, '
+                          'dashed: passive | active)', fontsize=9)
         axes[-1].set_xlabel('simulated time, s')
         fig.tight_layout()
         path = os.path.join(out_dir, name + '.png')
