@@ -34,7 +34,8 @@ class Probe(Node):
         self.sim_time_s = 0.0
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_js, DEEP)
         for topic, msg_type in (subscriptions or {}).items():
-            qos = LATCHED_QOS if topic == topics.MODE or 'drive_state' in topic else DEEP
+            qos = LATCHED_QOS if topic == topics.MODE or 'drive_state' in topic \
+                or topic.startswith(topics.stiffness_targets('')) else DEEP
             self.create_subscription(
                 msg_type, topic, lambda msg, topic=topic: self._record(topic, msg), qos)
         self._test_publishers = {}

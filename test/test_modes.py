@@ -27,6 +27,7 @@ from std_msgs.msg import String
 
 PATIENT = 'patient_in_charge'
 ROBOT = 'robot_in_charge'
+ASSIST = 'assist_as_needed'
 RATE_HZ = 200.0
 
 MAX_TORQUE_STEP_NM = 0.6
@@ -553,6 +554,42 @@ def test_set_mode_services_answer_whether_the_switch_was_accepted(ros_context):
         # patient_in_charge, the way back, is never refused.
         answer = call(stack, probe, topics.set_mode_service(PATIENT))
         assert answer.success
+    finally:
+        stack.shutdown()
+
+
+def test_assist_as_needed_by_request_and_service_refused_while_stopped(ros_context):
+    joint = 'right_j5'
+    targets = topics.stiffness_targets(ASSIST)
+    stack, probe = make_stack(ros_context, [joint], subscriptions={targets: JointState})
+    drive = stack.drives[joint]
+    try:
+        assert stack.run_for(3.5)
+        # its stiffness target (the ceiling of the adaptation) is latched with the others
+        assert stack.spin_until(lambda: probe.last(targets) is not None, 5.0)
+        assert list(probe.last(targets).name) == [joint]
+        assert list(probe.last(targets).effort) == [15.0]
+        assert drive.controller.stiffness_targets[ASSIST] == 15.0
+        request(probe, ASSIST)
+        assert stack.spin_until(lambda: drive.state == 'ok: ' + ASSIST, 10.0), drive.state
+        assert latched_mode(probe) == ASSIST and stack.mode_manager.mode == ASSIST
+        # commanded as in robot_in_charge
+        command(probe, {joint: 0.3})
+        assert stack.spin_until(lambda: drive.controller.command_rad == 0.3, 5.0)
+        assert stack.run_for(1.5)  # past the switch interval
+        answer = call(stack, probe, topics.set_mode_service(PATIENT))
+        assert answer.success and answer.message == 'switched to patient_in_charge'
+        assert stack.run_for(1.5)
+        assert call(stack, probe, topics.STOP_SERVICE).success
+        answer = call(stack, probe, topics.set_mode_service(ASSIST))
+        assert not answer.success and 'stopped' in answer.message, answer.message
+        request(probe, ASSIST)
+        assert stack.run_for(0.5)
+        assert stack.mode_manager.mode == PATIENT and latched_mode(probe) == PATIENT
+        assert call(stack, probe, topics.RESUME_SERVICE).success
+        answer = call(stack, probe, topics.set_mode_service(ASSIST))
+        assert answer.success and answer.message == 'switched to assist_as_needed'
+        assert stack.spin_until(lambda: drive.state == 'ok: ' + ASSIST, 10.0), drive.state
     finally:
         stack.shutdown()
 
