@@ -27,6 +27,13 @@
     robot_max_velocity_rad_s: 0.6  # speed of the robot_in_charge set position, rad/s
     robot_max_acceleration_rad_s2: 2.0  # the robot set position decelerates into its goal at this rate, rad/s^2 (0 = no ramp)
     slow_zone_rad: 0.15  # robot_in_charge slows within this distance of the range ends, rad
+    # assist_as_needed (docs/drive.md#assist-as-needed): dK/dt = gain (|e| - deadband) - (K - K_min) / forgetting_time
+    assist:
+      gain_nm_per_rad2_s: 60.0  # stiffness rise per rad of tracking error beyond the deadband, N m/rad per (rad s)
+      forgetting_time_s: 2.5  # time constant of the decay to the patient_in_charge stiffness, s
+      deadband_rad: 0.03  # tracking errors up to this do not raise the stiffness, rad
+      max_rate_nm_per_rad_s: 10.0  # bound on the stiffness change, N m/rad per s
+      max_stiffness_nm_per_rad: 15.0  # ceiling of the adapted stiffness (its stiffness target), N m/rad
     control_rate_hz: 200.0  # drive control rate, Hz
     stale_timeout_s: 0.025  # inputs older than this -> safe state (valves closed), s
     valve_keepalive_s: 0.04  # valves sent on change and at least this often, s (0 = every cycle)

@@ -7,6 +7,7 @@ from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.ros.bringup import default_params_file
+from exo_pneumatic.ros.drive_params import ASSIST
 from exo_pneumatic.ros.drive_params import TUNING
 from exo_pneumatic.ros.params import JOINT_FIELDS
 import pytest
@@ -43,6 +44,11 @@ def test_shared_values_are_the_built_in_defaults(config):
     for name, (_, default, _, low, high) in TUNING.items():
         assert shared[name] == pytest.approx(default), name
         assert low <= shared[name] <= high
+    for name, (_, default, _, low, high) in ASSIST.items():
+        value = shared['assist'][name.split('.', 1)[1]]
+        assert value == pytest.approx(default), name
+        assert low <= value <= high
+    assert {'assist.' + field for field in shared['assist']} == set(ASSIST)
     for joint in JOINT_NAMES:
         spec = default_spec(joint)
         assert set(shared[joint]) == set(JOINT_FIELDS), joint

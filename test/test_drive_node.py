@@ -271,6 +271,34 @@ def test_a_tuning_parameter_set_keeps_the_stiffness_targets_of_the_mode_manager(
         drive.destroy_node()
 
 
+def test_assist_parameters_are_declared_with_ranges_and_reach_the_controller(ros_context):
+    drive = JointDrive(joint='right_j5', context=ros_context)
+    try:
+        assist = drive.controller.settings.assist
+        assert drive.get_parameter('assist.forgetting_time_s').value == assist.forgetting_time_s
+        descriptor, = drive.describe_parameters(['assist.forgetting_time_s'])
+        assert descriptor.floating_point_range[0].from_value > 0.0
+        result = drive.set_parameters_atomically([
+            Parameter('assist.forgetting_time_s', value=5.0),
+            Parameter('assist.gain_nm_per_rad2_s', value=80.0)])
+        assert result.successful
+        assist = drive.controller.settings.assist
+        assert (assist.forgetting_time_s, assist.gain_nm_per_rad2_s) == (5.0, 80.0)
+        assert drive.monitor.settings.assist is assist
+        # out of range (no forgetting, a negative deadband): refused, nothing changes
+        for name, value in (('assist.forgetting_time_s', 0.0), ('assist.deadband_rad', -0.1)):
+            result, = drive.set_parameters([Parameter(name, value=value)])
+            assert not result.successful, name
+        assert drive.controller.settings.assist == assist
+        # the ceiling is assist_as_needed's stiffness target, as the mode manager's is
+        result, = drive.set_parameters([Parameter('assist.max_stiffness_nm_per_rad',
+                                                  value=8.0)])
+        assert result.successful
+        assert drive.controller.stiffness_targets['assist_as_needed'] == 8.0
+    finally:
+        drive.destroy_node()
+
+
 # -- the source of /joint_states ---------------------------------------------------------------
 
 

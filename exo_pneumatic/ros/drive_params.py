@@ -95,21 +95,23 @@ TUNING = {
                       0.0, 1.0),
 }
 
+_ASSIST_DEFAULTS = AssistSettings()
+
 # parameter -> (AssistSettings field, default, description, low, high)
 ASSIST = {
-    'assist.gain_nm_per_rad2_s': ('gain_nm_per_rad2_s', 60.0,
+    'assist.gain_nm_per_rad2_s': ('gain_nm_per_rad2_s', _ASSIST_DEFAULTS.gain_nm_per_rad2_s,
                                   'assist_as_needed: stiffness rise per rad of tracking error '
                                   'beyond the deadband, N m/rad per (rad s)', 0.0, 1000.0),
-    'assist.forgetting_time_s': ('forgetting_time_s', 2.5,
+    'assist.forgetting_time_s': ('forgetting_time_s', _ASSIST_DEFAULTS.forgetting_time_s,
                                  'assist_as_needed: time constant of the decay to the '
                                  'patient_in_charge stiffness, s', 0.05, 600.0),
-    'assist.deadband_rad': ('deadband_rad', 0.03,
+    'assist.deadband_rad': ('deadband_rad', _ASSIST_DEFAULTS.deadband_rad,
                             'assist_as_needed: tracking errors up to this do not raise the '
                             'stiffness, rad', 0.0, 0.5),
-    'assist.max_rate_nm_per_rad_s': ('max_rate_nm_per_rad_s', 10.0,
+    'assist.max_rate_nm_per_rad_s': ('max_rate_nm_per_rad_s', _ASSIST_DEFAULTS.max_rate_nm_per_rad_s,
                                      'assist_as_needed: bound on the stiffness change, '
                                      'N m/rad per s', 0.1, 1000.0),
-    'assist.max_stiffness_nm_per_rad': ('max_stiffness_nm_per_rad', 15.0,
+    'assist.max_stiffness_nm_per_rad': ('max_stiffness_nm_per_rad', _ASSIST_DEFAULTS.max_stiffness_nm_per_rad,
                                         'assist_as_needed: ceiling of the adapted stiffness '
                                         '(its stiffness target), N m/rad', 0.0, 100.0),
 }
