@@ -2,7 +2,7 @@
 The main job, ``session``: its timeline, its metrics, and the command end to end.
 
 The end-to-end run is the real command in a subprocess (``python -m exo_pneumatic session
---duration 20 --arms right``, about 20-30 s on two cores); its bag is read back with rosbags.
+--duration 26 --arms right``, about 25-35 s on two cores); its bag is read back with rosbags.
 """
 
 import json
@@ -21,7 +21,8 @@ import pytest
 
 PATIENT = 'patient_in_charge'
 ROBOT = 'robot_in_charge'
-DURATION_S = 20.0
+ASSIST = 'assist_as_needed'
+DURATION_S = 26.0
 PLOTS = ('positions', 'pressures', 'effort', 'stiffness', 'interaction_torque')
 
 
@@ -33,18 +34,36 @@ PLOTS = ('positions', 'pressures', 'effort', 'stiffness', 'interaction_torque')
 def test_scenario_phases_tile_the_duration_and_scale(duration_s, brake_s, settle_s):
     scenario = Scenario(duration_s, arm_joints(['left', 'right']), brake_s=brake_s)
     names = [p[0] for p in scenario.phases]
-    assert names == ['settle', 'patient_1', 'robot', 'patient_2']
-    assert [p[1] for p in scenario.phases] == [PATIENT, PATIENT, ROBOT, PATIENT]
+    assert names == ['settle', 'patient_1', 'assist', 'robot', 'patient_2']
+    assert [p[1] for p in scenario.phases] == [PATIENT, PATIENT, ASSIST, ROBOT, PATIENT]
     assert scenario.phases[0][2] == 0.0 and scenario.phases[-1][3] == duration_s
     assert scenario.phases[0][3] == pytest.approx(settle_s)
     for before, after in zip(scenario.phases[:-1], scenario.phases[1:]):
         assert before[3] == pytest.approx(after[2])
     lengths = [p[3] - p[2] for p in scenario.phases[1:]]
-    assert lengths[0] == pytest.approx(lengths[2]) and lengths[1] == pytest.approx(
-        1.6 * lengths[0])
-    assert scenario.mode_requests == [(scenario.phases[2][2], ROBOT),
-                                      (scenario.phases[3][2], PATIENT)]
-    robot = scenario.phases[2]
+    assert lengths[0] == pytest.approx(lengths[3])
+    assert lengths[1] == pytest.approx(1.6 * lengths[0])
+    assert lengths[2] == pytest.approx(1.6 * lengths[0])
+    assert scenario.mode_requests == [(scenario.phases[2][2], ASSIST),
+                                      (scenario.phases[3][2], ROBOT),
+                                      (scenario.phases[4][2], PATIENT)]
+    # assist: the exercise from a switch window after the request to one before the next,
+    # the patient relaxed in the first half (passive) and tracking it in the second (active)
+    assist = scenario.phases[2]
+    w = scenario.switch_window_s
+    assert scenario.assist_start_s == pytest.approx(assist[2] + w)
+    assert scenario.assist_end_s == pytest.approx(assist[3] - w)
+    (passive, p0, p1), (active, a0, a1) = scenario.assist_parts
+    assert (passive, active) == ('assist_passive', 'assist_active')
+    assert p0 == scenario.assist_start_s and p1 == a0 and a1 == scenario.assist_end_s
+    assert p1 - p0 == pytest.approx(a1 - a0)
+    assert scenario.exercise_reference(assist[2] + 0.5 * w) is None
+    assert scenario.exercise_reference(a1) is None
+    assert scenario.patient_targets(0.5 * (p0 + p1)) is None
+    middle = 0.5 * (a0 + a1)
+    assert scenario.patient_targets(middle) == scenario.exercise_reference(middle)
+    assert set(scenario.exercise_reference(middle)) == set(scenario.moved)
+    robot = scenario.phases[3]
     assert robot[2] < scenario.reach_start_s < scenario.commands[1][0] < scenario.reach_end_s
     assert scenario.reach_end_s <= robot[3]
     assert scenario.moved == ('left_j3', 'left_j5', 'right_j3', 'right_j5')
@@ -58,12 +77,21 @@ def test_scenario_phases_tile_the_duration_and_scale(duration_s, brake_s, settle
 
 def test_scenario_patient_motion_starts_smoothly_and_stays_small():
     scenario = Scenario(30.0, arm_joints(['right']), seed=3)
-    for start, end, _ in scenario.motion:
-        assert scenario.patient_targets(start) == {'right_j3': 0.0, 'right_j5': 0.0}
+    for start, end, mode in scenario.motion:
+        if mode == ASSIST:
+            # he takes up the exercise where it is, the arm there already
+            assert scenario.patient_targets(start) == scenario.exercise_reference(start)
+        else:
+            assert scenario.patient_targets(start) == {'right_j3': 0.0, 'right_j5': 0.0}
         t = np.arange(start, end, 0.005)
         values = np.array([list(scenario.patient_targets(x).values()) for x in t])
         assert np.max(np.abs(values)) <= 0.45
         assert np.max(np.abs(np.diff(values, axis=0))) < 0.005  # smooth: < 1 rad/s
+    # the exercise fades in from 0 rad and out to it, smoothly
+    t = np.arange(scenario.assist_start_s, scenario.assist_end_s, 0.005)
+    values = np.array([list(scenario.exercise_reference(x).values()) for x in t])
+    assert np.all(values[0] == 0.0) and np.max(np.abs(values[-1])) < 1e-3
+    assert np.max(np.abs(np.diff(values, axis=0))) < 0.005
     other = Scenario(30.0, arm_joints(['right']), seed=4)
     assert other.amplitude_rad != scenario.amplitude_rad
     assert Scenario(30.0, arm_joints(['right']), seed=3).to_dict() == scenario.to_dict()
@@ -144,7 +172,7 @@ def test_realtime_session_without_bag_writes_csv_in_process(ros_context, tmp_pat
     assert len(rows[0]) == 2 + 6 * len(SessionData.FIELDS)
     assert len(rows) - 1 == summary['cycles'] >= 0.9 * 8 * 200
     modes = [row[1] for row in rows[1:]]
-    assert set(modes) <= {'', PATIENT, ROBOT} and PATIENT in modes and ROBOT in modes
+    assert set(modes) == {'', PATIENT, ASSIST, ROBOT} or set(modes) == {PATIENT, ASSIST, ROBOT}
     assert modes.count('') < 20  # before /exo/mode is first heard
     assert float(rows[-1][0]) == pytest.approx(8.0, abs=0.01)
     assert any(line.startswith('session summary') for line in lines)
@@ -174,11 +202,14 @@ def test_session_command_succeeds_and_prints_progress_and_summary(session_run):
     assert len(progress) >= 5
     assert any('patient_in_charge' in line for line in progress)
     assert any('robot_in_charge' in line for line in progress)
+    assert any('assist_as_needed' in line for line in progress)
     assert 'session summary' in proc.stdout
-    for mode in (PATIENT, ROBOT):
+    for mode in (PATIENT, ROBOT, ASSIST):
         for joint in arm_joints(['right']):
             assert any(line.startswith(mode) and joint in line for line in lines), (mode, joint)
     assert 'switch to robot_in_charge' in proc.stdout
+    assert 'switch to assist_as_needed' in proc.stdout
+    assert any(line.strip().startswith('assist_passive') for line in lines)
     assert summary is not None
 
 
@@ -220,10 +251,34 @@ def test_session_summary_numbers_are_sane(session_run):
     assert summary['modes'][ROBOT]['air_used_kg'] > 0.0
     assert sum(summary['air_used_kg'].values()) == pytest.approx(
         sum(summary['air_used_by_phase_kg'].values()))
-    assert [s['to'] for s in summary['switches']] == [ROBOT, PATIENT]
+    assert [s['to'] for s in summary['switches']] == [ASSIST, ROBOT, PATIENT]
     for switch in summary['switches']:
         assert switch['max_torque_step_nm'] <= 0.6
-    assert [m['mode'] for m in summary['mode_changes']] == [PATIENT, ROBOT, PATIENT]
+    assert [m['mode'] for m in summary['mode_changes']] == [PATIENT, ASSIST, ROBOT, PATIENT]
+
+
+def test_session_assist_phase_stiffens_for_a_passive_patient_and_relaxes_for_an_active_one(
+        session_run):
+    _, _, summary = session_run
+    phases = summary['stiffness_by_phase']
+    assert list(phases) == ['patient_1', 'assist', 'robot', 'patient_2', 'assist_passive',
+                            'assist_active']
+    for joint in ('right_j3', 'right_j5'):
+        passive = phases['assist_passive'][joint]
+        active = phases['assist_active'][joint]
+        # passive: from the least stiffness up, by several N m/rad
+        assert passive['stiffness_start_nm_per_rad'] < 2.5, joint
+        assert passive['stiffness_max_nm_per_rad'] > passive['stiffness_start_nm_per_rad'] + 4.0
+        assert passive['stiffness_max_nm_per_rad'] < 15.5  # within the ceiling
+        # active: the patient does the work, the stiffness decays, he tracks better
+        assert active['stiffness_end_nm_per_rad'] < 0.6 * active['stiffness_start_nm_per_rad']
+        assert active['tracking_rms_rad'] < 0.5 * passive['tracking_rms_rad'], joint
+        # the stiffness stays low in patient_in_charge (no tracking figure there)
+        assert phases['patient_1'][joint]['stiffness_max_nm_per_rad'] < 5.0
+        assert phases['patient_1'][joint]['tracking_rms_rad'] is None
+    for joint in ('right_j1', 'right_j2', 'right_j4', 'right_j6'):
+        # not exercised: left at the least stiffness
+        assert phases['assist_passive'][joint]['stiffness_max_nm_per_rad'] < 2.5, joint
 
 
 def test_session_bag_holds_the_session(session_run):
@@ -245,8 +300,11 @@ def test_session_bag_holds_the_session(session_run):
                 stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
     assert counts['/joint_states'] >= 0.95 * summary['cycles']
     assert max(stamps) == pytest.approx(DURATION_S, abs=0.01)
-    assert requests == [ROBOT, PATIENT]
-    assert counts['/exo/joint_command'] == 2
+    assert requests == [ASSIST, ROBOT, PATIENT]
+    # the reach and home, and the exercise every cycle of the assist phase's exercise
+    scenario = summary['scenario']
+    exercise_s = scenario['assist_parts'][1]['end_s'] - scenario['assist_parts'][0]['start_s']
+    assert counts['/exo/joint_command'] == pytest.approx(2 + 200 * exercise_s, abs=3)
     assert counts['/exo/patient_target'] > 100
     assert counts['/exo/interaction_torque'] >= 0.95 * summary['cycles']
     for leaf in ('pressure_a', 'pressure_b', 'valves', 'effort', 'stiffness'):
