@@ -232,8 +232,8 @@ def test_stiffness_decays_while_the_patient_does_the_work(exercise):
     assert end < 0.5 * at_switch
     measured_end = part(exercise, 'measured', PASSIVE_S + ACTIVE_S - 0.5,
                         PASSIVE_S + ACTIVE_S)
-    assert np.median(measured_end) < 0.5 * part(exercise, 'measured', PASSIVE_S - 0.5,
-                                                 PASSIVE_S).mean()
+    measured_before = part(exercise, 'measured', PASSIVE_S - 0.5, PASSIVE_S)
+    assert np.median(measured_end) < 0.5 * measured_before.mean()
     # he tracks better than the drive alone did, with less assistance
     assert rms(part(exercise, 'error_rad', PASSIVE_S, PASSIVE_S + ACTIVE_S)) < 0.5 * rms(
         part(exercise, 'error_rad', 1.0, PASSIVE_S))

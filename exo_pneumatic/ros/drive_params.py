@@ -108,10 +108,12 @@ ASSIST = {
     'assist.deadband_rad': ('deadband_rad', _ASSIST_DEFAULTS.deadband_rad,
                             'assist_as_needed: tracking errors up to this do not raise the '
                             'stiffness, rad', 0.0, 0.5),
-    'assist.max_rate_nm_per_rad_s': ('max_rate_nm_per_rad_s', _ASSIST_DEFAULTS.max_rate_nm_per_rad_s,
+    'assist.max_rate_nm_per_rad_s': ('max_rate_nm_per_rad_s',
+                                     _ASSIST_DEFAULTS.max_rate_nm_per_rad_s,
                                      'assist_as_needed: bound on the stiffness change, '
                                      'N m/rad per s', 0.1, 1000.0),
-    'assist.max_stiffness_nm_per_rad': ('max_stiffness_nm_per_rad', _ASSIST_DEFAULTS.max_stiffness_nm_per_rad,
+    'assist.max_stiffness_nm_per_rad': ('max_stiffness_nm_per_rad',
+                                        _ASSIST_DEFAULTS.max_stiffness_nm_per_rad,
                                         'assist_as_needed: ceiling of the adapted stiffness '
                                         '(its stiffness target), N m/rad', 0.0, 100.0),
 }

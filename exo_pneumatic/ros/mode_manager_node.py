@@ -2,9 +2,10 @@
 ``mode_manager``: patient in charge, robot in charge or assist as needed, for every drive.
 
 Users request a mode on ``/exo/mode_request`` (``std_msgs/String``: ``patient_in_charge``,
-``robot_in_charge`` or ``assist_as_needed``); anything else is rejected with a log line naming the allowed values and
-the active mode does not change.  The active mode is latched on ``/exo/mode`` (reliable,
-transient local, depth 1), so a late joiner or a restarted drive learns it at once.
+``robot_in_charge`` or ``assist_as_needed``); anything else is rejected with a log line naming
+the allowed values and the active mode does not change.  The active mode is latched on
+``/exo/mode`` (reliable, transient local, depth 1), so a late joiner or a restarted drive
+learns it at once.
 
 The targets of each mode are split between the manager and the drives:
 
@@ -40,9 +41,10 @@ Services (``std_srvs/Trigger``; the answer says whether it was done and, when no
   ``/exo/stopped`` (``std_msgs/Bool``) so that a drive started later holds too, until
 * ``/exo/resume``: the drives resynchronise to the measured pressures (bumpless) and run on.
 
-Dead-man (``deadman_timeout_s`` > 0): in robot_in_charge and assist_as_needed an operator must keep publishing
-``true`` on ``/exo/deadman`` (``std_msgs/Bool``); when no ``true`` has come for the timeout (or
-a ``false`` comes) the manager falls back to patient_in_charge, bumplessly, and says so.
+Dead-man (``deadman_timeout_s`` > 0): in robot_in_charge and assist_as_needed an operator must
+keep publishing ``true`` on ``/exo/deadman`` (``std_msgs/Bool``); when no ``true`` has come for
+the timeout (or a ``false`` comes) the manager falls back to patient_in_charge, bumplessly, and
+says so.
 """
 
 

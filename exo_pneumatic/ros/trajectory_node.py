@@ -28,9 +28,9 @@ trajectory within those limits is tracked with the lag those limits imply.
   mode (latched ``/exo/mode``) is not a commanded mode, a start too far in the future, and a
   joint with no known set position.
 * **Aborts.** Leaving the commanded modes stops everything (a switch between
-  robot_in_charge and assist_as_needed goes on: the drives keep their command); a direct ``/exo/joint_command`` from
-  another publisher for a joint of the running trajectory ends it (the others stop where
-  they are).  While idle the follower publishes nothing: direct commands work as before.
+  robot_in_charge and assist_as_needed goes on: the drives keep their command); a direct
+  ``/exo/joint_command`` from another publisher for a joint of the running trajectory ends it
+  (the others stop where they are).  While idle the follower publishes nothing: direct commands work as before.
 
 Run alone: ``ros2 run exo_pneumatic trajectory_follower --ros-args --params-file ...``;
 ``bringup`` composes it.

@@ -61,10 +61,11 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog='session', formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog,
         description=textwrap.fill(
-            'The simulated exoskeleton session: settle, patient in charge, robot in charge '
-            '(reach and back), assist as needed (passive, then active), patient in charge; records a bag, prints and writes a summary '
-            '(summary.json) and plots. ROS arguments go after --ros-args; the package '
-            'parameter file is loaded unless --params-file is given.', 79))
+            'The simulated exoskeleton session: settle, patient in charge, assist as needed '
+            '(passive, then active), robot in charge (reach and back), patient in charge; '
+            'records a bag, prints and writes a summary (summary.json) and plots. ROS '
+            'arguments go after --ros-args; the package parameter file is loaded unless '
+            '--params-file is given.', 79))
     parser.add_argument('--duration', type=float, default=40.0, metavar='S',
                         help='simulated time, s (default 40; the phases scale with it; '
                              'at least {:g})'.format(MIN_DURATION_S))
