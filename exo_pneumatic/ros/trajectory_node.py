@@ -30,7 +30,8 @@ trajectory within those limits is tracked with the lag those limits imply.
 * **Aborts.** Leaving the commanded modes stops everything (a switch between
   robot_in_charge and assist_as_needed goes on: the drives keep their command); a direct
   ``/exo/joint_command`` from another publisher for a joint of the running trajectory ends it
-  (the others stop where they are).  While idle the follower publishes nothing: direct commands work as before.
+  (the others stop where they are).  While idle the follower publishes nothing: direct commands
+  work as before.
 
 Run alone: ``ros2 run exo_pneumatic trajectory_follower --ros-args --params-file ...``;
 ``bringup`` composes it.
