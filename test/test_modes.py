@@ -631,7 +631,8 @@ def test_stop_holds_every_drive_until_resume_and_the_arm_stays(ros_context):
         stack.shutdown()
 
 
-def test_deadman_lapse_falls_back_to_patient_in_charge(ros_context):
+@pytest.mark.parametrize('mode', [ROBOT, ASSIST])
+def test_deadman_lapse_falls_back_to_patient_in_charge(ros_context, mode):
     from std_msgs.msg import Bool
     stack, probe = make_stack(ros_context, ['right_j5'], manager_params={
         'use_sim_time': True, 'deadman_timeout_s': 0.5})
@@ -640,25 +641,26 @@ def test_deadman_lapse_falls_back_to_patient_in_charge(ros_context):
     heartbeat = probe.publisher(Bool, topics.DEADMAN)
     try:
         assert stack.run_for(3.5)
-        # Not held: robot_in_charge refused.
-        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        # Not held: the commanded mode refused.
+        answer = call(stack, probe, topics.set_mode_service(mode))
         assert not answer.success and 'dead-man' in answer.message, answer.message
         # Held (a true every 0.1 s): accepted, and kept while it is held.
         for _ in range(5):
             heartbeat.publish(Bool(data=True))
             assert stack.run_for(0.1)
-        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        answer = call(stack, probe, topics.set_mode_service(mode))
         assert answer.success, answer.message
         for _ in range(30):
             heartbeat.publish(Bool(data=True))
             assert stack.run_for(0.1)
-        assert manager.mode == ROBOT and drive.controller.mode == ROBOT
+        assert manager.mode == mode and drive.controller.mode == mode
         # Released: within the timeout (plus a cycle) the manager falls back, bumplessly.
         released = stack.plant.plant.time_s
         assert stack.spin_until(lambda: manager.mode == PATIENT, 10.0)
         fallback_after_s = stack.plant.plant.time_s - released
         assert stack.run_for(2.0)
-        print('dead-man released: patient_in_charge after {:.3f} s'.format(fallback_after_s))
+        print('dead-man released in {}: patient_in_charge after {:.3f} s'.format(
+            mode, fallback_after_s))
         assert fallback_after_s <= 0.5 + 0.05
         assert manager.deadman_fallbacks == 1
         assert drive.state == 'ok: ' + PATIENT
