@@ -247,6 +247,33 @@ def test_trajectories_are_refused_in_patient_in_charge(ros_context):
         stack.shutdown()
 
 
+def test_assist_as_needed_follows_a_trajectory_and_stiffens_as_the_arm_lags(ros_context):
+    joint = 'right_j5'
+    stack, probe, send = start(ros_context, [joint], mode='assist_as_needed')
+    follower = stack.follower
+    drive = stack.drives[joint]
+    try:
+        k_before = drive.controller.assist_stiffness_nm_per_rad
+        send(trajectory_msg([joint], [(2.0, [0.5])]))
+        assert stack.spin_until(lambda: follower.started == 1, 5.0), follower.rejections.counts
+        peak = k_before
+        for _ in range(60):
+            assert stack.run_for(0.1)
+            peak = max(peak, drive.controller.assist_stiffness_nm_per_rad)
+        assert follower.completed == 1 and follower.rejections.counts == {}
+        assert commands_of(probe, joint)[-1] == 0.5
+        assert drive.state == 'ok: assist_as_needed'
+        # the passive arm lagged the moving command: the drive stiffened, and brought it there
+        print('assist_as_needed trajectory: stiffness {:.2f} -> peak {:.2f} -> {:.2f} N m/rad, '
+              'final error {:.3f} rad'.format(
+                  k_before, peak, drive.controller.assist_stiffness_nm_per_rad,
+                  0.5 - probe.joint_position(joint)))
+        assert peak > k_before + 2.0
+        assert abs(probe.joint_position(joint) - 0.5) < 0.1
+    finally:
+        stack.shutdown()
+
+
 def test_a_new_trajectory_replaces_the_running_one_without_a_jump(ros_context):
     joint = 'right_j5'
     stack, probe, send = start(ros_context, [joint])
