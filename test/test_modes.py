@@ -12,6 +12,7 @@ import math
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.diagnostics import drive_status
 from exo_pneumatic.ros.mode_manager_node import ModeManager
 from exo_pneumatic.ros.qos import LATCHED_QOS
 import numpy as np
@@ -576,10 +577,16 @@ def test_assist_as_needed_by_request_and_service_refused_while_stopped(ros_conte
         # commanded as in robot_in_charge
         command(probe, {joint: 0.3})
         assert stack.spin_until(lambda: drive.controller.command_rad == 0.3, 5.0)
+        # /diagnostics carries the adapted stiffness (n/a in the other modes)
+        values = {kv.key: kv.value for kv in drive_status(drive).values}
+        assert values['assist_stiffness'] == '{:.6g} N m/rad'.format(
+            drive.controller.assist_stiffness_nm_per_rad)
         assert stack.run_for(1.5)  # past the switch interval
         answer = call(stack, probe, topics.set_mode_service(PATIENT))
         assert answer.success and answer.message == 'switched to patient_in_charge'
         assert stack.run_for(1.5)
+        values = {kv.key: kv.value for kv in drive_status(drive).values}
+        assert values['assist_stiffness'] == 'n/a'
         assert call(stack, probe, topics.STOP_SERVICE).success
         answer = call(stack, probe, topics.set_mode_service(ASSIST))
         assert not answer.success and 'stopped' in answer.message, answer.message
