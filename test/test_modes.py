@@ -12,6 +12,7 @@ import math
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.diagnostics import drive_status
 from exo_pneumatic.ros.mode_manager_node import ModeManager
 from exo_pneumatic.ros.qos import LATCHED_QOS
 import numpy as np
@@ -27,6 +28,7 @@ from std_msgs.msg import String
 
 PATIENT = 'patient_in_charge'
 ROBOT = 'robot_in_charge'
+ASSIST = 'assist_as_needed'
 RATE_HZ = 200.0
 
 MAX_TORQUE_STEP_NM = 0.6
@@ -557,6 +559,48 @@ def test_set_mode_services_answer_whether_the_switch_was_accepted(ros_context):
         stack.shutdown()
 
 
+def test_assist_as_needed_by_request_and_service_refused_while_stopped(ros_context):
+    joint = 'right_j5'
+    targets = topics.stiffness_targets(ASSIST)
+    stack, probe = make_stack(ros_context, [joint], subscriptions={targets: JointState})
+    drive = stack.drives[joint]
+    try:
+        assert stack.run_for(3.5)
+        # its stiffness target (the ceiling of the adaptation) is latched with the others
+        assert stack.spin_until(lambda: probe.last(targets) is not None, 5.0)
+        assert list(probe.last(targets).name) == [joint]
+        assert list(probe.last(targets).effort) == [15.0]
+        assert drive.controller.stiffness_targets[ASSIST] == 15.0
+        request(probe, ASSIST)
+        assert stack.spin_until(lambda: drive.state == 'ok: ' + ASSIST, 10.0), drive.state
+        assert latched_mode(probe) == ASSIST and stack.mode_manager.mode == ASSIST
+        # commanded as in robot_in_charge
+        command(probe, {joint: 0.3})
+        assert stack.spin_until(lambda: drive.controller.command_rad == 0.3, 5.0)
+        # /diagnostics carries the adapted stiffness (n/a in the other modes)
+        values = {kv.key: kv.value for kv in drive_status(drive).values}
+        assert values['assist_stiffness'] == '{:.6g} N m/rad'.format(
+            drive.controller.assist_stiffness_nm_per_rad)
+        assert stack.run_for(1.5)  # past the switch interval
+        answer = call(stack, probe, topics.set_mode_service(PATIENT))
+        assert answer.success and answer.message == 'switched to patient_in_charge'
+        assert stack.run_for(1.5)
+        values = {kv.key: kv.value for kv in drive_status(drive).values}
+        assert values['assist_stiffness'] == 'n/a'
+        assert call(stack, probe, topics.STOP_SERVICE).success
+        answer = call(stack, probe, topics.set_mode_service(ASSIST))
+        assert not answer.success and 'stopped' in answer.message, answer.message
+        request(probe, ASSIST)
+        assert stack.run_for(0.5)
+        assert stack.mode_manager.mode == PATIENT and latched_mode(probe) == PATIENT
+        assert call(stack, probe, topics.RESUME_SERVICE).success
+        answer = call(stack, probe, topics.set_mode_service(ASSIST))
+        assert answer.success and answer.message == 'switched to assist_as_needed'
+        assert stack.spin_until(lambda: drive.state == 'ok: ' + ASSIST, 10.0), drive.state
+    finally:
+        stack.shutdown()
+
+
 def test_stop_holds_every_drive_until_resume_and_the_arm_stays(ros_context):
     joints = ['right_j3', 'right_j4', 'right_j5']
     stack, probe = make_stack(ros_context, joints)
@@ -594,7 +638,8 @@ def test_stop_holds_every_drive_until_resume_and_the_arm_stays(ros_context):
         stack.shutdown()
 
 
-def test_deadman_lapse_falls_back_to_patient_in_charge(ros_context):
+@pytest.mark.parametrize('mode', [ROBOT, ASSIST])
+def test_deadman_lapse_falls_back_to_patient_in_charge(ros_context, mode):
     from std_msgs.msg import Bool
     stack, probe = make_stack(ros_context, ['right_j5'], manager_params={
         'use_sim_time': True, 'deadman_timeout_s': 0.5})
@@ -603,25 +648,26 @@ def test_deadman_lapse_falls_back_to_patient_in_charge(ros_context):
     heartbeat = probe.publisher(Bool, topics.DEADMAN)
     try:
         assert stack.run_for(3.5)
-        # Not held: robot_in_charge refused.
-        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        # Not held: the commanded mode refused.
+        answer = call(stack, probe, topics.set_mode_service(mode))
         assert not answer.success and 'dead-man' in answer.message, answer.message
         # Held (a true every 0.1 s): accepted, and kept while it is held.
         for _ in range(5):
             heartbeat.publish(Bool(data=True))
             assert stack.run_for(0.1)
-        answer = call(stack, probe, topics.set_mode_service(ROBOT))
+        answer = call(stack, probe, topics.set_mode_service(mode))
         assert answer.success, answer.message
         for _ in range(30):
             heartbeat.publish(Bool(data=True))
             assert stack.run_for(0.1)
-        assert manager.mode == ROBOT and drive.controller.mode == ROBOT
+        assert manager.mode == mode and drive.controller.mode == mode
         # Released: within the timeout (plus a cycle) the manager falls back, bumplessly.
         released = stack.plant.plant.time_s
         assert stack.spin_until(lambda: manager.mode == PATIENT, 10.0)
         fallback_after_s = stack.plant.plant.time_s - released
         assert stack.run_for(2.0)
-        print('dead-man released: patient_in_charge after {:.3f} s'.format(fallback_after_s))
+        print('dead-man released in {}: patient_in_charge after {:.3f} s'.format(
+            mode, fallback_after_s))
         assert fallback_after_s <= 0.5 + 0.05
         assert manager.deadman_fallbacks == 1
         assert drive.state == 'ok: ' + PATIENT
