@@ -54,16 +54,25 @@ def test_the_exercise_replaces_the_reach_and_sets_the_robot_phase(path):
         assert before[3] == pytest.approx(after[2])
     assert scenario.phases[:robot] == plain.phases[:robot]
     assert scenario.phases[-1][3] == pytest.approx(scenario.duration_s)
-    assert scenario.mode_requests == [(t2, ex.mode), (t3, PATIENT_IN_CHARGE)]
+    plain_end = plain.phases[robot][3]
+    assert scenario.mode_requests == [
+        (t + shift if t >= plain_end else t, ex.mode if t == t2 else mode)
+        for t, mode in plain.mode_requests]
+    assert (t3, PATIENT_IN_CHARGE) in scenario.mode_requests
     # no reach: nothing on /exo/joint_command from the script; the patient against the robot
     # as long as before, after the exercise
     assert scenario.commands == []
-    (_, p1_end, _), (r_start, r_end, r_mode), (p2_start, p2_end, _) = scenario.motion
+    against_robot = [i for i, segment in enumerate(plain.motion) if t2 <= segment[0] < plain_end]
+    assert len(against_robot) == 1
+    i = against_robot[0]
+    r_start, r_end, r_mode = scenario.motion[i]
     assert r_mode == ex.mode and r_start == pytest.approx(end_s + exercise_play.TAIL_S)
-    assert r_end - r_start == pytest.approx(plain.motion[1][1] - plain.motion[1][0])
-    assert p1_end == plain.motion[0][1]
-    assert (p2_start, p2_end) == pytest.approx((plain.motion[2][0] + shift,
-                                                plain.motion[2][1] + shift))
+    assert r_end - r_start == pytest.approx(plain.motion[i][1] - plain.motion[i][0])
+    assert scenario.motion[:i] == plain.motion[:i]
+    for (a_start, a_end, a_mode), (b_start, b_end, b_mode) in zip(scenario.motion[i + 1:],
+                                                                   plain.motion[i + 1:]):
+        assert (a_start, a_end, a_mode) == (pytest.approx(b_start + shift),
+                                            pytest.approx(b_end + shift), b_mode)
     assert scenario.patient_targets(0.5 * (start_s + end_s)) is None  # relaxed meanwhile
 
 
