@@ -69,10 +69,9 @@ def test_the_exercise_replaces_the_reach_and_sets_the_robot_phase(path):
     assert r_mode == ex.mode and r_start == pytest.approx(end_s + exercise_play.TAIL_S)
     assert r_end - r_start == pytest.approx(plain.motion[i][1] - plain.motion[i][0])
     assert scenario.motion[:i] == plain.motion[:i]
-    for (a_start, a_end, a_mode), (b_start, b_end, b_mode) in zip(scenario.motion[i + 1:],
-                                                                   plain.motion[i + 1:]):
-        assert (a_start, a_end, a_mode) == (pytest.approx(b_start + shift),
-                                            pytest.approx(b_end + shift), b_mode)
+    for after, before in zip(scenario.motion[i + 1:], plain.motion[i + 1:]):
+        assert after[:2] == pytest.approx((before[0] + shift, before[1] + shift))
+        assert after[2] == before[2]
     assert scenario.patient_targets(0.5 * (start_s + end_s)) is None  # relaxed meanwhile
 
 
