@@ -500,3 +500,20 @@ def test_the_subscriptions_remade_while_spinning_have_no_event_handler(ros_conte
     finally:
         executor.shutdown()
         drive.destroy_node()
+
+
+def test_after_the_last_command_nothing_reopens_a_valve_or_changes_the_state(fake):
+    # A stopping stack spins its executor while it waits for the plant's acknowledgements:
+    # samples, bad input and the watchdog still reach the drive then.
+    fake.drive.command_safe_state()
+    assert fake.drive.state == 'hold: drive stopped'
+    fake.spin(0.05)
+    assert fake.last_valves() == (0, 0)
+    for kwargs in ({}, {'pa': 400e3}, {'position': math.nan}, {'pb': -1.0}):
+        for _ in range(10):
+            fake.send(**kwargs)
+    fake.spin(fake.drive.stale_timeout_s * 2.0)  # the watchdog's time to call them stale
+    assert fake.drive.state == 'hold: drive stopped'
+    assert fake.last_valves() == (0, 0)
+    states = [msg.data for _, msg in fake.probe.messages[topics.joint_topic(JOINT, 'drive_state')]]
+    assert states[-1] == 'hold: drive stopped', states

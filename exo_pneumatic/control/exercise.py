@@ -26,6 +26,7 @@ rclpy, no messages.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from collections.abc import Mapping
 from collections.abc import Sequence
 import dataclasses
@@ -168,30 +169,28 @@ class Exercise:
         """
         times = []
         positions = []
-        t = 0.0
-        for _ in range(self.repetitions):
-            for waypoint in self.waypoints:
-                t += waypoint.duration_s
-                times.append(t)
-                positions.append(waypoint.positions_rad)
-                if waypoint.hold_s > 0.0:
-                    t += waypoint.hold_s
-                    times.append(t)
-                    positions.append(waypoint.positions_rad)
+        for arrival_s, hold_s, position in self._timeline():
+            times.append(arrival_s)
+            positions.append(position)
+            if hold_s > 0.0:
+                times.append(arrival_s + hold_s)
+                positions.append(position)
         return np.array(times, dtype=float), np.array(positions, dtype=float)
 
     def arrivals(self) -> tuple[np.ndarray, np.ndarray]:
         """Return each waypoint's arrival time from the start, s, and its positions, rad."""
-        times = []
-        positions = []
+        timeline = list(self._timeline())
+        return (np.array([arrival for arrival, _, _ in timeline], dtype=float),
+                np.array([position for _, _, position in timeline], dtype=float))
+
+    def _timeline(self) -> Iterator[tuple[float, float, tuple[float, ...]]]:
+        """Yield ``(arrival_s, hold_s, positions_rad)`` of every waypoint, repetitions unrolled."""
         t = 0.0
         for _ in range(self.repetitions):
             for waypoint in self.waypoints:
                 t += waypoint.duration_s
-                times.append(t)
-                positions.append(waypoint.positions_rad)
+                yield t, waypoint.hold_s, waypoint.positions_rad
                 t += waypoint.hold_s
-        return np.array(times, dtype=float), np.array(positions, dtype=float)
 
     def waypoints_request(self, ranges: Mapping[str, trajectory.JointRange]
                           ) -> trajectory.Waypoints:

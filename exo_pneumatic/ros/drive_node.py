@@ -212,6 +212,7 @@ class JointDrive(LifecycleNode):
         self.restarts_seen = 0
         self._cycle = 0
         self._state = None
+        self._stopped_for_good = False  # command_safe_state ran: the process is going away
         self.last_output = None
         self.cycles = 0
         self.joint_states_received = 0
@@ -650,6 +651,8 @@ class JointDrive(LifecycleNode):
         if message is None:  # not two plain ints 0-3: validate_code says which is wrong
             codes = (valves.validate_code(code_a), valves.validate_code(code_b))
             message = VALVE_MESSAGES[codes]
+        if self._stopped_for_good and codes != (valves.CLOSED, valves.CLOSED):
+            return  # after the last command (closed) nothing may open a valve again
         if now is None:
             now = self._now_s()
         if (force or codes != self.last_valves
@@ -685,6 +688,8 @@ class JointDrive(LifecycleNode):
         self._pub_diagnostics.publish(msg)
 
     def _publish_state(self, state):
+        if self._stopped_for_good:
+            return  # 'hold: drive stopped' is the last word, whatever the ack wait still runs
         if state != self._state:
             self._state = state
             self._pub_state.publish(String(data=state))
@@ -718,6 +723,10 @@ class JointDrive(LifecycleNode):
         self.controller.hold()
         self._publish_valves(valves.CLOSED, valves.CLOSED, force=True)
         self._publish_state('hold: drive stopped')
+        # The ack wait that follows still runs callbacks (a stack spins its executor for the
+        # plant's acknowledgements): no sample, watchdog or fault may reopen a valve or
+        # publish another state.
+        self._stopped_for_good = True
 
     def wait_valves_acked(self, timeout_s):
         """
