@@ -75,10 +75,15 @@ def steady_stiffness_nm_per_rad(error_rad: float, settings: AssistSettings,
 
     :raises ValueError: for a non-finite error or bad bounds.
     """
-    excess = max(abs(finite('error_rad', error_rad)) - settings.deadband_rad, 0.0)
+    excess = _excess(error_rad, settings)
     low, high = _bounds(min_stiffness_nm_per_rad, max_stiffness_nm_per_rad)
     return min(max(low + settings.gain_nm_per_rad2_s * excess * settings.forgetting_time_s,
                    low), high)
+
+
+def _excess(error_rad: float, settings: AssistSettings) -> float:
+    """Return how far the tracking error is beyond the deadband, rad (>= 0)."""
+    return max(abs(finite('error_rad', error_rad)) - settings.deadband_rad, 0.0)
 
 
 def _bounds(low: float, high: float) -> tuple[float, float]:
@@ -104,7 +109,7 @@ def adapt_stiffness(stiffness_nm_per_rad: float, error_rad: float, dt_s: float,
     low, high = _bounds(min_stiffness_nm_per_rad, max_stiffness_nm_per_rad)
     stiffness = min(max(finite('stiffness_nm_per_rad', stiffness_nm_per_rad), low), high)
     f = forgetting_factor(dt_s, settings.forgetting_time_s)
-    excess = max(abs(finite('error_rad', error_rad)) - settings.deadband_rad, 0.0)
+    excess = _excess(error_rad, settings)
     # The exact solution over the cycle with the error held: Emken's f u + g e.
     target = (low + (stiffness - low) * f
               + settings.gain_nm_per_rad2_s * excess * settings.forgetting_time_s * (1.0 - f))

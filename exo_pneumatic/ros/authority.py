@@ -64,6 +64,21 @@ def conflict(node, topic, own=False, same_name_is_ghost=False):
     return 'conflict: {} publishers of {}: {}'.format(len(distinct), topic, ', '.join(distinct))
 
 
+def nodes_named(node, names):
+    """
+    Return the full names of the nodes ``node`` can see whose name is in ``names``, sorted.
+
+    ``node`` itself is left out.  Node names are known as soon as a participant is, before
+    the endpoints of a whole stack have been announced.
+    """
+    wanted = set(names)
+    mine = full_name(node.get_namespace(), node.get_name())
+    found = {full_name(namespace, name)
+             for name, namespace in node.get_node_names_and_namespaces() if name in wanted}
+    found.discard(mine)
+    return sorted(found)
+
+
 def running_stack(node, joints, with_plant=True):
     """
     Return the full names of the nodes of a running stack that ``node`` can see.
@@ -74,11 +89,7 @@ def running_stack(node, joints, with_plant=True):
     wanted = set(STACK_NODE_NAMES) | {'{}_drive'.format(joint) for joint in joints}
     if not with_plant:
         wanted.discard('sim_plant')
-    mine = full_name(node.get_namespace(), node.get_name())
-    found = {full_name(namespace, name)
-             for name, namespace in node.get_node_names_and_namespaces() if name in wanted}
-    found.discard(mine)
-    return sorted(found)
+    return nodes_named(node, wanted)
 
 
 def wait_for_discovery(predicate, wait_s, poll_s=0.05):

@@ -440,6 +440,12 @@ def start_live_view(stack, options):
     return view
 
 
+def already_running(running):
+    """Say that the stack of nodes ``running`` (full names) runs on this ROS domain."""
+    return 'a stack already runs on ROS_DOMAIN_ID {}: {}'.format(
+        os.environ.get('ROS_DOMAIN_ID', '0'), ', '.join(running))
+
+
 def find_running_stack(context, joints, wait_s, with_plant=True):
     """
     Look, for up to ``wait_s``, for nodes of a stack already running on the domain.
@@ -468,9 +474,8 @@ def main(args=None):
                                          with_plant=not options.no_plant)
             spinning.check_stop()
             if running:
-                print('bringup: a stack already runs on ROS_DOMAIN_ID {}: {}. Stop it, use '
-                      'another domain, or pass --allow-existing (both stacks then hold).'.format(
-                          os.environ.get('ROS_DOMAIN_ID', '0'), ', '.join(running)),
+                print('bringup: {}. Stop it, use another domain, or pass --allow-existing '
+                      '(both stacks then hold).'.format(already_running(running)),
                       file=sys.stderr)
                 return 2
         stack = Stack(joints=arm_joints(options.arms), realtime=not options.fast,

@@ -123,6 +123,16 @@ STIFFNESS_MODES = {'patient_stiffness_nm_per_rad': PATIENT_IN_CHARGE,
                    'assist.max_stiffness_nm_per_rad': ASSIST_AS_NEEDED}
 """The tuning parameters that, when set, also set that mode's stiffness target."""
 
+
+def _with(values, table, params):
+    """Return ``values`` (``{field: value}``) updated by the ``params`` that ``table`` names."""
+    updated = dict(values)
+    for param in params:
+        if param.name in table:
+            updated[table[param.name][0]] = param.value
+    return updated
+
+
 FAULT_MONITOR_DESCRIPTION = 'fault detection threshold (docs/reliability.md)'
 
 # parameter -> (JointDrive attribute, default, description, low, high, read only)
@@ -196,20 +206,6 @@ class DriveParameters:
                              assist=AssistSettings(**(self.assist if assist is None else assist)),
                              **tuning)
 
-    def _tuning_with(self, params):
-        tuning = dict(self.tuning)
-        for param in params:
-            if param.name in TUNING:
-                tuning[TUNING[param.name][0]] = param.value
-        return tuning
-
-    def _assist_with(self, params):
-        assist = dict(self.assist)
-        for param in params:
-            if param.name in ASSIST:
-                assist[ASSIST[param.name][0]] = param.value
-        return assist
-
     def validate(self, params):
         """
         Accept or reject a set (the on-set-parameters callback), changing nothing.
@@ -221,7 +217,8 @@ class DriveParameters:
         :returns: a ``SetParametersResult``.
         """
         try:
-            self._settings(self._tuning_with(params), self._assist_with(params))
+            self._settings(_with(self.tuning, TUNING, params),
+                           _with(self.assist, ASSIST, params))
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
@@ -237,8 +234,8 @@ class DriveParameters:
         :param params: the :class:`rclpy.parameter.Parameter` list that was set.
         """
         node = self.node
-        self.tuning = self._tuning_with(params)
-        self.assist = self._assist_with(params)
+        self.tuning = _with(self.tuning, TUNING, params)
+        self.assist = _with(self.assist, ASSIST, params)
         self.settings = self._settings(self.tuning)
         node.settings = self.settings
         node.controller.settings = self.settings

@@ -314,10 +314,7 @@ def other_mode_publishers(context, wait_s, node_name='mode_manager'):
     def others():
         # Until its node's name has been discovered too, an endpoint has no name to give.
         named = authority.named_publishers(probe, topics.MODE)
-        namesakes = [authority.full_name(namespace, name)
-                     for name, namespace in probe.get_node_names_and_namespaces()
-                     if name == node_name]
-        return sorted(set(named) | set(namesakes))
+        return sorted(set(named) | set(authority.nodes_named(probe, [node_name])))
     try:
         return (authority.wait_for_discovery(others, wait_s)
                 or authority.publisher_names(probe, topics.MODE))

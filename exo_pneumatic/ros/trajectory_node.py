@@ -450,9 +450,7 @@ def _refuse_a_second_follower():
     probe = Node('exo_trajectory_follower_probe')
     try:
         others = authority.wait_for_discovery(
-            lambda: [authority.full_name(ns, name)
-                     for name, ns in probe.get_node_names_and_namespaces()
-                     if name == NODE_NAME], DISCOVERY_WAIT_S)
+            lambda: authority.nodes_named(probe, [NODE_NAME]), DISCOVERY_WAIT_S)
     finally:
         probe.destroy_node()
     if others:

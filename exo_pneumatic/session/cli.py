@@ -31,6 +31,7 @@ from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros.bringup import add_live_view_arguments
+from exo_pneumatic.ros.bringup import already_running
 from exo_pneumatic.ros.bringup import DISCOVERY_WAIT_S
 from exo_pneumatic.ros.bringup import find_running_stack
 from exo_pneumatic.ros.bringup import Stack
@@ -114,9 +115,8 @@ def _refusal_to_share(context, options):
     """Return why a shared session must not start (a stack runs on the domain), or None."""
     running = find_running_stack(context, arm_joints(options.arms), DISCOVERY_WAIT_S)
     if running:
-        return ('a stack already runs on ROS_DOMAIN_ID {}: {}. Stop it, use another domain or '
-                '--graph private.'.format(os.environ.get('ROS_DOMAIN_ID', '0'),
-                                          ', '.join(running)))
+        return '{}. Stop it, use another domain or --graph private.'.format(
+            already_running(running))
     return None
 
 
