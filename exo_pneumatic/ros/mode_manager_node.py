@@ -75,8 +75,10 @@ DEFAULT_STIFFNESS_NM_PER_RAD = {PATIENT_IN_CHARGE: 0.0, ROBOT_IN_CHARGE: 15.0,
                                 ASSIST_AS_NEEDED: 15.0}
 """Stiffness targets per mode, N m/rad; assist_as_needed's is the ceiling it adapts up to."""
 
-DISCOVERY_WAIT_S = 2.5
-"""How long ``mode_manager`` looks for another publisher of ``/exo/mode`` before starting, s."""
+DISCOVERY_WAIT_S = 5.0
+"""How long ``mode_manager`` looks for another mode authority before starting, s (it stops
+looking as soon as it finds one).  Longer than bringup's: on a loaded machine a full CI run
+once saw no name of a running stack within 2.5 s, and a manager starts once a session."""
 
 PENDING_CHECK_PERIOD_S = 0.02
 """How often a coalesced request and the dead-man are checked, s (node clock)."""

@@ -32,7 +32,6 @@ from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros.bringup import add_live_view_arguments
 from exo_pneumatic.ros.bringup import already_running
-from exo_pneumatic.ros.bringup import DISCOVERY_WAIT_S
 from exo_pneumatic.ros.bringup import find_running_stack
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.bringup import stack_parameters_help
@@ -47,6 +46,11 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.utilities import remove_ros_args
+
+
+SHARED_DISCOVERY_WAIT_S = 5.0
+"""How long ``session --graph shared`` looks for a running stack first, s (it stops looking as
+soon as it finds one; bringup's 2.5 s once saw nothing on a loaded machine)."""
 
 
 def build_parser():
@@ -113,7 +117,7 @@ def build_parser():
 
 def _refusal_to_share(context, options):
     """Return why a shared session must not start (a stack runs on the domain), or None."""
-    running = find_running_stack(context, arm_joints(options.arms), DISCOVERY_WAIT_S)
+    running = find_running_stack(context, arm_joints(options.arms), SHARED_DISCOVERY_WAIT_S)
     if running:
         return '{}. Stop it, use another domain or --graph private.'.format(
             already_running(running))
