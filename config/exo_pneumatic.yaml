@@ -27,6 +27,15 @@
     robot_max_velocity_rad_s: 0.6  # speed of the robot_in_charge set position, rad/s
     robot_max_acceleration_rad_s2: 2.0  # the robot set position decelerates into its goal at this rate, rad/s^2 (0 = no ramp)
     slow_zone_rad: 0.15  # robot_in_charge slows within this distance of the range ends, rad
+    # patient_in_charge torque servo: Q_p = Q_comp(q) - g_b b q' - g_c F_c tanh(q'/v_c) - g_J J q''
+    patient_viscous_gain: 0.5  # fraction of the joint's viscous friction cancelled
+    patient_coulomb_gain: 0.5  # fraction of the joint's Coulomb friction cancelled
+    patient_inertia_gain: 0.5  # fraction of the joint's inertia cancelled (filtered acceleration)
+    coulomb_velocity_rad_s: 0.05  # v_c of the Coulomb compensation, rad/s
+    acceleration_filter_s: 0.02  # time constant of the acceleration low-pass filter, s
+    patient_tolerance_pa: 1500.0  # tolerance of the patient_in_charge torque servo, Pa
+    patient_hold_stiffness_nm_per_rad: 1.0  # spring towards an anchor dragged along beyond the band, N m/rad
+    patient_hold_band_rad: 0.05  # the anchor follows the joint this far behind, rad
     control_rate_hz: 200.0  # drive control rate, Hz
     stale_timeout_s: 0.025  # inputs older than this -> safe state (valves closed), s
     valve_keepalive_s: 0.04  # valves sent on change and at least this often, s (0 = every cycle)

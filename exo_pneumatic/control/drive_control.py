@@ -98,6 +98,21 @@ class DriveSettings:
         rate, rad/s^2 (a stiff spring behind a stopping set position would overshoot).
     :param degraded_stiffness_nm_per_rad: with a line lost, the torque servo of the other line
         adds this spring towards the position where the loss was found, N m/rad.
+    :param patient_viscous_gain: fraction of the joint's viscous friction (its
+        ``JointSpec.viscous_nms_per_rad``) the patient_in_charge torque servo cancels.
+    :param patient_coulomb_gain: fraction of the joint's Coulomb friction
+        (``JointSpec.coulomb_nm``) the patient_in_charge torque servo cancels.
+    :param patient_inertia_gain: fraction of the joint's inertia (``JointSpec.inertia_kgm2``)
+        the patient_in_charge torque servo cancels, on the filtered acceleration.
+    :param coulomb_velocity_rad_s: the Coulomb compensation is ``F_c tanh(q' / this)``, rad/s.
+    :param acceleration_filter_s: time constant of the low-pass filter on the acceleration
+        differentiated from the measured velocity, s.
+    :param patient_tolerance_pa: the tolerance of the patient_in_charge torque servo, Pa.
+    :param patient_hold_stiffness_nm_per_rad: the torque servo's spring towards an anchor that
+        the joint drags along once further than ``patient_hold_band_rad`` from it, N m/rad:
+        it holds a relaxed arm against the servo's own torque error (a valve pulse is
+        coarser than the friction), at most ``stiffness x band`` while the joint moves.
+    :param patient_hold_band_rad: see ``patient_hold_stiffness_nm_per_rad``, rad.
     """
 
     geometry: DriveGeometry = PAPER_GEOMETRY
@@ -115,6 +130,14 @@ class DriveSettings:
     slow_zone_rad: float = 0.15
     robot_max_acceleration_rad_s2: float = 2.0
     degraded_stiffness_nm_per_rad: float = 5.0
+    patient_viscous_gain: float = 0.5
+    patient_coulomb_gain: float = 0.5
+    patient_inertia_gain: float = 0.5
+    coulomb_velocity_rad_s: float = 0.05
+    acceleration_filter_s: float = 0.02
+    patient_tolerance_pa: float = 1.5e3
+    patient_hold_stiffness_nm_per_rad: float = 1.0
+    patient_hold_band_rad: float = 0.05
 
     def __post_init__(self) -> None:
         if not isinstance(self.geometry, DriveGeometry):
@@ -122,7 +145,9 @@ class DriveSettings:
         finite_fields(self, (f.name for f in dataclasses.fields(self) if f.name != 'geometry'),
                       minimum=0.0)
         finite_fields(self, ('tolerance_pa', 'control_period_s', 'max_torque_step_nm',
-                             'ramp_rate_pa_s'), minimum=0.0, open_min=True)
+                             'ramp_rate_pa_s', 'coulomb_velocity_rad_s',
+                             'acceleration_filter_s', 'patient_tolerance_pa'), minimum=0.0,
+                      open_min=True)
         p_atm = self.geometry.p_atm_pa
         if not self.p_floor_pa < p_atm < self.p_ceil_pa:
             raise ValueError('need p_floor_pa < p_atm < p_ceil_pa, got {} < {} < {}'.format(
@@ -210,6 +235,10 @@ class DriveController:
         self._last_time_s: float | None = None
         self.lost_lines: frozenset[int] = frozenset()
         self.degraded_hold_rad: float | None = None
+        self.acceleration_rad_s2 = 0.0
+        self.hold_anchor_rad: float | None = None
+        self._last_velocity: float | None = None
+        self._goal_at_resync = False
 
     # -- inputs -----------------------------------------------------------------------------
 
@@ -220,8 +249,14 @@ class DriveController:
         :raises ValueError: for an unknown mode.
         """
         if mode == ROBOT_IN_CHARGE and self.mode != ROBOT_IN_CHARGE:
-            # Without a command the robot holds where the patient left the joint.
+            # Without a command the robot holds where the patient left the joint.  The torque
+            # servo of patient_in_charge leaves pressures that no trapped reference explains:
+            # re-trap where the joint is (the next step), and hold there.
             self.robot_goal_rad = self.set_position_rad
+            self.reference = None
+            self._goal_at_resync = True
+        if mode == PATIENT_IN_CHARGE and self.mode != PATIENT_IN_CHARGE:
+            self.hold_anchor_rad = None
         self.mode = validate_mode(mode)
         if mode == PATIENT_IN_CHARGE:
             self.command_rad = None
@@ -237,6 +272,7 @@ class DriveController:
             raise ValueError('commanded position must be finite, got {!r}'.format(position_rad))
         self.command_rad = self.spec.clamp(position_rad)
         self.robot_goal_rad = self.command_rad
+        self._goal_at_resync = False
         return self.command_rad
 
     def set_stiffness_target(self, mode: str, stiffness_nm_per_rad: float) -> None:
@@ -258,6 +294,7 @@ class DriveController:
         :returns: the valve codes ``(0, 0)``.
         """
         self.reference = None
+        self.hold_anchor_rad = None
         self._valves = [CLOSED, CLOSED]
         self._last_pressure = [None, None]
         return CLOSED, CLOSED
@@ -299,6 +336,7 @@ class DriveController:
         if last is not None and time_s > last:
             dt = min(time_s - last, 10.0 * dt)
         self._last_time_s = time_s
+        self._filter_acceleration(velocity_rad_s, dt)
         if len(self.lost_lines) == 1:
             return self._step_degraded(position_rad, pa_pa, pb_pa)
 
@@ -306,6 +344,9 @@ class DriveController:
         ref = self.reference
         if ref is None:
             ref = self._resync(position_rad, pa_pa, pb_pa)
+            if self._goal_at_resync:
+                self.robot_goal_rad = self.set_position_rad
+                self._goal_at_resync = False
         elif mode == PATIENT_IN_CHARGE:
             if abs(position_rad - self.set_position_rad) > s.follow_threshold_rad:
                 ref = self._resync(position_rad, pa_pa, pb_pa)
@@ -324,6 +365,9 @@ class DriveController:
         ref_b_open = ref.b_open
         p_atm = geometry.p_atm_pa
         tolerance = s.tolerance_pa
+        c = geom.torque_per_pa
+        patient = mode == PATIENT_IN_CHARGE
+        servo_line = None
         floor = s.p_floor_pa
         ceil = s.p_ceil_pa
         damping_pa = 0.0
@@ -344,12 +388,37 @@ class DriveController:
             # stiffness, the sum).  While a line lags (vacuum is slow near the floor) the
             # torque still holds the arm; the stiffness arrives a little later.
             difference = ref_pa - ref_pb
-            if difference >= 0.0:
+            if patient:
+                servo_line = 0 if difference >= 0.0 else 1
+                # patient_in_charge: the higher line servoes the torque the joint needs to
+                # move freely where it is (gravity at q, friction, inertia), not the trapped
+                # air's torque at this deviation, whose spring the patient would feel.
+                servo = self.transparent_torque_nm(position_rad, velocity_rad_s) / c
+                if difference >= 0.0:
+                    target_pa = _clamp(pb_pa + servo, floor, ceil)
+                else:
+                    target_pb = _clamp(pa_pa - servo, floor, ceil)
+            elif difference >= 0.0:
                 target_pa = _clamp(pb_pa + difference, floor, ceil)
             else:
                 target_pb = _clamp(pa_pa - difference, floor, ceil)
-        valve_a = self._line_valve(0, a_open, target_pa, pa_pa)
-        valve_b = self._line_valve(1, b_open, target_pb, pb_pa)
+        elif patient and a_open != b_open:
+            # One line at atmosphere: the closed one servoes the torque against it.
+            servo = self.transparent_torque_nm(position_rad, velocity_rad_s) / c
+            if a_open:
+                target_pb = _clamp(pa_pa - servo, floor, ceil)
+            else:
+                target_pa = _clamp(pb_pa + servo, floor, ceil)
+        band = s.patient_tolerance_pa if patient else tolerance
+        valve_a = self._line_valve(0, a_open, target_pa, pa_pa, band)
+        valve_b = self._line_valve(1, b_open, target_pb, pb_pa, band)
+        if patient and servo_line is not None and valve_a != CLOSED and valve_b != CLOSED:
+            # One pulse per cycle: the stiffness line waits while the torque line moves, else
+            # two pulses in one cycle would add up to a torque step.
+            if servo_line == 0:
+                valve_b = self._valves[1] = CLOSED
+            else:
+                valve_a = self._valves[0] = CLOSED
 
         # torque_at_pressures_nm rejects negative pressures, so the stiffness below needs no
         # clamp at 0.
@@ -378,11 +447,11 @@ class DriveController:
         targets = [math.nan, math.nan]
         if 0 in self.lost_lines:
             targets[1] = self._clip(pa_pa - torque / c)
-            codes[1] = self._line_valve(1, False, targets[1], pb_pa)
+            codes[1] = self._line_valve(1, False, targets[1], pb_pa, self.settings.tolerance_pa)
             self._valves[0] = CLOSED
         else:
             targets[0] = self._clip(pb_pa + torque / c)
-            codes[0] = self._line_valve(0, False, targets[0], pa_pa)
+            codes[0] = self._line_valve(0, False, targets[0], pa_pa, self.settings.tolerance_pa)
             self._valves[1] = CLOSED
         stiffness = stiffness_at_pressures_nm_per_rad(
             max(pa_pa, 0.0), max(pb_pa, 0.0), 0.0, geom, a_open=0 in self.lost_lines,
@@ -394,7 +463,42 @@ class DriveController:
             set_position_rad=self.set_position_rad, tracking_error_rad=math.nan,
             reference_torque_nm=torque)
 
+    def transparent_torque_nm(self, position_rad: float, velocity_rad_s: float) -> float:
+        """
+        Return the torque ``Q_p`` that lets the joint move freely where it is, N m.
+
+        ``Q_p = Q_comp(q) - g_b b q' - g_c F_c tanh(q' / v_c) - g_J J q''``: gravity
+        compensation at the joint's angle, minus the fractions ``patient_*_gain`` of the
+        joint's own friction and inertia (its :class:`JointSpec`), on the measured velocity
+        and the filtered acceleration (:attr:`acceleration_rad_s2`).  ``Q_p`` pushes towards
+        -q (it holds the segment up), so helping a motion means taking torque off.
+        """
+        s = self.settings
+        spec = self.spec
+        band = s.patient_hold_band_rad
+        anchor = self.hold_anchor_rad
+        anchor = position_rad if anchor is None else _clamp(
+            anchor, position_rad - band, position_rad + band)
+        self.hold_anchor_rad = anchor
+        torque = self.gravity.compensation_nm(spec.clamp(position_rad))
+        torque += s.patient_hold_stiffness_nm_per_rad * (position_rad - anchor)
+        torque -= s.patient_viscous_gain * spec.viscous_nms_per_rad * velocity_rad_s
+        torque -= s.patient_coulomb_gain * spec.coulomb_nm * math.tanh(
+            velocity_rad_s / s.coulomb_velocity_rad_s)
+        torque -= s.patient_inertia_gain * spec.inertia_kgm2 * self.acceleration_rad_s2
+        return torque
+
     # -- internals --------------------------------------------------------------------------
+
+    def _filter_acceleration(self, velocity_rad_s: float, dt: float) -> None:
+        """Differentiate the measured velocity through a first-order low-pass filter."""
+        last = self._last_velocity
+        self._last_velocity = velocity_rad_s
+        if last is None or dt <= 0.0:
+            return
+        raw = (velocity_rad_s - last) / dt
+        self.acceleration_rad_s2 += dt / (self.settings.acceleration_filter_s + dt) * (
+            raw - self.acceleration_rad_s2)
 
     def _clip(self, pressure_pa: float) -> float:
         return _clamp(pressure_pa, self.settings.p_floor_pa, self.settings.p_ceil_pa)
@@ -484,7 +588,8 @@ class DriveController:
                                        b_open, p_atm if b_open else pb0)
         return self.reference
 
-    def _line_valve(self, line: int, is_open: bool, target_pa: float, measured_pa: float) -> int:
+    def _line_valve(self, line: int, is_open: bool, target_pa: float, measured_pa: float,
+                    tolerance_pa: float) -> int:
         """Return the valve code that brings ``line`` to its reference (bang-bang, trapping)."""
         s = self.settings
         p_atm = s.geometry.p_atm_pa
@@ -499,7 +604,7 @@ class DriveController:
             code = ATMOSPHERE
         else:
             error = target_pa - measured_pa
-            band = 0.25 * s.tolerance_pa
+            band = 0.25 * tolerance_pa
             # Atmosphere is free air, but it fills a line only up to p_atm - margin and vents
             # it only down to p_atm + margin: beyond, supply or vacuum takes over at once.
             margin = ATMOSPHERE_MARGIN_PA
@@ -518,7 +623,7 @@ class DriveController:
                 code = CLOSED if done else empty
             else:
                 code = CLOSED
-            if code == CLOSED and abs(error) > s.tolerance_pa:
+            if code == CLOSED and abs(error) > tolerance_pa:
                 code = fill if error > 0.0 else empty
         # Hard limits: never feed supply above the ceiling, nor pull vacuum below the floor.
         if code == SUPPLY and measured_pa >= s.p_ceil_pa:

@@ -37,7 +37,7 @@ from rcl_interfaces.msg import SetParametersResult
 JOINT_DESCRIPTION = 'the joint this drive runs: left_j1 ... right_j6'
 
 SPEC_FIELDS = ('lower_rad', 'upper_rad', 'stroke_centre_rad', 'set_position_rad', 'mass_kg',
-               'com_m', 'horizontal_rad')
+               'com_m', 'horizontal_rad', 'inertia_kgm2', 'viscous_nms_per_rad', 'coulomb_nm')
 """The :class:`~exo_pneumatic.model.joints.JointSpec` fields a drive declares (read-only)."""
 
 # parameter -> (JointDrive attribute, default, description, low, high, read only)
@@ -89,6 +89,31 @@ TUNING = {
     'slow_zone_rad': ('slow_zone_rad', 0.15,
                       'robot_in_charge slows within this distance of the range ends, rad',
                       0.0, 1.0),
+    'patient_viscous_gain': ('patient_viscous_gain', 0.5,
+                             "fraction of the joint's viscous friction the patient_in_charge "
+                             'torque servo cancels', 0.0, 1.0),
+    'patient_coulomb_gain': ('patient_coulomb_gain', 0.5,
+                             "fraction of the joint's Coulomb friction the patient_in_charge "
+                             'torque servo cancels', 0.0, 1.0),
+    'patient_inertia_gain': ('patient_inertia_gain', 0.5,
+                             "fraction of the joint's inertia the patient_in_charge torque "
+                             'servo cancels (filtered acceleration)', 0.0, 1.0),
+    'coulomb_velocity_rad_s': ('coulomb_velocity_rad_s', 0.05,
+                               "the Coulomb compensation is F_c tanh(q' / this), rad/s",
+                               0.001, 1.0),
+    'acceleration_filter_s': ('acceleration_filter_s', 0.02,
+                              'time constant of the low-pass filter on the acceleration, s',
+                              0.001, 1.0),
+    'patient_tolerance_pa': ('patient_tolerance_pa', 1.5e3,
+                             'tolerance of the patient_in_charge torque servo, Pa', 100.0,
+                             50e3),
+    'patient_hold_stiffness_nm_per_rad': ('patient_hold_stiffness_nm_per_rad', 1.0,
+                                          'patient_in_charge spring towards an anchor the '
+                                          'joint drags along beyond the hold band (holds a '
+                                          'relaxed arm), N m/rad', 0.0, 20.0),
+    'patient_hold_band_rad': ('patient_hold_band_rad', 0.05,
+                              'the anchor of that spring follows the joint this far behind, '
+                              'rad', 0.0, 0.5),
 }
 
 STIFFNESS_MODES = {'patient_stiffness_nm_per_rad': PATIENT_IN_CHARGE,
