@@ -237,6 +237,8 @@ class DriveController:
         self.degraded_hold_rad: float | None = None
         self.acceleration_rad_s2 = 0.0
         self.hold_anchor_rad: float | None = None
+        # the torque the patient_in_charge servo regulates to now (None: start from measured)
+        self._servo_torque_nm: float | None = None
         self._last_velocity: float | None = None
         self._goal_at_resync = False
 
@@ -257,6 +259,7 @@ class DriveController:
             self._goal_at_resync = True
         if mode == PATIENT_IN_CHARGE and self.mode != PATIENT_IN_CHARGE:
             self.hold_anchor_rad = None
+            self._servo_torque_nm = None
         self.mode = validate_mode(mode)
         if mode == PATIENT_IN_CHARGE:
             self.command_rad = None
@@ -344,6 +347,7 @@ class DriveController:
         ref = self.reference
         if ref is None:
             ref = self._resync(position_rad, pa_pa, pb_pa)
+            self._servo_torque_nm = None
             if self._goal_at_resync:
                 self.robot_goal_rad = self.set_position_rad
                 self._goal_at_resync = False
@@ -368,6 +372,9 @@ class DriveController:
         c = geom.torque_per_pa
         patient = mode == PATIENT_IN_CHARGE
         servo_line = None
+        servo = 0.0
+        if patient:
+            servo = self._servo_torque(position_rad, velocity_rad_s, pa_pa, pb_pa, dt) / c
         floor = s.p_floor_pa
         ceil = s.p_ceil_pa
         damping_pa = 0.0
@@ -393,7 +400,6 @@ class DriveController:
                 # patient_in_charge: the higher line servoes the torque the joint needs to
                 # move freely where it is (gravity at q, friction, inertia), not the trapped
                 # air's torque at this deviation, whose spring the patient would feel.
-                servo = self.transparent_torque_nm(position_rad, velocity_rad_s) / c
                 if difference >= 0.0:
                     target_pa = _clamp(pb_pa + servo, floor, ceil)
                 else:
@@ -404,7 +410,6 @@ class DriveController:
                 target_pb = _clamp(pa_pa - difference, floor, ceil)
         elif patient and a_open != b_open:
             # One line at atmosphere: the closed one servoes the torque against it.
-            servo = self.transparent_torque_nm(position_rad, velocity_rad_s) / c
             if a_open:
                 target_pb = _clamp(pa_pa - servo, floor, ceil)
             else:
@@ -489,6 +494,26 @@ class DriveController:
         return torque
 
     # -- internals --------------------------------------------------------------------------
+
+    def _servo_torque(self, position_rad: float, velocity_rad_s: float, pa_pa: float,
+                      pb_pa: float, dt: float) -> float:
+        """
+        Return the torque the patient_in_charge servo regulates to this cycle, N m.
+
+        :meth:`transparent_torque_nm`, approached from the measured torque after a resync or a
+        mode switch at most as fast as a reference ramps (``ramp_rate_pa_s``,
+        ``max_torque_step_nm``), so that taking over steps nothing.
+        """
+        s = self.settings
+        c = self._geometry_at_set.torque_per_pa
+        wanted = self.transparent_torque_nm(position_rad, velocity_rad_s)
+        current = self._servo_torque_nm
+        if current is None:
+            current = (pa_pa - pb_pa) * c
+        step = min(s.max_torque_step_nm, s.ramp_rate_pa_s * dt * c)
+        current = _clamp(wanted, current - step, current + step)
+        self._servo_torque_nm = current
+        return current
 
     def _filter_acceleration(self, velocity_rad_s: float, dt: float) -> None:
         """Differentiate the measured velocity through a first-order low-pass filter."""
