@@ -2,7 +2,8 @@
 The main job, ``session``: its timeline, its metrics, and the command end to end.
 
 The end-to-end run is the real command in a subprocess (``python -m exo_pneumatic session
---duration 20 --arms right``, about 20-30 s on two cores); its bag is read back with rosbags.
+--arms right``: the default scenario and duration, 30 s, about 30-50 s on two cores); its bag
+is read back with rosbags.
 """
 
 import json
@@ -21,7 +22,9 @@ import pytest
 
 PATIENT = 'patient_in_charge'
 ROBOT = 'robot_in_charge'
-DURATION_S = 20.0
+DURATION_S = 30.0
+TRANSPARENCY_RMS_NM = 0.19
+"""The interaction torque RMS the patient may feel on a moving joint in patient_in_charge."""
 PLOTS = ('positions', 'pressures', 'effort', 'stiffness', 'interaction_torque')
 
 
@@ -102,6 +105,38 @@ def test_stiffness_from_motion_recovers_the_slope_despite_re_traps(stiffness):
         pytest.approx(stiffness, rel=1e-9)
     assert session_report.stiffness_from_motion(
         np.full(t.size, 0.3), np.full(t.size, 0.3), effort, 0.0) is None
+
+
+def _multi_tone(duration_s=20.0, rate_hz=200.0):
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    tones = ((0.3, 0.25, 0.0), (0.05, 1.3, 0.4), (0.02, 3.1, 1.0))
+    q = sum(a * np.sin(2 * np.pi * f * t + p) for a, f, p in tones) + 0.1
+    v = sum(a * 2 * np.pi * f * np.cos(2 * np.pi * f * t + p) for a, f, p in tones)
+    acc = sum(-a * (2 * np.pi * f) ** 2 * np.sin(2 * np.pi * f * t + p) for a, f, p in tones)
+    return t, q, v, acc
+
+
+@pytest.mark.parametrize('k, b, m', [(0.8, 0.15, 0.06), (15.0, 0.3, 0.12), (-0.5, 0.05, 0.02)])
+def test_interaction_impedance_recovers_known_k_b_m(k, b, m):
+    t, q, v, acc = _multi_tone()
+    torque = k * (q - q.mean()) + b * v + m * acc + 0.3
+    torque[100] = math.nan  # a lost sample is left out
+    fit = session_report.interaction_impedance(t, q, v, torque)
+    assert fit['stiffness_nm_per_rad'] == pytest.approx(k, abs=2e-3 * max(1.0, abs(k)))
+    assert fit['damping_nms_per_rad'] == pytest.approx(b, rel=1e-3)
+    assert fit['inertia_kgm2'] == pytest.approx(m, rel=5e-3)
+    assert fit['offset_nm'] == pytest.approx(0.3, abs=1e-3)
+    w = 2 * np.pi * 1.0
+    assert fit['impedance_nm_per_rad'] == pytest.approx(abs(complex(k - m * w * w, b * w)),
+                                                        rel=5e-3)
+    assert fit['samples'] == t.size - 1
+
+
+def test_interaction_impedance_needs_motion():
+    t = np.arange(0.0, 5.0, 0.005)
+    still = np.zeros_like(t)
+    assert session_report.interaction_impedance(t, still, still, still + 0.1) is None
+    assert session_report.interaction_impedance(t[:10], t[:10], t[:10], t[:10]) is None
 
 
 def test_user_parameters_override_the_package_parameter_file():
@@ -224,6 +259,20 @@ def test_session_summary_numbers_are_sane(session_run):
     for switch in summary['switches']:
         assert switch['max_torque_step_nm'] <= 0.6
     assert [m['mode'] for m in summary['mode_changes']] == [PATIENT, ROBOT, PATIENT]
+
+
+def test_patient_in_charge_is_transparent_in_both_patient_phases(session_run):
+    # The default scenario (30 s, seed 0), measured in the plant: /exo/interaction_torque.
+    _, _, summary = session_run
+    phases = summary['patient_phases']
+    assert [p['phase'] for p in phases] == ['patient_1', 'patient_2']
+    for phase in phases:
+        assert sorted(phase['joints']) == ['right_j3', 'right_j5']
+        for joint, m in phase['joints'].items():
+            assert 0.0 < m['interaction_rms_nm'] <= TRANSPARENCY_RMS_NM, (phase['phase'], joint)
+            assert m['interaction_rms_nm'] <= m['interaction_max_nm']
+            # far below the 15 N m/rad of robot_in_charge
+            assert 0.0 < m['impedance_nm_per_rad'] < 3.0, (phase['phase'], joint)
 
 
 def test_session_bag_holds_the_session(session_run):

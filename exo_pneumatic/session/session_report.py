@@ -15,8 +15,10 @@ Metrics, per mode and joint (see docs/session.md):
   :data:`REACH_TOLERANCE_RAD` for good;
 * peak line pressures, air drawn from the supply;
 
-and per mode switch: the largest per-cycle change of ``Q_p`` and the largest excursion of the
-joint from where it was at the switch, within the switch window.
+per mode switch: the largest per-cycle change of ``Q_p`` and the largest excursion of the
+joint from where it was at the switch, within the switch window; and per patient phase and
+moving joint: ``Q_h`` RMS and peak while he moves, and the interaction impedance at
+:data:`IMPEDANCE_FREQUENCY_HZ` (:func:`interaction_impedance`).
 """
 
 import csv
@@ -31,6 +33,10 @@ import numpy as np
 REACH_TOLERANCE_RAD = 0.05
 MIN_SPAN_RAD = 0.02
 """Least deviation span (5th to 95th percentile) for a stiffness estimate, rad."""
+IMPEDANCE_FREQUENCY_HZ = 1.0
+"""Frequency at which the summary states the interaction impedance, Hz."""
+MIN_IMPEDANCE_SAMPLES = 50
+"""Least number of valid samples for an impedance fit."""
 
 
 def _f(value, digits=None):
@@ -107,6 +113,93 @@ def stiffness_from_motion(position_rad, set_position_rad, effort_nm, compensatio
     if sxx <= 0.0 or sxx < (MIN_SPAN_RAD / 4.0) ** 2 * 10:
         return None
     return sxy / sxx
+
+
+def interaction_impedance(time_s, position_rad, velocity_rad_s, torque_nm,
+                          frequency_hz=IMPEDANCE_FREQUENCY_HZ):
+    """
+    Fit ``Q_h ~ K (q - mean q) + B q' + M q'' + Q_0`` and return the impedance at a frequency.
+
+    A linear least-squares fit (:func:`numpy.linalg.lstsq`) over the samples given, with
+    ``q''`` differentiated from the velocity (:func:`numpy.gradient` against ``time_s``) and
+    a constant ``Q_0`` (an offset, such as a gravity compensation error, is no stiffness);
+    then ``|Z(f)| = |K - M w^2 + j B w|`` at ``w = 2 pi f``.  Non-finite samples are left
+    out.  A motion at one frequency ``w_0`` alone determines ``K - M w_0^2`` and ``B`` but
+    not ``K`` and ``M`` apart: ``condition`` (the condition number of the normalised
+    regressors) says how well they are separated.
+
+    :param time_s: sample times, s (increasing).
+    :param position_rad: joint angle ``q``, rad.
+    :param velocity_rad_s: joint velocity ``q'``, rad/s.
+    :param torque_nm: the interaction torque ``Q_h``, N m.
+    :param frequency_hz: the frequency of ``|Z|``, Hz.
+    :returns: dict with ``stiffness_nm_per_rad`` (K), ``damping_nms_per_rad`` (B),
+        ``inertia_kgm2`` (M), ``offset_nm`` (Q_0), ``impedance_nm_per_rad`` (``|Z(f)|``),
+        ``frequency_hz``, ``condition`` and ``samples``; None with fewer than
+        :data:`MIN_IMPEDANCE_SAMPLES` valid samples or regressors that do not vary
+        independently (no motion).
+    """
+    t = np.asarray(time_s, dtype=float)
+    q = np.asarray(position_rad, dtype=float)
+    v = np.asarray(velocity_rad_s, dtype=float)
+    y = np.asarray(torque_nm, dtype=float)
+    if t.size < 3:
+        return None
+    a = np.gradient(v, t)
+    ok = np.isfinite(t) & np.isfinite(q) & np.isfinite(v) & np.isfinite(a) & np.isfinite(y)
+    n = int(ok.sum())
+    if n < MIN_IMPEDANCE_SAMPLES:
+        return None
+    q, v, a, y = q[ok], v[ok], a[ok], y[ok]
+    regressors = np.column_stack([q - q.mean(), v, a, np.ones(n)])
+    norms = np.linalg.norm(regressors, axis=0)
+    if np.any(norms <= 0.0):
+        return None
+    coefficients, _, rank, singular = np.linalg.lstsq(regressors / norms, y, rcond=None)
+    if rank < regressors.shape[1]:
+        return None
+    k, b, m, offset = coefficients / norms
+    w = 2.0 * math.pi * frequency_hz
+    return {'stiffness_nm_per_rad': float(k), 'damping_nms_per_rad': float(b),
+            'inertia_kgm2': float(m), 'offset_nm': float(offset),
+            'impedance_nm_per_rad': float(abs(complex(k - m * w * w, b * w))),
+            'frequency_hz': float(frequency_hz),
+            'condition': float(singular[0] / singular[-1]), 'samples': n}
+
+
+def _patient_phases(data, scenario):
+    """Return, per patient_in_charge phase, Q_h RMS, peak and impedance per moving joint."""
+    phases = []
+    for name, mode, start, end in scenario.phases:
+        if mode != PATIENT_IN_CHARGE or name == 'settle':
+            continue
+        mask = np.zeros(data.rows, dtype=bool)
+        for m_start, m_end, motion_mode in scenario.motion:
+            if motion_mode == PATIENT_IN_CHARGE and m_start < end and m_end > start:
+                mask |= _time_mask(data, max(m_start, start), min(m_end, end))
+        rows = np.flatnonzero(mask)
+        joints = {}
+        for joint in scenario.moved:
+            i = data.joints.index(joint)
+            fit = interaction_impedance(data.time_s[rows], data.position_rad[rows, i],
+                                        data.velocity_rad_s[rows, i],
+                                        data.interaction_nm[rows, i])
+            entry = {'interaction_rms_nm': _f(_rms(data.interaction_nm[rows, i]), 4),
+                     'interaction_max_nm': _f(_max_abs(data.interaction_nm[rows, i]), 4),
+                     'impedance_nm_per_rad': None, 'stiffness_nm_per_rad': None,
+                     'damping_nms_per_rad': None, 'inertia_kgm2': None,
+                     'impedance_condition': None}
+            if fit is not None:
+                entry.update({'impedance_nm_per_rad': _f(fit['impedance_nm_per_rad'], 4),
+                              'stiffness_nm_per_rad': _f(fit['stiffness_nm_per_rad'], 4),
+                              'damping_nms_per_rad': _f(fit['damping_nms_per_rad'], 4),
+                              'inertia_kgm2': _f(fit['inertia_kgm2'], 5),
+                              'impedance_condition': _f(fit['condition'], 1)})
+            joints[joint] = entry
+        phases.append({'phase': name, 'start_s': _f(data.time_s[rows[0]], 3) if rows.size
+                       else None, 'end_s': _f(data.time_s[rows[-1]], 3) if rows.size else None,
+                       'impedance_frequency_hz': IMPEDANCE_FREQUENCY_HZ, 'joints': joints})
+    return phases
 
 
 def _rms(values):
@@ -252,6 +345,7 @@ def summarise(data, scenario, gravity, air_at_phase_start=None):
     return {
         'modes': modes, 'switches': switches, 'transparency_ratio': ratio,
         'motion_segments': segments,
+        'patient_phases': _patient_phases(data, scenario),
         'air_used_kg': {name: _f(value) for name, value in
                         zip(joints, air_at_phase_start[-1])} if air_at_phase_start else None,
         'air_used_by_phase_kg': {name: _f(v.sum()) for name, v in air_phase.items()},
@@ -303,6 +397,22 @@ def format_summary(summary):
             s['start_s'], s['end_s'], s['mode']) + ', '.join(
                 '{} {:.3f} N m'.format(j, v) for j, v in s['interaction_rms_nm'].items()
                 if v is not None))
+    phases = summary.get('patient_phases') or []
+    if phases:
+        head = '{:<10} {:<9} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}'
+        lines += ['', 'patient phases (while he moves): interaction torque and impedance '
+                  '|Z| = |K - M w^2 + j B w| at {:g} Hz'.format(
+                      phases[0]['impedance_frequency_hz']),
+                  head.format('phase', 'joint', 'rmsQh', 'maxQh', 'K', 'B', 'M', '|Z|'),
+                  head.format('', '', 'N m', 'N m', 'Nm/rad', 'Nms/rad', 'kgm2', 'Nm/rad')]
+        for p in phases:
+            for joint, m in p['joints'].items():
+                lines.append(head.format(
+                    p['phase'], joint, _cell(m['interaction_rms_nm']),
+                    _cell(m['interaction_max_nm']), _cell(m['stiffness_nm_per_rad'], fmt='{:.2f}'),
+                    _cell(m['damping_nms_per_rad'], fmt='{:.3f}'),
+                    _cell(m['inertia_kgm2'], fmt='{:.4f}'),
+                    _cell(m['impedance_nm_per_rad'], fmt='{:.2f}')))
     by_phase = summary.get('air_used_by_phase_kg') or {}
     if by_phase:
         lines.append('air used: ' + ', '.join('{} {:.3f} g'.format(name, 1e3 * v)
