@@ -34,8 +34,8 @@
     coulomb_velocity_rad_s: 0.05  # v_c of the Coulomb compensation, rad/s
     acceleration_filter_s: 0.02  # time constant of the acceleration low-pass filter, s
     patient_tolerance_pa: 1500.0  # tolerance of the patient_in_charge torque servo, Pa
-    patient_hold_stiffness_nm_per_rad: 1.0  # spring towards an anchor dragged along beyond the band, N m/rad
-    patient_hold_band_rad: 0.05  # the anchor follows the joint this far behind, rad
+    patient_hold_stiffness_nm_per_rad: 3.0  # spring towards an anchor dragged along beyond the band, N m/rad
+    patient_hold_band_rad: 0.02  # the anchor follows the joint this far behind, rad
     control_rate_hz: 200.0  # drive control rate, Hz
     stale_timeout_s: 0.025  # inputs older than this -> safe state (valves closed), s
     valve_keepalive_s: 0.04  # valves sent on change and at least this often, s (0 = every cycle)

@@ -13,6 +13,7 @@ import subprocess
 import sys
 
 from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.session import cli
 from exo_pneumatic.session import session_report
 from exo_pneumatic.session.data import SessionData
@@ -271,8 +272,11 @@ def test_patient_in_charge_is_transparent_in_both_patient_phases(session_run):
         for joint, m in phase['joints'].items():
             assert 0.0 < m['interaction_rms_nm'] <= TRANSPARENCY_RMS_NM, (phase['phase'], joint)
             assert m['interaction_rms_nm'] <= m['interaction_max_nm']
-            # far below the 15 N m/rad of robot_in_charge
-            assert 0.0 < m['impedance_nm_per_rad'] < 3.0, (phase['phase'], joint)
+            # below the bare joint's |-J w^2 + j b w| at 1 Hz: the drive cancels part of it
+            spec = default_spec(joint)
+            w = 2.0 * math.pi * phase['impedance_frequency_hz']
+            bare = abs(complex(-spec.inertia_kgm2 * w * w, spec.viscous_nms_per_rad * w))
+            assert 0.0 < m['impedance_nm_per_rad'] < bare, (phase['phase'], joint)
 
 
 def test_session_bag_holds_the_session(session_run):

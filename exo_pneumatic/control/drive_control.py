@@ -136,8 +136,8 @@ class DriveSettings:
     coulomb_velocity_rad_s: float = 0.05
     acceleration_filter_s: float = 0.02
     patient_tolerance_pa: float = 1.5e3
-    patient_hold_stiffness_nm_per_rad: float = 1.0
-    patient_hold_band_rad: float = 0.05
+    patient_hold_stiffness_nm_per_rad: float = 3.0
+    patient_hold_band_rad: float = 0.02
 
     def __post_init__(self) -> None:
         if not isinstance(self.geometry, DriveGeometry):
@@ -251,12 +251,15 @@ class DriveController:
         :raises ValueError: for an unknown mode.
         """
         if mode == ROBOT_IN_CHARGE and self.mode != ROBOT_IN_CHARGE:
-            # Without a command the robot holds where the patient left the joint.  The torque
-            # servo of patient_in_charge leaves pressures that no trapped reference explains:
-            # re-trap where the joint is (the next step), and hold there.
+            # Without a command the robot holds where the patient left the joint (the anchor
+            # of the hold spring).  The torque servo of patient_in_charge leaves pressures
+            # that no trapped reference explains: re-trap where the joint is (the next step).
             self.robot_goal_rad = self.set_position_rad
+            if self.hold_anchor_rad is not None and self.mode == PATIENT_IN_CHARGE:
+                self.robot_goal_rad = self.spec.clamp(self.hold_anchor_rad)
+            else:
+                self._goal_at_resync = self.mode == PATIENT_IN_CHARGE
             self.reference = None
-            self._goal_at_resync = True
         if mode == PATIENT_IN_CHARGE and self.mode != PATIENT_IN_CHARGE:
             self.hold_anchor_rad = None
             self._servo_torque_nm = None

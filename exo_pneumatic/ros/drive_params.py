@@ -107,11 +107,11 @@ TUNING = {
     'patient_tolerance_pa': ('patient_tolerance_pa', 1.5e3,
                              'tolerance of the patient_in_charge torque servo, Pa', 100.0,
                              50e3),
-    'patient_hold_stiffness_nm_per_rad': ('patient_hold_stiffness_nm_per_rad', 1.0,
+    'patient_hold_stiffness_nm_per_rad': ('patient_hold_stiffness_nm_per_rad', 3.0,
                                           'patient_in_charge spring towards an anchor the '
                                           'joint drags along beyond the hold band (holds a '
                                           'relaxed arm), N m/rad', 0.0, 20.0),
-    'patient_hold_band_rad': ('patient_hold_band_rad', 0.05,
+    'patient_hold_band_rad': ('patient_hold_band_rad', 0.02,
                               'the anchor of that spring follows the joint this far behind, '
                               'rad', 0.0, 0.5),
 }
