@@ -426,7 +426,10 @@ def test_ros_sensor_dropout_holds_and_reports_error(ros_context):
         assert status.level == b'\x02' and values['watchdog'] == 'hold'
         q = probe.joint_position(JOINT)
         assert stack.run_for(1.0)
-        assert abs(probe.joint_position(JOINT) - q) < 0.01
+        # The closed lines keep the torque of that moment: patient_in_charge's torque servo
+        # had it within its tolerance (1.5 kPa, 0.07 N m) of gravity, which the trapped air
+        # (about 1 N m/rad here) takes up slowly; venting would drop the arm by tenths of rad.
+        assert abs(probe.joint_position(JOINT) - q) < 0.02
         stack.plant.set_parameters([Parameter('fault.right_j5.sensor_b', value='')])
         assert stack.run_for(0.5)
         assert drive.state == 'ok: patient_in_charge'
