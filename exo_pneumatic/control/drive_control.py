@@ -11,10 +11,13 @@ supply, vacuum or atmosphere only to bring a line back (a leak, a new reference)
 
 Targets:
 
-* ``patient_in_charge``: torque = gravity compensation at ``theta_s`` with the least stiffness
-  (profile A's principle).  When the patient moves the joint more than ``follow_threshold_rad``
-  from ``theta_s`` the set position follows him: the chambers are re-trapped where the joint is,
-  at gravity-compensating pressures, so transparency holds over the whole range.
+* ``patient_in_charge``: the reference of the least stiffness (profile A's principle) for the
+  lower line, and a torque servo on the higher one: it regulates the pressure difference to
+  :meth:`DriveController.transparent_torque_nm` (gravity compensation where the joint is, part
+  of the joint's friction and inertia, a weak hold spring), so the patient does not feel the
+  trapped air's spring.  When he moves the joint more than ``follow_threshold_rad`` from
+  ``theta_s`` the set position follows him: the chambers are re-trapped where the joint is,
+  so the lower line stays at the least stiffness over the whole range.
 * ``robot_in_charge``: the same torque with high stiffness (profile C's principle) at a set
   position that moves towards the commanded position at a bounded speed (slowing near the
   ends of the range): the stiff air spring pulls the joint along.
@@ -475,11 +478,13 @@ class DriveController:
         """
         Return the torque ``Q_p`` that lets the joint move freely where it is, N m.
 
-        ``Q_p = Q_comp(q) - g_b b q' - g_c F_c tanh(q' / v_c) - g_J J q''``: gravity
-        compensation at the joint's angle, minus the fractions ``patient_*_gain`` of the
-        joint's own friction and inertia (its :class:`JointSpec`), on the measured velocity
-        and the filtered acceleration (:attr:`acceleration_rad_s2`).  ``Q_p`` pushes towards
-        -q (it holds the segment up), so helping a motion means taking torque off.
+        ``Q_p = Q_comp(q) - g_b b q' - g_c F_c tanh(q' / v_c) - g_J J q'' + K_hold (q - q_a)``:
+        gravity compensation at the joint's angle, minus the fractions ``patient_*_gain`` of
+        the joint's own friction and inertia (its :class:`JointSpec`), on the measured
+        velocity and the filtered acceleration (:attr:`acceleration_rad_s2`), plus the hold
+        spring towards the anchor ``q_a`` (:attr:`hold_anchor_rad`), which this call drags
+        to within ``patient_hold_band_rad`` of ``q`` (call it once per cycle).  ``Q_p`` pushes
+        towards -q (it holds the segment up), so helping a motion means taking torque off.
         """
         s = self.settings
         spec = self.spec
