@@ -27,6 +27,18 @@
     robot_max_velocity_rad_s: 0.6  # speed of the robot_in_charge set position, rad/s
     robot_max_acceleration_rad_s2: 2.0  # the robot set position decelerates into its goal at this rate, rad/s^2 (0 = no ramp)
     slow_zone_rad: 0.15  # robot_in_charge slows within this distance of the range ends, rad
+    # patient_in_charge torque servo: Q_p = Q_comp(q) - g_b b q' - g_c F_c tanh(q'/v_c) - g_J J q''
+    patient_viscous_gain: 0.5  # fraction of the joint's viscous friction cancelled
+    patient_coulomb_gain: 0.5  # fraction of the joint's Coulomb friction cancelled
+    patient_inertia_gain: 0.5  # fraction of the joint's inertia cancelled (filtered acceleration)
+    coulomb_velocity_rad_s: 0.05  # v_c of the Coulomb compensation, rad/s
+    acceleration_filter_s: 0.02  # time constant of the acceleration low-pass filter, s
+    patient_tolerance_pa: 1500.0  # tolerance of the patient_in_charge torque servo, Pa
+    patient_hold_stiffness_nm_per_rad: 3.0  # spring towards an anchor dragged along beyond the band, N m/rad
+    patient_hold_band_rad: 0.02  # the anchor follows the joint this far behind, rad
+    patient_servo_engage_velocity_rad_s: 0.05  # the servo engages when the joint moves faster than this, rad/s
+    patient_servo_release_velocity_rad_s: 0.02  # ... stays engaged while it moves faster than this, rad/s
+    patient_servo_linger_s: 0.3  # ... lets go this long after: at rest the trapped air holds the joint, valves closed, s
     # assist_as_needed (docs/drive.md#assist-as-needed): dK/dt = gain (|e| - deadband) - (K - K_min) / forgetting_time
     assist:
       gain_nm_per_rad2_s: 60.0  # stiffness rise per rad of tracking error beyond the deadband, N m/rad per (rad s)

@@ -58,8 +58,10 @@ CONTROL_MIN_NM = 0.8
 """The same torque with the uncalibrated drives, at 0 rad, must exceed this (1.17 N m)."""
 HOLD_POSITIONS_RAD = (-0.8, 0.0, 0.8)
 """Where the residual is measured, rad (right_j3 spans +-1.047 rad)."""
-REST_S = 4.0
-"""After the switch to patient_in_charge the arm rests this long, simulated s."""
+REST_S = 6.0
+"""After the switch to patient_in_charge the arm rests this long, simulated s (the patient's
+pull engages the drive's torque servo; after it lets go, the lines ramp to the least stiffness
+at the new set position, which takes up to about 4 s)."""
 AVERAGE_S = 1.0
 """The last this much of the rest is averaged, simulated s."""
 PATIENT_STIFFNESS_NM_PER_RAD = 30.0

@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.session import cli
 from exo_pneumatic.session import session_report
 from exo_pneumatic.session.data import SessionData
@@ -23,6 +24,8 @@ PATIENT = 'patient_in_charge'
 ROBOT = 'robot_in_charge'
 ASSIST = 'assist_as_needed'
 DURATION_S = 26.0
+TRANSPARENCY_RMS_NM = 0.19
+"""The interaction torque RMS the patient may feel on a moving joint in patient_in_charge."""
 PLOTS = ('positions', 'pressures', 'effort', 'stiffness', 'interaction_torque')
 
 
@@ -130,6 +133,38 @@ def test_stiffness_from_motion_recovers_the_slope_despite_re_traps(stiffness):
         pytest.approx(stiffness, rel=1e-9)
     assert session_report.stiffness_from_motion(
         np.full(t.size, 0.3), np.full(t.size, 0.3), effort, 0.0) is None
+
+
+def _multi_tone(duration_s=20.0, rate_hz=200.0):
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    tones = ((0.3, 0.25, 0.0), (0.05, 1.3, 0.4), (0.02, 3.1, 1.0))
+    q = sum(a * np.sin(2 * np.pi * f * t + p) for a, f, p in tones) + 0.1
+    v = sum(a * 2 * np.pi * f * np.cos(2 * np.pi * f * t + p) for a, f, p in tones)
+    acc = sum(-a * (2 * np.pi * f) ** 2 * np.sin(2 * np.pi * f * t + p) for a, f, p in tones)
+    return t, q, v, acc
+
+
+@pytest.mark.parametrize('k, b, m', [(0.8, 0.15, 0.06), (15.0, 0.3, 0.12), (-0.5, 0.05, 0.02)])
+def test_interaction_impedance_recovers_known_k_b_m(k, b, m):
+    t, q, v, acc = _multi_tone()
+    torque = k * (q - q.mean()) + b * v + m * acc + 0.3
+    torque[100] = math.nan  # a lost sample is left out
+    fit = session_report.interaction_impedance(t, q, v, torque)
+    assert fit['stiffness_nm_per_rad'] == pytest.approx(k, abs=2e-3 * max(1.0, abs(k)))
+    assert fit['damping_nms_per_rad'] == pytest.approx(b, rel=1e-3)
+    assert fit['inertia_kgm2'] == pytest.approx(m, rel=5e-3)
+    assert fit['offset_nm'] == pytest.approx(0.3, abs=1e-3)
+    w = 2 * np.pi * 1.0
+    assert fit['impedance_nm_per_rad'] == pytest.approx(abs(complex(k - m * w * w, b * w)),
+                                                        rel=5e-3)
+    assert fit['samples'] == t.size - 1
+
+
+def test_interaction_impedance_needs_motion():
+    t = np.arange(0.0, 5.0, 0.005)
+    still = np.zeros_like(t)
+    assert session_report.interaction_impedance(t, still, still, still + 0.1) is None
+    assert session_report.interaction_impedance(t[:10], t[:10], t[:10], t[:10]) is None
 
 
 def test_user_parameters_override_the_package_parameter_file():
@@ -279,6 +314,23 @@ def test_session_assist_phase_stiffens_for_a_passive_patient_and_relaxes_for_an_
     for joint in ('right_j1', 'right_j2', 'right_j4', 'right_j6'):
         # not exercised: left at the least stiffness
         assert phases['assist_passive'][joint]['stiffness_max_nm_per_rad'] < 2.5, joint
+
+
+def test_patient_in_charge_is_transparent_in_both_patient_phases(session_run):
+    # The default scenario (30 s, seed 0), measured in the plant: /exo/interaction_torque.
+    _, _, summary = session_run
+    phases = summary['patient_phases']
+    assert [p['phase'] for p in phases] == ['patient_1', 'patient_2']
+    for phase in phases:
+        assert sorted(phase['joints']) == ['right_j3', 'right_j5']
+        for joint, m in phase['joints'].items():
+            assert 0.0 < m['interaction_rms_nm'] <= TRANSPARENCY_RMS_NM, (phase['phase'], joint)
+            assert m['interaction_rms_nm'] <= m['interaction_max_nm']
+            # below the bare joint's |-J w^2 + j b w| at 1 Hz: the drive cancels part of it
+            spec = default_spec(joint)
+            w = 2.0 * math.pi * phase['impedance_frequency_hz']
+            bare = abs(complex(-spec.inertia_kgm2 * w * w, spec.viscous_nms_per_rad * w))
+            assert 0.0 < m['impedance_nm_per_rad'] < bare, (phase['phase'], joint)
 
 
 def test_session_bag_holds_the_session(session_run):

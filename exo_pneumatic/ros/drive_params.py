@@ -41,7 +41,7 @@ from rcl_interfaces.msg import SetParametersResult
 JOINT_DESCRIPTION = 'the joint this drive runs: left_j1 ... right_j6'
 
 SPEC_FIELDS = ('lower_rad', 'upper_rad', 'stroke_centre_rad', 'set_position_rad', 'mass_kg',
-               'com_m', 'horizontal_rad')
+               'com_m', 'horizontal_rad', 'inertia_kgm2', 'viscous_nms_per_rad', 'coulomb_nm')
 """The :class:`~exo_pneumatic.model.joints.JointSpec` fields a drive declares (read-only)."""
 
 # parameter -> (JointDrive attribute, default, description, low, high, read only)
@@ -93,6 +93,41 @@ TUNING = {
     'slow_zone_rad': ('slow_zone_rad', 0.15,
                       'robot_in_charge slows within this distance of the range ends, rad',
                       0.0, 1.0),
+    'patient_viscous_gain': ('patient_viscous_gain', 0.5,
+                             "fraction of the joint's viscous friction the patient_in_charge "
+                             'torque servo cancels', 0.0, 1.0),
+    'patient_coulomb_gain': ('patient_coulomb_gain', 0.5,
+                             "fraction of the joint's Coulomb friction the patient_in_charge "
+                             'torque servo cancels', 0.0, 1.0),
+    'patient_inertia_gain': ('patient_inertia_gain', 0.5,
+                             "fraction of the joint's inertia the patient_in_charge torque "
+                             'servo cancels (filtered acceleration)', 0.0, 1.0),
+    'coulomb_velocity_rad_s': ('coulomb_velocity_rad_s', 0.05,
+                               "the Coulomb compensation is F_c tanh(q' / this), rad/s",
+                               0.001, 1.0),
+    'acceleration_filter_s': ('acceleration_filter_s', 0.02,
+                              'time constant of the low-pass filter on the acceleration, s',
+                              0.001, 1.0),
+    'patient_tolerance_pa': ('patient_tolerance_pa', 1.5e3,
+                             'tolerance of the patient_in_charge torque servo, Pa', 100.0,
+                             50e3),
+    'patient_hold_stiffness_nm_per_rad': ('patient_hold_stiffness_nm_per_rad', 3.0,
+                                          'patient_in_charge spring towards an anchor the '
+                                          'joint drags along beyond the hold band (holds a '
+                                          'relaxed arm), N m/rad', 0.0, 20.0),
+    'patient_hold_band_rad': ('patient_hold_band_rad', 0.02,
+                              'the anchor of that spring follows the joint this far behind, '
+                              'rad', 0.0, 0.5),
+    'patient_servo_engage_velocity_rad_s': ('patient_servo_engage_velocity_rad_s', 0.05,
+                                            'the patient_in_charge torque servo engages when '
+                                            'the joint moves faster than this, rad/s', 0.001,
+                                            2.0),
+    'patient_servo_release_velocity_rad_s': ('patient_servo_release_velocity_rad_s', 0.02,
+                                             '... stays engaged while it moves faster than '
+                                             'this, rad/s', 0.0, 2.0),
+    'patient_servo_linger_s': ('patient_servo_linger_s', 0.3,
+                               '... lets go this long after (then the trapped air holds '
+                               'the joint, valves closed), s', 0.0, 10.0),
 }
 
 _ASSIST_DEFAULTS = AssistSettings()

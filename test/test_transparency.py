@@ -1,0 +1,182 @@
+"""
+patient_in_charge transparency: the torque servo while the joint moves, trapped air at rest.
+
+In the pure closed loop (:mod:`exo_pneumatic.sim.loop`: the drive's controller and the plant),
+a simulated patient moves a joint as in the default session (a sinusoid on the plant's patient
+impedance) and then lets go.  Measured: the interaction torque he supplies (the plant's
+``human_torque_nm``), the valve activity at rest, and the motion across a hold and resume with
+the drive's fault monitor in the loop, as the drive node runs it.
+"""
+
+import dataclasses
+import math
+
+from exo_pneumatic.control.drive_control import DriveSettings
+from exo_pneumatic.control.fault_monitor import FaultMonitor
+from exo_pneumatic.control.fault_monitor import supervised_step
+from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.sim.loop import ClosedLoop
+import numpy as np
+import pytest
+
+RATE_HZ = 200.0
+AMPLITUDE_RAD = {'right_j3': 0.3, 'right_j5': 0.4}
+"""The default session's patient motion (docs/session.md): J3 0.3 rad at 0.25 Hz, J5 0.4 rad
+at 0.3 Hz."""
+FREQUENCY_HZ = {'right_j3': 0.25, 'right_j5': 0.3}
+TRANSPARENCY_RMS_NM = 0.19
+HELD_RAD = 0.02
+"""How far a relaxed arm may move at rest, across a hold and its resume, rad."""
+RELEASED_RAD = 0.05
+"""How far an arm let go mid-motion may settle, from 1 s after the release, rad."""
+
+
+def settle(joint, settings=None):
+    loop = ClosedLoop([joint], settings=settings, startup_brake_s=1.0)
+    loop.run(4.0)
+    return loop
+
+
+def move(loop, joint, seconds):
+    """Let the patient move ``joint`` for ``seconds`` (faded in over 1 s); return |Q_h| RMS."""
+    plant = loop.plant
+    start = plant.time_s
+    centre = float(plant.positions_rad[0])
+    torques = []
+
+    def patient(lp):
+        t = lp.plant.time_s - start
+        fade = min(1.0, t)
+        target = centre + fade * AMPLITUDE_RAD[joint] * math.sin(
+            2.0 * math.pi * FREQUENCY_HZ[joint] * t)
+        lp.plant.set_patient_target(0, target)
+        if t > 1.0:
+            torques.append(float(lp.plant.human_torque_nm[0]))
+
+    loop.run(seconds, patient)
+    return float(np.sqrt(np.mean(np.square(torques))))
+
+
+def release_and_watch(loop, seconds):
+    """Let the patient go; return (valve changes per line after 1 s, largest |q - q_1s|)."""
+    plant = loop.plant
+    plant.set_patient_target(0, None)
+    loop.run(1.0)
+    q0 = float(plant.positions_rad[0])
+    last = [loop.outputs[0].valve_a, loop.outputs[0].valve_b]
+    changes = [0, 0]
+    moved = [0.0]
+
+    def watch(lp):
+        out = lp.outputs[0]
+        for k, code in enumerate((out.valve_a, out.valve_b)):
+            changes[k] += code != last[k]
+            last[k] = code
+        moved[0] = max(moved[0], abs(float(lp.plant.positions_rad[0]) - q0))
+
+    loop.run(seconds, watch)
+    return changes, moved[0]
+
+
+@pytest.mark.parametrize('joint', ['right_j3', 'right_j5'])
+def test_the_servo_makes_a_moving_joint_transparent_and_lets_go_at_rest(joint):
+    servo = settle(joint)
+    rms = move(servo, joint, 9.0)
+    # The control: the same motion with a servo that never engages (the trapped air's spring
+    # and the joint's whole friction and inertia).
+    never = dataclasses.replace(DriveSettings(control_period_s=1.0 / RATE_HZ),
+                                patient_servo_engage_velocity_rad_s=100.0)
+    trapped = settle(joint, never)
+    rms_trapped = move(trapped, joint, 9.0)
+    print('{}: interaction RMS {:.3f} N m with the servo, {:.3f} N m without'.format(
+        joint, rms, rms_trapped))
+    assert rms <= TRANSPARENCY_RMS_NM
+    assert rms < 0.75 * rms_trapped
+
+    # Let go: after the linger the chambers are re-trapped where the joint is and the valves
+    # rest (at most the reference ramp's last trims), where the servo switched them hundreds
+    # of times a second; the arm, let go mid-motion, comes to rest on the trapped air.
+    changes, moved = release_and_watch(servo, 4.0)
+    print('{}: at rest {} valve changes (a, b), moved {:.4f} rad'.format(joint, changes, moved))
+    assert sum(changes) <= 4
+    assert moved < RELEASED_RAD
+
+
+class Supervised(ClosedLoop):
+    """The closed loop under the drive's fault monitor; ``holding`` closes every valve."""
+
+    def __init__(self, joints, **kwargs):
+        super().__init__(joints, **kwargs)
+        self.monitors = [FaultMonitor(c.spec, c.settings) for c in self.controllers]
+        self.holding = False
+
+    def cycle(self):
+        plant = self.plant
+        pa, pb = plant.measured_pressures_pa()
+        q, qd = plant.measured_positions_rad(), plant.velocities_rad_s
+        for i, controller in enumerate(self.controllers):
+            monitor = self.monitors[i]
+            if self.holding:
+                controller.hold()
+                monitor.interrupt()
+                monitor.commanded(CLOSED, CLOSED)
+                codes = (CLOSED, CLOSED)
+            else:
+                out, _ = supervised_step(controller, monitor, plant.time_s, float(q[i]),
+                                         float(qd[i]), float(pa[i]), float(pb[i]))
+                self.outputs[i] = out
+                codes = (CLOSED, CLOSED) if out is None else (out.valve_a, out.valve_b)
+            plant.set_valves(i, *codes)
+        plant.advance(1.0 / self.rate_hz)
+        if plant.time_s >= self.startup_brake_s - 1e-9 and plant.braked.any():
+            for i in range(len(self.specs)):
+                plant.set_brake(i, False)
+
+
+@pytest.mark.parametrize('while_moving', [False, True], ids=['at rest', 'while he moves'])
+def test_a_hold_and_resume_in_patient_in_charge_keeps_the_arm(while_moving):
+    # The drive holds (valves closed) for 3 s, as for a conflict on /joint_states, then
+    # resumes; the patient lets go before the hold, or goes on moving through it.
+    joints = ['right_j3', 'right_j5']
+    loop = Supervised(joints, startup_brake_s=1.0)
+    loop.run(4.0)
+    torque_steps = []
+    if while_moving:
+        centre = loop.plant.positions_rad.copy()
+        start = loop.plant.time_s
+        last = [None]
+
+        def patient(lp):
+            t = lp.plant.time_s - start
+            for i, joint in enumerate(joints):
+                lp.plant.set_patient_target(i, centre[i] + min(1.0, t) * AMPLITUDE_RAD[joint]
+                                            * math.sin(2.0 * math.pi * FREQUENCY_HZ[joint] * t))
+            qp = lp.plant.pneumatic_torque_nm
+            if last[0] is not None:
+                torque_steps.append(float(np.max(np.abs(qp - last[0]))))
+            last[0] = qp
+
+        loop.run(3.0, patient)
+        loop.holding = True
+        loop.run(3.0, patient)
+        loop.holding = False
+        loop.run(3.0, patient)
+        for i in range(len(joints)):
+            loop.plant.set_patient_target(i, None)
+        assert max(torque_steps) <= 0.6, max(torque_steps)
+    else:
+        loop.run(2.0)
+    q0 = loop.plant.positions_rad.copy()
+    if not while_moving:
+        loop.holding = True
+        loop.run(3.0)
+        loop.holding = False
+    moved = [0.0]
+    loop.run(6.0, lambda lp: moved.__setitem__(0, max(
+        moved[0], float(np.max(np.abs(lp.plant.positions_rad - q0))))))
+    assert [list(m.events) for m in loop.monitors] == [[], []]
+    if while_moving:
+        # Let go after the resume: the arm comes to rest where the patient left it.
+        assert moved[0] < 0.1, moved[0]
+    else:
+        assert moved[0] < HELD_RAD, moved[0]
