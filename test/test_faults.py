@@ -21,7 +21,6 @@ from exo_pneumatic.control.fault_monitor import ERROR
 from exo_pneumatic.control.fault_monitor import FaultConfig
 from exo_pneumatic.control.fault_monitor import FaultMonitor
 from exo_pneumatic.control.fault_monitor import HOLD
-from exo_pneumatic.control.fault_monitor import supervised_step
 from exo_pneumatic.control.fault_monitor import WARN
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.joints import default_spec
@@ -40,34 +39,8 @@ from std_srvs.srv import Trigger
 JOINT = 'right_j5'
 
 
-class SupervisedLoop(ClosedLoop):
-    """The pure closed loop with a fault monitor per drive, as the drive node runs it."""
-
-    def __init__(self, joints, **kwargs):
-        super().__init__(joints, **kwargs)
-        self.monitors = [FaultMonitor(c.spec, c.settings) for c in self.controllers]
-        self.holds = [None] * len(self.specs)
-
-    def cycle(self):
-        plant = self.plant
-        pa, pb = plant.measured_pressures_pa()
-        q = plant.measured_positions_rad()
-        qd = plant.velocities_rad_s
-        for i, controller in enumerate(self.controllers):
-            out, reason = supervised_step(controller, self.monitors[i], plant.time_s,
-                                          float(q[i]), float(qd[i]), float(pa[i]),
-                                          float(pb[i]))
-            self.outputs[i], self.holds[i] = out, reason
-            codes = (0, 0) if out is None else (out.valve_a, out.valve_b)
-            plant.set_valves(i, *codes)
-        plant.advance(1.0 / self.rate_hz)
-        if plant.time_s >= self.startup_brake_s - 1e-9 and plant.braked.any():
-            for i in range(len(self.specs)):
-                plant.set_brake(i, False)
-
-
 def settled(mode):
-    loop = SupervisedLoop([JOINT], mode=mode)
+    loop = ClosedLoop([JOINT], mode=mode, supervised=True)
     loop.run(4.0)
     assert not loop.monitors[0].events, loop.monitors[0].events
     return loop
@@ -171,8 +144,8 @@ def test_fault_detected_in_time_state_reached_arm_bounded(name):
 
 
 def test_leak_detected_through_sensor_noise():
-    loop = SupervisedLoop([JOINT], mode=ROBOT_IN_CHARGE,
-                          plant_kwargs={'noise_std_pa': 100.0, 'seed': 5})
+    loop = ClosedLoop([JOINT], mode=ROBOT_IN_CHARGE, supervised=True,
+                      plant_kwargs={'noise_std_pa': 100.0, 'seed': 5})
     loop.run(4.0)
     assert not loop.monitors[0].events
     loop.plant.set_leak(JOINT, 'a', 1e-10)
@@ -196,8 +169,8 @@ def test_leak_compensated_keeps_the_torque():
 
 @pytest.mark.parametrize('noise_pa', [0.0, 100.0])
 def test_no_false_alarm_over_a_session(noise_pa):
-    loop = SupervisedLoop(['right_j5', 'left_j3', 'right_j1'],
-                          plant_kwargs={'noise_std_pa': noise_pa, 'seed': 3})
+    loop = ClosedLoop(['right_j5', 'left_j3', 'right_j1'], supervised=True,
+                      plant_kwargs={'noise_std_pa': noise_pa, 'seed': 3})
     loop.run(3.0)
     for i in range(3):
         loop.plant.set_human_torque(i, 1.0)
@@ -315,6 +288,33 @@ def test_a_gap_in_the_input_is_not_compared_across():
     monitor.interrupt()
     monitor.observe(t + 0.005, q, pa - 30e3, pb)
     assert not monitor.events
+
+
+@pytest.mark.parametrize('latency_s', [None, 0.02], ids=['default', 'told 20 ms'])
+def test_a_late_command_path_is_no_fault_once_the_monitor_knows_its_latency(latency_s):
+    # The plant applies every valve command three cycles (15 ms) late, as a slow driver or
+    # network would; nothing is broken.  Start-up, a robot move of 0.5 rad, back to patient.
+    config = FaultConfig() if latency_s is None else FaultConfig(command_latency_s=latency_s)
+    goals = (0.5, -0.5)
+    loop = ClosedLoop(['right_j3', 'right_j5'], supervised=True, fault_config=config,
+                      command_delay_cycles=3, startup_brake_s=1.0)
+    loop.run(4.0)
+    loop.set_mode(ROBOT_IN_CHARGE)
+    for controller, goal in zip(loop.controllers, goals):
+        controller.set_command(goal)
+    loop.run(5.0)
+    errors = [abs(float(loop.plant.positions_rad[i]) - goal) for i, goal in enumerate(goals)]
+    loop.set_mode(PATIENT_IN_CHARGE)
+    loop.run(3.0)
+    events = [[(e.kind, e.line) for e in m.events] for m in loop.monitors]
+    print('latency {}: faults {}, robot errors {}'.format(latency_s, events, errors))
+    if latency_s is None:
+        # The default allows one cycle: the late effects of closed valves read as valves
+        # stuck open, and the drives degrade.
+        assert all(any(kind == 'stuck_open' for kind, _ in e) for e in events)
+    else:
+        assert events == [[], []]
+        assert max(errors) < 0.05
 
 
 def test_the_event_history_is_bounded_over_a_long_run():

@@ -12,9 +12,7 @@ import dataclasses
 import math
 
 from exo_pneumatic.control.drive_control import DriveSettings
-from exo_pneumatic.control.fault_monitor import FaultMonitor
-from exo_pneumatic.control.fault_monitor import supervised_step
-from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.control.fault_monitor import FaultConfig
 from exo_pneumatic.sim.loop import ClosedLoop
 import numpy as np
 import pytest
@@ -102,43 +100,12 @@ def test_the_servo_makes_a_moving_joint_transparent_and_lets_go_at_rest(joint):
     assert moved < RELEASED_RAD
 
 
-class Supervised(ClosedLoop):
-    """The closed loop under the drive's fault monitor; ``holding`` closes every valve."""
-
-    def __init__(self, joints, **kwargs):
-        super().__init__(joints, **kwargs)
-        self.monitors = [FaultMonitor(c.spec, c.settings) for c in self.controllers]
-        self.holding = False
-
-    def cycle(self):
-        plant = self.plant
-        pa, pb = plant.measured_pressures_pa()
-        q, qd = plant.measured_positions_rad(), plant.velocities_rad_s
-        for i, controller in enumerate(self.controllers):
-            monitor = self.monitors[i]
-            if self.holding:
-                controller.hold()
-                monitor.interrupt()
-                monitor.commanded(CLOSED, CLOSED)
-                codes = (CLOSED, CLOSED)
-            else:
-                out, _ = supervised_step(controller, monitor, plant.time_s, float(q[i]),
-                                         float(qd[i]), float(pa[i]), float(pb[i]))
-                self.outputs[i] = out
-                codes = (CLOSED, CLOSED) if out is None else (out.valve_a, out.valve_b)
-            plant.set_valves(i, *codes)
-        plant.advance(1.0 / self.rate_hz)
-        if plant.time_s >= self.startup_brake_s - 1e-9 and plant.braked.any():
-            for i in range(len(self.specs)):
-                plant.set_brake(i, False)
-
-
 @pytest.mark.parametrize('while_moving', [False, True], ids=['at rest', 'while he moves'])
 def test_a_hold_and_resume_in_patient_in_charge_keeps_the_arm(while_moving):
     # The drive holds (valves closed) for 3 s, as for a conflict on /joint_states, then
     # resumes; the patient lets go before the hold, or goes on moving through it.
     joints = ['right_j3', 'right_j5']
-    loop = Supervised(joints, startup_brake_s=1.0)
+    loop = ClosedLoop(joints, startup_brake_s=1.0, supervised=True)
     loop.run(4.0)
     torque_steps = []
     if while_moving:
@@ -180,3 +147,19 @@ def test_a_hold_and_resume_in_patient_in_charge_keeps_the_arm(while_moving):
         assert moved[0] < 0.1, moved[0]
     else:
         assert moved[0] < HELD_RAD, moved[0]
+
+
+@pytest.mark.parametrize('joint', ['right_j3', 'right_j5'])
+def test_the_servo_stays_transparent_with_commands_15_ms_late(joint):
+    # A slow command path (the plant applies each valve command three cycles late), the fault
+    # monitor told so: no fault, and the patient still feels no more than the bound.
+    loop = ClosedLoop([joint], startup_brake_s=1.0, supervised=True, command_delay_cycles=3,
+                      fault_config=FaultConfig(command_latency_s=0.02))
+    loop.run(4.0)
+    rms = move(loop, joint, 9.0)
+    changes, moved = release_and_watch(loop, 4.0)
+    print('{} with commands 15 ms late: interaction RMS {:.3f} N m, at rest {} valve changes, '
+          'moved {:.4f} rad'.format(joint, rms, changes, moved))
+    assert list(loop.monitors[0].events) == []
+    assert rms <= TRANSPARENCY_RMS_NM
+    assert moved < RELEASED_RAD

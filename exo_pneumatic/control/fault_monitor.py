@@ -101,6 +101,9 @@ class FaultConfig:
     :param jump_pa: largest plausible residual of one sample, Pa.
     :param limit_margin_pa: tolerance of the [floor, ceiling] check of readings, Pa.
     :param max_gap_s: two samples further apart are not compared (a gap in the input), s.
+    :param command_latency_s: how late a valve command may act (the command path: DDS, a
+        driver, a lab network): an interval between two samples is judged by a line's command
+        only if that command stood this long before the interval began, s.
     """
 
     drift_pa: float = 1000.0
@@ -121,6 +124,7 @@ class FaultConfig:
     jump_pa: float = 15e3
     limit_margin_pa: float = 10e3
     max_gap_s: float = 0.1
+    command_latency_s: float = 0.005
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -164,7 +168,9 @@ class _Line:
 
     def __init__(self) -> None:
         self.command = valves.CLOSED
-        self.command_before = valves.CLOSED
+        # the time of the sample after which ``command`` was first commanded (-inf: before any
+        # sample the monitor compares, as the closed valves of a start or a reset)
+        self.command_since_s = -math.inf
         self.seg_drift = 0.0
         self.seg_time = 0.0
         self.beyond = 0
@@ -218,11 +224,11 @@ class FaultMonitor:
         :param targets_pa: the pressures the drive regulates the lines to (NaN: open or none).
         """
         self._targets = tuple(targets_pa)
-        line_a, line_b = self._lines
-        line_a.command_before = line_a.command
-        line_a.command = code_a
-        line_b.command_before = line_b.command
-        line_b.command = code_b
+        now = -math.inf if self._prev is None else self._prev[0]
+        for line, code in zip(self._lines, (code_a, code_b)):
+            if code != line.command:
+                line.command = code
+                line.command_since_s = now
 
     def interrupt(self) -> None:
         """Forget the last sample (the inputs were invalid or stale): no interval spans a gap."""
@@ -336,7 +342,9 @@ class FaultMonitor:
         line = self._lines[k]
         residual = p - predicted
         command = line.command
-        steady = command == line.command_before
+        # The command of this interval has acted over all of it only if it stood for the
+        # command latency before the interval began.
+        steady = line.command_since_s <= time_s - dt - c.command_latency_s + 1e-9
         closed = command == valves.CLOSED and steady
         # A closed chamber cannot change faster than a vent; an open one than a valve fills.
         if abs(residual) > (c.jump_pa if closed else 4.0 * c.jump_pa):

@@ -10,6 +10,7 @@ that need many simulated seconds.
 
 from __future__ import annotations
 
+import collections
 from collections.abc import Callable
 from collections.abc import Iterable
 from collections.abc import Mapping
@@ -19,8 +20,12 @@ from exo_pneumatic.control.drive_control import DriveController
 from exo_pneumatic.control.drive_control import DriveOutput
 from exo_pneumatic.control.drive_control import DriveSettings
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.fault_monitor import FaultConfig
+from exo_pneumatic.control.fault_monitor import FaultMonitor
+from exo_pneumatic.control.fault_monitor import supervised_step
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JointSpec
+from exo_pneumatic.model.valve_codes import CLOSED
 from exo_pneumatic.plant.params import plant_params
 from exo_pneumatic.plant.params import ValveSupply
 from exo_pneumatic.plant.plant_model import PneumaticPlant
@@ -40,13 +45,26 @@ class ClosedLoop:
     :param plant_kwargs: keyword arguments of :class:`PneumaticPlant` (noise, seed, step).
     :param supply: the plant's :class:`ValveSupply`.
     :param startup_brake_s: joints are braked for this much simulated time at start, s.
+    :param supervised: run each drive under its :class:`FaultMonitor` through
+        :func:`supervised_step`, as the drive node does (:attr:`monitors`, :attr:`holds`).
+    :param fault_config: the monitors' thresholds (with ``supervised``).
+    :param command_delay_cycles: the plant applies each valve command this many cycles late
+        (a slow command path: DDS, a driver, a network); 0: in the cycle it is sent.
+
+    Set :attr:`holding` to put every drive in its safe state (valves closed, the controller
+    and monitor told so) as a drive node does while its input is stale or in conflict.
     """
 
     def __init__(self, joints: Iterable[str | JointSpec], settings: DriveSettings | None = None,
                  rate_hz: float = 200.0, mode: str = PATIENT_IN_CHARGE,
                  plant_overrides: Mapping[str, Any] | None = None,
                  plant_kwargs: Mapping[str, Any] | None = None, supply: ValveSupply | None = None,
-                 startup_brake_s: float = 3.0) -> None:
+                 startup_brake_s: float = 3.0, supervised: bool = False,
+                 fault_config: FaultConfig | None = None, command_delay_cycles: int = 0) -> None:
+        if isinstance(command_delay_cycles, bool) or not isinstance(command_delay_cycles, int) \
+                or command_delay_cycles < 0:
+            raise ValueError('command_delay_cycles must be an int >= 0, got {!r}'.format(
+                command_delay_cycles))
         self.specs = [default_spec(j) if isinstance(j, str) else j for j in joints]
         if settings is None:
             settings = DriveSettings(control_period_s=1.0 / rate_hz)
@@ -59,6 +77,15 @@ class ClosedLoop:
         kwargs.setdefault('initial_positions_rad', [s.set_position_rad for s in self.specs])
         self.plant = PneumaticPlant(params, supply=supply or ValveSupply(), **kwargs)
         self.outputs: list[DriveOutput | None] = [None] * len(self.specs)
+        self.monitors: list[FaultMonitor] = []
+        if supervised:
+            self.monitors = [FaultMonitor(c.spec, c.settings, fault_config or FaultConfig())
+                             for c in self.controllers]
+        # the reason each supervised drive holds for a fault (None: running)
+        self.holds: list[str | None] = [None] * len(self.specs)
+        self.holding = False
+        self._pending: collections.deque[list[tuple[int, int]]] = collections.deque()
+        self.command_delay_cycles = command_delay_cycles
         self.startup_brake_s = startup_brake_s
         for i in range(len(self.specs)):
             self.plant.set_brake(i, startup_brake_s > 0.0)
@@ -79,10 +106,26 @@ class ClosedLoop:
         q = plant.measured_positions_rad()
         qd = plant.velocities_rad_s
         t = plant.time_s
+        commands = []
         for i, controller in enumerate(self.controllers):
-            out = controller.step(t, float(q[i]), float(qd[i]), float(pa[i]), float(pb[i]))
+            monitor = self.monitors[i] if self.monitors else None
+            if self.holding:
+                controller.hold()
+                if monitor is not None:
+                    monitor.interrupt()
+                    monitor.commanded(CLOSED, CLOSED)
+                out = None
+            elif monitor is not None:
+                out, self.holds[i] = supervised_step(controller, monitor, t, float(q[i]),
+                                                     float(qd[i]), float(pa[i]), float(pb[i]))
+            else:
+                out = controller.step(t, float(q[i]), float(qd[i]), float(pa[i]), float(pb[i]))
             self.outputs[i] = out
-            plant.set_valves(i, out.valve_a, out.valve_b)
+            commands.append((CLOSED, CLOSED) if out is None else (out.valve_a, out.valve_b))
+        self._pending.append(commands)
+        if len(self._pending) > self.command_delay_cycles:
+            for i, (code_a, code_b) in enumerate(self._pending.popleft()):
+                plant.set_valves(i, code_a, code_b)
         plant.advance(1.0 / self.rate_hz)
         if plant.time_s >= self.startup_brake_s - 1e-9 and plant.braked.any():
             for i in range(len(self.specs)):
