@@ -13,6 +13,7 @@ import time
 
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.ros import authority
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.qos import COMMAND_QOS
 from exo_pneumatic.ros.qos import STATE_QOS
@@ -281,6 +282,43 @@ def test_a_session_is_private_unless_asked_to_share_the_graph(lab, tmp_path):
     code, output, seen = _watch_session(lab, 'private', tmp_path / 'private')
     assert code == 0 and 'session summary' in output, output
     assert seen == set() and lab.observer.samples == []
+
+
+def test_two_mode_managers_started_together_leave_one_authority(lab):
+    # Started at once, a manager may not see the other before it starts (a look at the graph
+    # cannot see a manager that does not exist yet); within its authority_watch_s (10 s by
+    # default, 3 s here) one that sees another gives way, exit status 2.  Whichever sees the
+    # other first leaves (before it starts or after), or both do if they look at the same
+    # moment: at most one authority is left.  test_modes tests the watch in-process.
+    watch = ['-p', 'authority_watch_s:=3.0']
+    # A stack stopped by the test before may still be announced for a moment.
+    assert lab.spin_until(lambda: not lab.observer.get_publishers_info_by_topic(topics.MODE)
+                          and not authority.nodes_named(lab.observer, ['mode_manager']), 30.0)
+    procs = [start('mode_manager', ros_args=watch), start('mode_manager', ros_args=watch)]
+    try:
+        assert lab.spin_until(lambda: any(p.poll() is not None for p in procs), 30.0), \
+            'neither manager gave way'
+        lab.spin_for(4.0)  # past the survivor's watch: it stays
+        running = [p for p in procs if p.poll() is None]
+        assert len(running) <= 1
+        if running:
+            names = [info.node_name for info in
+                     lab.observer.get_publishers_info_by_topic(topics.MODE)]
+            assert names == ['mode_manager'], names
+    finally:
+        results = [stop(p) if p.poll() is None else lab_graph.finish(p) for p in procs]
+    gave_way = [(code, output) for proc, (code, output) in zip(procs, results)
+                if proc not in running]
+    print('{} of 2 gave way; exit statuses {}'.format(
+        len(gave_way), [code for code, _ in results]))
+    assert gave_way
+    for code, output in gave_way:
+        assert code == 2, output
+        assert ('another mode authority appeared: /mode_manager' in output
+                or 'another mode manager runs: /mode_manager' in output), output
+    for proc, (code, output) in zip(procs, results):
+        if proc in running:
+            assert code == 0, output
 
 
 def test_a_shared_session_is_refused_while_a_stack_runs(lab, tmp_path):

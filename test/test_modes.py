@@ -8,8 +8,10 @@ asserted are the ones documented in docs/session.md.
 """
 
 import math
+import time
 
 from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.diagnostics import drive_status
@@ -176,6 +178,36 @@ def test_a_second_mode_publisher_makes_the_drive_hold_until_it_is_gone(ros_conte
         assert manager.mode == ROBOT and manager.switches == 1
     finally:
         stack.shutdown()
+
+
+@pytest.mark.parametrize('appears_after_s, gives_way', [(0.0, True), (1.5, False)],
+                         ids=['within its watch', 'after its watch'])
+def test_a_manager_gives_way_to_an_authority_that_appears_within_its_watch(
+        ros_context, appears_after_s, gives_way):
+    # authority_watch_s 1 s: another publisher of /exo/mode at once makes the manager give
+    # way (spin returns, exit status 2 requested); one that appears later leaves it running.
+    manager = ModeManager(context=ros_context, authority_watch_s=1.0)
+    rogue = Node('rogue', context=ros_context)
+    executor = spinning.make_executor([manager, rogue], context=ros_context)
+    try:
+        if appears_after_s:
+            spinning.spin(executor, context=ros_context, duration_s=appears_after_s)
+        rogue.create_publisher(String, topics.MODE, LATCHED_QOS)
+        started = time.monotonic()
+        spinning.spin(executor, context=ros_context, duration_s=2.5)
+        took_s = time.monotonic() - started
+        if gives_way:
+            assert spinning.take_exit_request() == 2
+            assert manager.gave_way_to == ['/rogue']
+            assert took_s < 2.0  # the spin returned early, at the request
+        else:
+            assert spinning.take_exit_request() is None
+            assert manager.gave_way_to is None
+    finally:
+        spinning.take_exit_request()
+        executor.shutdown()
+        rogue.destroy_node()
+        manager.destroy_node()
 
 
 def test_late_joiner_receives_the_latched_mode(ros_context):

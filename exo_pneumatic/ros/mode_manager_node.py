@@ -27,8 +27,10 @@ the last one is applied if it differs from the active mode (the last request win
 line per switch and one per coalesced burst.
 
 One authority: a manager that finds another publisher of ``/exo/mode``, or another node of its
-name, on the domain when it starts refuses to run (exit status 2, naming it); the drives hold
-while two publish.
+name, on the domain when it starts refuses to run (exit status 2, naming it); one that finds
+one within ``authority_watch_s`` of its start (two started together, or one whose discovery
+was slow) gives way the same way, so the one that ran first stays; the drives hold while two
+publish.
 
 Services (``std_srvs/Trigger``; the answer says whether it was done and, when not, why):
 
@@ -49,6 +51,9 @@ says so.
 """
 
 
+import random
+import time
+
 from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
 from exo_pneumatic.control.drive_control import COMMANDED_MODES
 from exo_pneumatic.control.drive_control import MODES
@@ -65,6 +70,8 @@ from exo_pneumatic.ros.qos import COMMAND_QOS
 from exo_pneumatic.ros.qos import LATCHED_QOS
 from exo_pneumatic.ros.qos import SENSOR_QOS
 from exo_pneumatic.ros.rejections import RejectionLog
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -75,6 +82,11 @@ DEFAULT_STIFFNESS_NM_PER_RAD = {PATIENT_IN_CHARGE: 0.0, ROBOT_IN_CHARGE: 15.0,
                                 ASSIST_AS_NEEDED: 15.0}
 """Stiffness targets per mode, N m/rad; assist_as_needed's is the ceiling it adapts up to."""
 
+AUTHORITY_POLL_S = 0.25
+"""How often the manager looks at the graph while it watches for another authority, s."""
+AUTHORITY_WATCH_S = 10.0
+"""How long the ``mode_manager`` executable watches for another mode authority after its
+start, s (its ``authority_watch_s``)."""
 DISCOVERY_WAIT_S = 5.0
 """How long ``mode_manager`` looks for another mode authority before starting, s (it stops
 looking as soon as it finds one).  Longer than bringup's: on a loaded machine a full CI run
@@ -89,11 +101,13 @@ class ModeManager(Node):
     The mode manager.
 
     :param node_name: node name (default ``mode_manager``).
+    :param authority_watch_s: the default of its ``authority_watch_s`` parameter, s (0: it
+        never gives way; the ``mode_manager`` executable passes :data:`AUTHORITY_WATCH_S`).
     :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
     :raises ValueError: for an invalid initial mode or joint list.
     """
 
-    def __init__(self, node_name='mode_manager', **kwargs):
+    def __init__(self, node_name='mode_manager', authority_watch_s=0.0, **kwargs):
         super().__init__(node_name, **kwargs)
         initial = declare(self, 'initial_mode', PATIENT_IN_CHARGE,
                           'mode at start-up: ' + ', '.join(MODES),
@@ -119,6 +133,12 @@ class ModeManager(Node):
             'robot_in_charge and assist_as_needed need a true on /exo/deadman at least this '
             'often, else the manager falls back to patient_in_charge, s (0 = no dead-man)',
             0.0, 60.0)
+        self.authority_watch_s = declare(
+            self, 'authority_watch_s', authority_watch_s,
+            'for this long after its start the manager gives way (exit status 2) when another '
+            'mode authority appears, s (0 = never; the mode_manager executable: '
+            '{:g})'.format(AUTHORITY_WATCH_S), 0.0, 600.0, read_only=True)
+        self.gave_way_to = None
         self.rejections = RejectionLog(self.get_logger().warning)
         self._pub_mode = self.create_publisher(String, topics.MODE, LATCHED_QOS)
         self._pub_stopped = self.create_publisher(Bool, topics.STOPPED, LATCHED_QOS)
@@ -149,11 +169,53 @@ class ModeManager(Node):
         self._last_switch_s = -float('inf')
         # The node clock, as the switch interval and the dead-man timeout.
         self.create_timer(PENDING_CHECK_PERIOD_S, self._apply_pending)
+        self._watch_until = time.monotonic() + self.authority_watch_s
+        self._watch_timer = None
+        self._give_way_at = None
+        if self.authority_watch_s > 0.0:
+            # Wall time: the graph is real whatever clock the node runs on.
+            self._watch_timer = self.create_timer(
+                AUTHORITY_POLL_S, self._watch_authority,
+                clock=Clock(clock_type=ClockType.STEADY_TIME))
         for mode in MODES:
             self._publish_targets(mode)
         self._pub_mode.publish(String(data=self.mode))
         self._pub_stopped.publish(Bool(data=False))
         self.get_logger().info('active mode: {}'.format(self.mode))
+
+    def other_authorities(self):
+        """Return the names of the other mode authorities this node sees (sorted)."""
+        mine = authority.full_name(self.get_namespace(), self.get_name())
+        # Until its node's name has been discovered too, an endpoint has no name to give.
+        publishers = authority.named_publishers(self, topics.MODE)
+        others = {name for name in publishers if name != mine}
+        nodes = [authority.full_name(namespace, name)
+                 for name, namespace in self.get_node_names_and_namespaces()]
+        if publishers.count(mine) > 1 or nodes.count(mine) > 1:
+            others.add(mine)  # another node of this very name
+        return sorted(others)
+
+    def _watch_authority(self):
+        now = time.monotonic()
+        if now > self._watch_until and self._give_way_at is None:
+            self._watch_timer.cancel()
+            return
+        others = self.other_authorities()
+        if not others or self.gave_way_to is not None:
+            self._give_way_at = None
+            return
+        if self._give_way_at is None:
+            # Two managers started together see each other at about the same moment: each
+            # waits a random moment and looks again, so that usually one of them stays.
+            self._give_way_at = now + random.uniform(0.0, 4.0 * AUTHORITY_POLL_S)
+            return
+        if now >= self._give_way_at:
+            self.gave_way_to = others
+            self.get_logger().error(
+                'another mode authority appeared: {}; this manager started less than {:g} s '
+                'ago and gives way (exit status 2): one mode authority per domain'.format(
+                    ', '.join(others), self.authority_watch_s))
+            spinning.request_exit(2)
 
     def _publish_targets(self, mode):
         self._pub_targets[mode].publish(JointState(
@@ -332,14 +394,19 @@ def _refuse_a_second_authority():
     return None
 
 
+def _standalone_manager(**kwargs):
+    return ModeManager(authority_watch_s=AUTHORITY_WATCH_S, **kwargs)
+
+
 def main(args=None):
     """Run the mode manager (``ros2 run exo_pneumatic mode_manager``)."""
     return spinning.run_node(
-        'mode_manager', ModeManager, args=args, preflight=_refuse_a_second_authority,
+        'mode_manager', _standalone_manager, args=args, preflight=_refuse_a_second_authority,
         description='Patient in charge, robot in charge or assist as needed, for every drive '
                     'at once: takes '
                     '/exo/mode_request, latches /exo/mode and the stiffness targets. Refuses '
                     'to start (exit status 2) when another node publishes /exo/mode or is named '
-                    'mode_manager.',
+                    'mode_manager, and gives way (exit status 2) to one that appears within '
+                    'authority_watch_s of its start.',
         example='ros2 run exo_pneumatic mode_manager --ros-args '
                 '-p initial_mode:=patient_in_charge')

@@ -45,7 +45,7 @@ from rclpy.task import Future
 # raised in the middle of a bag write would leave a file without its summary.  The handler
 # notes the signal; check_stop() (between two rounds of spin(), and in the stack's own loops)
 # raises KeyboardInterrupt once.
-_state = {'signal': None, 'count': 0, 'raised': False}
+_state = {'signal': None, 'count': 0, 'raised': False, 'exit': None}
 
 DISCOVERY_RANGE_VARIABLE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 """The environment variable rcl reads the discovery range from."""
@@ -75,6 +75,22 @@ def check_stop():
     if _state['signal'] is not None and not _state['raised']:
         _state['raised'] = True
         raise KeyboardInterrupt('signal {}'.format(_state['signal']))
+
+
+def request_exit(status):
+    """
+    Make :func:`spin` return after its current round, and :func:`run_node` return ``status``.
+
+    For a node that finds it must not run on (another authority appeared): the executable then
+    stops as on a signal, through its ``finally``.
+    """
+    _state['exit'] = int(status)
+
+
+def take_exit_request():
+    """Return the status of :func:`request_exit` (None: none) and clear it."""
+    status, _state['exit'] = _state['exit'], None
+    return status
 
 
 def ignore_stop_signals():
@@ -211,6 +227,8 @@ def spin(executor, context=None, timeout_sec=0.1, duration_s=None):
     try:
         while rclpy.ok(context=context):
             check_stop()
+            if _state['exit'] is not None:
+                return
             if duration_s is not None and time.monotonic() >= end:
                 return
             current[0] = _rounds[key] = Future()
@@ -252,6 +270,7 @@ def run_node(name, factory, args=None, on_stop=None, description='', example='',
         return 0
     init(args=args)
     node = None
+    take_exit_request()
     try:
         refusal = preflight() if preflight is not None else None
         check_stop()
@@ -273,4 +292,4 @@ def run_node(name, factory, args=None, on_stop=None, description='', example='',
         rclpy.try_shutdown()
         if stopping():
             ignore_stop_signals()
-    return 0
+    return take_exit_request() or 0
