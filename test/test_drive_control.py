@@ -58,7 +58,9 @@ def test_invalid_modes_name_the_allowed_values(mode):
 @pytest.mark.parametrize('field, value', [
     ('p_floor_pa', 150e3), ('p_ceil_pa', 90e3), ('tolerance_pa', 0.0),
     ('control_period_s', -1.0), ('robot_stiffness_nm_per_rad', math.nan),
-    ('max_torque_step_nm', math.inf), ('geometry', object()), ('ramp_rate_pa_s', True)])
+    ('max_torque_step_nm', math.inf), ('geometry', object()), ('ramp_rate_pa_s', True),
+    ('patient_viscous_gain', 1.2), ('patient_inertia_gain', -0.1),
+    ('patient_servo_release_velocity_rad_s', 0.1)])
 def test_settings_reject_bad_values(field, value):
     with pytest.raises(ValueError, match=field.split('_')[0]):
         DriveSettings(**{field: value})

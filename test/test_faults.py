@@ -317,6 +317,29 @@ def test_a_late_command_path_is_no_fault_once_the_monitor_knows_its_latency(late
         assert max(errors) < 0.05
 
 
+@pytest.mark.parametrize('name, found_within_s', [
+    ('valve stuck open to supply (robot)', 0.02),
+    ('leak in the pressurised line (robot)', 0.3),
+    # The price: each closed segment is judged 20 ms later, and this slow leak near the
+    # vacuum floor trims in segments that never show two samples beyond drift_pa.
+    ('leak in the vacuum line (patient)', None)])
+def test_real_faults_with_the_command_latency_told(name, found_within_s):
+    mode, inject, _, kind, line, _, _, _, _ = CASES[name]
+    loop = ClosedLoop([JOINT], mode=mode, supervised=True,
+                      fault_config=FaultConfig(command_latency_s=0.02))
+    loop.run(4.0)
+    assert not loop.monitors[0].events
+    t0 = loop.plant.time_s
+    inject(loop.plant)
+    loop.run(3.0)
+    events = loop.monitors[0].events
+    if found_within_s is None:
+        assert not events, events
+    else:
+        assert events and (events[0].kind, events[0].line) == (kind, line), events
+        assert events[0].time_s - t0 <= found_within_s
+
+
 def test_the_event_history_is_bounded_over_a_long_run():
     # A fault that recurs and is reset for hours: the monitor keeps the newest events only.
     monitor = fed_monitor(closed_chamber(300e3, 200e3, lambda t: 0.0, seconds=0.1))

@@ -12,6 +12,7 @@ import dataclasses
 import math
 
 from exo_pneumatic.control.drive_control import DriveSettings
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.control.fault_monitor import FaultConfig
 from exo_pneumatic.sim.loop import ClosedLoop
 import numpy as np
@@ -163,3 +164,67 @@ def test_the_servo_stays_transparent_with_commands_15_ms_late(joint):
     assert list(loop.monitors[0].events) == []
     assert rms <= TRANSPARENCY_RMS_NM
     assert moved < RELEASED_RAD
+    # The late trims of the reference's last ramp overshoot and come back: a few more valve
+    # changes at rest than on a prompt path, then none.
+    assert sum(changes) <= 16
+    later, _ = release_and_watch(loop, 4.0)
+    assert later == [0, 0]
+
+
+def test_short_holds_on_a_late_command_path_raise_no_fault():
+    # Commands three cycles late (the monitor told 20 ms), the patient moving both joints, and
+    # forty one-cycle holds (as stale input gives): a command given in a hold is dated by the
+    # last sample, so the late effect of the valves open before it is no fault.
+    joints = ['right_j3', 'right_j5']
+    loop = ClosedLoop(joints, startup_brake_s=1.0, supervised=True, command_delay_cycles=3,
+                      fault_config=FaultConfig(command_latency_s=0.02))
+    loop.run(4.0)
+    start = loop.plant.time_s
+    for k in range(40):
+        t = loop.plant.time_s - start
+        for i, joint in enumerate(joints):
+            loop.plant.set_patient_target(i, min(1.0, t) * AMPLITUDE_RAD[joint] * math.sin(
+                2.0 * math.pi * FREQUENCY_HZ[joint] * t))
+        loop.holding = k % 2 == 1 and k < 39
+        loop.run(0.1 if not loop.holding else 1.0 / RATE_HZ)
+    loop.holding = False
+    loop.run(1.0)
+    assert [list(m.events) for m in loop.monitors] == [[], []]
+
+
+def patient_moves(loop, joint, seconds, until=None):
+    """Move ``joint`` as :func:`move` does, for ``seconds`` or until ``until(loop)``."""
+    plant = loop.plant
+    start, centre = plant.time_s, float(plant.positions_rad[0])
+    for _ in range(int(seconds * RATE_HZ)):
+        t = plant.time_s - start
+        plant.set_patient_target(0, centre + min(1.0, t) * AMPLITUDE_RAD[joint] * math.sin(
+            2.0 * math.pi * FREQUENCY_HZ[joint] * t))
+        loop.cycle()
+        if until is not None and t > 1.5 and until(loop):
+            return True
+    return until is None
+
+
+@pytest.mark.parametrize('line_lost', [False, True], ids=['servo', 'a line lost meanwhile'])
+def test_robot_in_charge_entered_while_the_patient_moves_holds_where_the_joint_is(line_lost):
+    # robot_in_charge without a command holds the joint where it is when it takes over: not
+    # at the set position the servo left behind (up to follow_threshold_rad away), nor at a
+    # hold anchor from before a line was lost.
+    joint = 'right_j5'
+    loop = settle(joint)
+    controller = loop.controllers[0]
+    apart = (lambda lp: abs(float(lp.plant.positions_rad[0]) - controller.set_position_rad)
+             > 0.04)
+    assert patient_moves(loop, joint, 10.0, until=apart)
+    if line_lost:
+        controller.set_lost_lines({1})
+        assert patient_moves(loop, joint, 1.0)
+    controller.set_mode(ROBOT_IN_CHARGE)
+    if line_lost:
+        controller.set_lost_lines(())
+    loop.cycle()
+    q = float(loop.plant.positions_rad[0])
+    print('robot goal {:.4f} rad, joint {:.4f} rad, set position {:.4f} rad'.format(
+        controller.robot_goal_rad, q, controller.set_position_rad))
+    assert abs(controller.robot_goal_rad - q) < 0.01

@@ -172,6 +172,15 @@ class DriveSettings:
                              'ramp_rate_pa_s', 'coulomb_velocity_rad_s',
                              'acceleration_filter_s', 'patient_tolerance_pa'), minimum=0.0,
                       open_min=True)
+        for name in ('patient_viscous_gain', 'patient_coulomb_gain', 'patient_inertia_gain'):
+            if getattr(self, name) > 1.0:
+                raise ValueError('{} must be <= 1 (more would feed energy into the joint), '
+                                 'got {!r}'.format(name, getattr(self, name)))
+        if self.patient_servo_release_velocity_rad_s > self.patient_servo_engage_velocity_rad_s:
+            raise ValueError('need patient_servo_release_velocity_rad_s <= '
+                             'patient_servo_engage_velocity_rad_s, got {} > {}'.format(
+                                 self.patient_servo_release_velocity_rad_s,
+                                 self.patient_servo_engage_velocity_rad_s))
         p_atm = self.geometry.p_atm_pa
         if not self.p_floor_pa < p_atm < self.p_ceil_pa:
             raise ValueError('need p_floor_pa < p_atm < p_ceil_pa, got {} < {} < {}'.format(
@@ -286,22 +295,16 @@ class DriveController:
             self.robot_goal_rad = self.set_position_rad
             if self._servo_until_s is not None:
                 # The torque servo leaves pressures that no trapped reference explains:
-                # re-trap where the joint is (the next step) and hold there, at the anchor
-                # of the hold spring if it has one.
-                if self.hold_anchor_rad is not None:
-                    self.robot_goal_rad = self.spec.clamp(self.hold_anchor_rad)
-                else:
-                    self._goal_at_resync = True
+                # re-trap where the joint is (the next step) and hold there.
+                self._goal_at_resync = True
                 self.reference = None
-                self._servo_until_s = None
+                self._release_servo()
         if mode == ASSIST_AS_NEEDED and self.mode != ASSIST_AS_NEEDED:
             # Assistance starts from the least and rises only as needed; the reference ramps
             # to it from wherever it is, bumplessly.
             self.assist_stiffness_nm_per_rad = self._assist_bounds()[0]
         if mode == PATIENT_IN_CHARGE and self.mode != PATIENT_IN_CHARGE:
-            self.hold_anchor_rad = None
-            self._servo_torque_nm = None
-            self._servo_until_s = None
+            self._release_servo()
         self.mode = mode
         if mode == PATIENT_IN_CHARGE:
             self.command_rad = None
@@ -339,8 +342,10 @@ class DriveController:
         :returns: the valve codes ``(0, 0)``.
         """
         self.reference = None
-        self.hold_anchor_rad = None
-        self._servo_until_s = None
+        self._release_servo()
+        # The next step differentiates no velocity across the hold.
+        self._last_velocity = None
+        self.acceleration_rad_s2 = 0.0
         self._valves = [CLOSED, CLOSED]
         self._last_pressure = [None, None]
         return CLOSED, CLOSED
@@ -362,6 +367,7 @@ class DriveController:
             self.lost_lines = lost
             self.reference = None
             self.degraded_hold_rad = None
+            self._release_servo()
 
     # -- the control cycle ------------------------------------------------------------------
 
@@ -446,11 +452,17 @@ class DriveController:
             # torque still holds the arm; the stiffness arrives a little later.
             difference = ref_pa - ref_pb
             if patient:
-                servo_line = 0 if difference >= 0.0 else 1
                 # patient_in_charge: the higher line servoes the torque the joint needs to
                 # move freely where it is (gravity at q, friction, inertia), not the trapped
-                # air's torque at this deviation, whose spring the patient would feel.
-                if difference >= 0.0:
+                # air's torque at this deviation, whose spring the patient would feel.  When
+                # that torque has the other sign than the reference's (near a gravity zero,
+                # the lower line at the floor), the other line servoes it.
+                servo_line = 0 if difference >= 0.0 else 1
+                if servo_line == 0 and pb_pa + servo < floor + tolerance:
+                    servo_line = 1
+                elif servo_line == 1 and pa_pa - servo < floor + tolerance:
+                    servo_line = 0
+                if servo_line == 0:
                     target_pa = _clamp(pb_pa + servo, floor, ceil)
                 else:
                     target_pb = _clamp(pa_pa - servo, floor, ceil)
@@ -587,16 +599,18 @@ class DriveController:
         speed = abs(velocity_rad_s)
         if speed > s.patient_servo_engage_velocity_rad_s or (
                 until is not None and speed > s.patient_servo_release_velocity_rad_s):
-            if until is None:
-                self._servo_torque_nm = None
-                self.hold_anchor_rad = None
             self._servo_until_s = time_s + s.patient_servo_linger_s
             return True
         if until is not None and time_s < until:
             return True
-        self._servo_until_s = None
-        self.hold_anchor_rad = None
+        self._release_servo()
         return False
+
+    def _release_servo(self) -> None:
+        """Forget the torque servo's state: it engages afresh from the measured torque."""
+        self._servo_until_s = None
+        self._servo_torque_nm = None
+        self.hold_anchor_rad = None
 
     def _filter_acceleration(self, velocity_rad_s: float, dt: float) -> None:
         """Differentiate the measured velocity through a first-order low-pass filter."""

@@ -101,9 +101,10 @@ class FaultConfig:
     :param jump_pa: largest plausible residual of one sample, Pa.
     :param limit_margin_pa: tolerance of the [floor, ceiling] check of readings, Pa.
     :param max_gap_s: two samples further apart are not compared (a gap in the input), s.
-    :param command_latency_s: how late a valve command may act (the command path: DDS, a
-        driver, a lab network): an interval between two samples is judged by a line's command
-        only if that command stood this long before the interval began, s.
+    :param command_latency_s: how much later than one sample a valve command may act (the
+        command path: DDS, a driver, a lab network): an interval between two samples is judged
+        by a line's command only if that command stood since the sample before the interval
+        began and for this long more, s (0: one sample, whatever the rate).
     """
 
     drift_pa: float = 1000.0
@@ -124,15 +125,16 @@ class FaultConfig:
     jump_pa: float = 15e3
     limit_margin_pa: float = 10e3
     max_gap_s: float = 0.1
-    command_latency_s: float = 0.005
+    command_latency_s: float = 0.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
+            may_be_zero = field.name == 'command_latency_s'
             if (isinstance(value, bool) or not isinstance(value, (int, float))
-                    or not math.isfinite(value) or value <= 0):
-                raise ValueError('{} must be a finite number > 0, got {!r}'.format(
-                    field.name, value))
+                    or not math.isfinite(value) or value < 0 or (value == 0 and not may_be_zero)):
+                raise ValueError('{} must be a finite number > 0{}, got {!r}'.format(
+                    field.name, ' (or 0)' if may_be_zero else '', value))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,8 +170,9 @@ class _Line:
 
     def __init__(self) -> None:
         self.command = valves.CLOSED
-        # the time of the sample after which ``command`` was first commanded (-inf: before any
-        # sample the monitor compares, as the closed valves of a start or a reset)
+        self.command_before = valves.CLOSED
+        # the time of the sample after which ``command`` was first commanded (-inf: before the
+        # first sample, as the closed valves of a start or a reset)
         self.command_since_s = -math.inf
         self.seg_drift = 0.0
         self.seg_time = 0.0
@@ -209,6 +212,9 @@ class FaultMonitor:
         self.event_count = 0
         self._lines = [_Line(), _Line()]
         self._prev: tuple[float, tuple[float, float], tuple[float, float]] | None = None
+        # the time of the last sample observed; unlike _prev it survives interrupt(), so a
+        # command given during a hold is dated (-inf: no sample since the start or a reset)
+        self._last_sample_s = -math.inf
         self._targets: tuple[float, ...] = (math.nan, math.nan)
         # DriveGeometry.volume_coefficients of the geometry and spec they were taken from
         self._volumes_of: tuple[DriveGeometry, JointSpec] | None = None
@@ -224,8 +230,9 @@ class FaultMonitor:
         :param targets_pa: the pressures the drive regulates the lines to (NaN: open or none).
         """
         self._targets = tuple(targets_pa)
-        now = -math.inf if self._prev is None else self._prev[0]
+        now = self._last_sample_s
         for line, code in zip(self._lines, (code_a, code_b)):
+            line.command_before = line.command
             if code != line.command:
                 line.command = code
                 line.command_since_s = now
@@ -239,6 +246,7 @@ class FaultMonitor:
         self.faults = {}
         self._lines = [_Line(), _Line()]
         self._prev = None
+        self._last_sample_s = -math.inf
 
     # -- results ------------------------------------------------------------------------------
 
@@ -307,6 +315,7 @@ class FaultMonitor:
                     time_s))
         prev = self._prev
         self._prev = (time_s, volumes, pressures)
+        self._last_sample_s = time_s
         if prev is not None and 0.0 < time_s - prev[0] <= c.max_gap_s:
             dt = time_s - prev[0]
             n = g.polytropic_n
@@ -342,9 +351,11 @@ class FaultMonitor:
         line = self._lines[k]
         residual = p - predicted
         command = line.command
-        # The command of this interval has acted over all of it only if it stood for the
-        # command latency before the interval began.
-        steady = line.command_since_s <= time_s - dt - c.command_latency_s + 1e-9
+        # The command of this interval has acted over all of it only if it stood since the
+        # sample before the interval began, and for the command latency more.
+        steady = command == line.command_before and (
+            c.command_latency_s == 0.0
+            or line.command_since_s <= time_s - dt - c.command_latency_s + 1e-9)
         closed = command == valves.CLOSED and steady
         # A closed chamber cannot change faster than a vent; an open one than a valve fills.
         if abs(residual) > (c.jump_pa if closed else 4.0 * c.jump_pa):

@@ -114,7 +114,7 @@ class ClosedLoop:
                 if monitor is not None:
                     monitor.interrupt()
                     monitor.commanded(CLOSED, CLOSED)
-                out = None
+                out = self.holds[i] = None
             elif monitor is not None:
                 out, self.holds[i] = supervised_step(controller, monitor, t, float(q[i]),
                                                      float(qd[i]), float(pa[i]), float(pb[i]))
