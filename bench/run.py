@@ -4,7 +4,8 @@ Run the benchmarks of the twelve-joint stack, print a table and write JSON.
 ``./exo.sh bench`` (= ``python bench/run.py`` from the repository root in the venv)::
 
     python bench/run.py                      # every part, 3 runs each (about 9 minutes)
-    python bench/run.py --quick              # a smoke pass, about a minute (CI)
+    python bench/run.py --quick              # a quick pass, about a minute
+    python bench/run.py --smoke              # the smoke pass of CI, about half a minute
     python bench/run.py --parts a,b --runs 5 --out /tmp/bench.json
 
 Parts: a the stack in one process, b the bare rclpy floor, c distributed over processes,
@@ -13,9 +14,12 @@ subscribed to everything) against the same stack without it.  Every ROS measurem
 fresh child process (``bench/*_bench.py``) on ``ROS_DOMAIN_ID`` ``--domain`` (default 81, or
 ``EXO_BENCH_DOMAIN_ID``) with loopback-only discovery.  Each figure is the median over
 ``--runs`` runs with the spread (min - max); docs/benchmarks.md explains the methods.
+``--smoke`` only checks that every part runs (test/test_bench_smoke.py): its figures mean
+nothing.
 """
 
 import argparse
+import copy
 import datetime
 import importlib.metadata
 import json
@@ -35,16 +39,21 @@ SWEEP_RATES_HZ = (200.0, 300.0, 500.0, 700.0, 1000.0, 1400.0, 2000.0)
 
 class Plan:
     """
-    Durations and counts of one invocation (full or quick).
+    Durations and counts of one invocation (full, quick or smoke).
 
-    :param quick: the smoke pass.
+    :param quick: the quick pass: short windows, no sweeps, no experiments.
     :param runs: runs per measured case.
+    :param smoke: the smoke pass: the quick pass with half-second windows, and a case that
+        two parts measure with the same arguments run once, its runs given to both (the
+        paired rounds reuse the runs of parts a and b, part f's baseline part a's 200 Hz).
     """
 
-    def __init__(self, quick, runs):
-        self.quick = quick
+    def __init__(self, quick, runs, smoke=False):
+        self.quick = quick or smoke
+        self.smoke = smoke
+        quick = self.quick
         self.runs = runs
-        self.window_s = 1.0 if quick else 5.0
+        self.window_s = 0.5 if smoke else 1.0 if quick else 5.0
         self.brake_s = 0.3 if quick else 1.0
         self.variant_window_s = 2.5
         self.sweep_window_s = 2.5
@@ -110,6 +119,7 @@ class Runner:
         self.domain = domain
         self.log = log
         self.count = -1
+        self.measured = {}  # smoke pass: (module, args, runs, ros) -> the case's entry
 
     def run_domain(self):
         """
@@ -130,6 +140,11 @@ class Runner:
         :returns: ``{'args', 'runs': [...], 'summary': {...}, 'errors': [...]}``.
         """
         runs = self.plan.runs if runs is None else runs
+        key = (module, tuple(str(a) for a in base_args), runs, ros)
+        if self.plan.smoke and key in self.measured:
+            self.log('  {} {}: measured already, its runs reused'.format(
+                module, ' '.join(key[1])))
+            return copy.deepcopy(self.measured[key])
         results, errors = [], []
         for i in range(runs):
             args = list(base_args) + (['--domain', str(self.run_domain())] if ros else [])
@@ -143,9 +158,12 @@ class Runner:
             self.log('  {} {} run {}/{}: {:.1f} s{}'.format(
                 module, label, i + 1, runs, time.monotonic() - t0,
                 ' ERROR ' + result['error'] if 'error' in result else ''))
-        return {'args': list(base_args), 'runs': results,
-                'summary': common.summarise_runs(results),
-                'errors': errors}
+        entry = {'args': list(base_args), 'runs': results,
+                 'summary': common.summarise_runs(results),
+                 'errors': errors}
+        if self.plan.smoke:
+            self.measured[key] = copy.deepcopy(entry)
+        return entry
 
 
 def median(entry, key):
@@ -660,7 +678,11 @@ def parse_args(argv):
     """Return the parsed command line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--quick', action='store_true',
-                        help='smoke pass: short windows, one run, no sweeps')
+                        help='quick pass: short windows, one run, no sweeps')
+    parser.add_argument('--smoke', action='store_true',
+                        help='smoke pass (CI): --quick with half-second windows and each case '
+                             'run once, reused where two parts measure it; checks that every '
+                             'part runs, its figures mean nothing')
     parser.add_argument('--parts', default=','.join(PARTS),
                         help='comma-separated subset of a,b,c,d,e (default all)')
     parser.add_argument('--runs', type=int, default=None,
@@ -677,7 +699,7 @@ def parse_args(argv):
             ', '.join(unknown) or '(none)', ','.join(PARTS)))
     args.parts = parts
     if args.runs is None:
-        args.runs = 1 if args.quick else 3
+        args.runs = 1 if args.quick or args.smoke else 3
     if args.runs < 1:
         parser.error('--runs must be >= 1, got {}'.format(args.runs))
     return args
@@ -694,14 +716,14 @@ def main(argv=None):
     def log(text):
         print(text, file=sys.stderr, flush=True)
 
-    runner = Runner(Plan(args.quick, args.runs), domain, log)
+    runner = Runner(Plan(args.quick, args.runs, smoke=args.smoke), domain, log)
     functions = {'a': part_a, 'b': part_b, 'c': part_c, 'd': part_d, 'e': part_e,
                  'f': part_f}
     results = {'machine': machine_info(), 'started_utc': started.isoformat(),
                'command': ' '.join(['python', 'bench/run.py'] + list(
                    sys.argv[1:] if argv is None else argv)),
-               'options': {'quick': args.quick, 'runs': args.runs, 'parts': args.parts,
-                           'domain': domain},
+               'options': {'quick': args.quick, 'smoke': args.smoke, 'runs': args.runs,
+                           'parts': args.parts, 'domain': domain},
                'parts': {}}
     t0 = time.monotonic()
     for part in args.parts:

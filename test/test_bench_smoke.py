@@ -1,5 +1,5 @@
 """
-Smoke test of the benchmarks: ``bench/run.py --quick`` runs and writes its JSON.
+Smoke test of the benchmarks: ``bench/run.py --smoke`` runs and writes its JSON.
 
 The figures themselves are not checked (they depend on the machine and its load); only
 that every part ran without error and the JSON has the documented keys.  The statistics
@@ -47,6 +47,28 @@ def test_cycle_tracker_latency_rates_and_incomplete_cycles():
     assert out['cycles_missed'] == 1  # 5 expected, 3 seen, one of tolerance
 
 
+def test_the_smoke_runner_measures_a_case_once_the_full_one_every_time(monkeypatch):
+    run = importlib.import_module('run')
+    calls = []
+
+    def child(module, args, timeout_s):
+        calls.append((module, list(args)))
+        return {'max_cycle_rate_hz': 100.0 * len(calls)}
+    monkeypatch.setattr(common, 'run_child', child)
+    smoke = run.Runner(run.Plan(False, 1, smoke=True), 85, lambda text: None)
+    first = smoke.case('floor_bench', ['--case', 'pingpong', '--duration', 0.5])
+    again = smoke.case('floor_bench', ['--case', 'pingpong', '--duration', 0.5], runs=1)
+    other = smoke.case('floor_bench', ['--case', 'pingpong', '--raw', '--duration', 0.5])
+    assert len(calls) == 2 and again == first and other != first
+    again['runs'].clear()  # a copy: what one part does to it leaves the other's alone
+    assert smoke.case('floor_bench', ['--case', 'pingpong', '--duration', 0.5]) == first
+    assert smoke.plan.quick and smoke.plan.window_s == 0.5
+    full = run.Runner(run.Plan(False, 2), 85, lambda text: None)
+    full.case('floor_bench', ['--case', 'pingpong'])
+    full.case('floor_bench', ['--case', 'pingpong'])
+    assert len(calls) == 6
+
+
 def test_unknown_part_is_refused():
     proc = subprocess.run([sys.executable, RUN, '--parts', 'a,x'], capture_output=True,
                           text=True, timeout=30, cwd=REPO)
@@ -55,11 +77,11 @@ def test_unknown_part_is_refused():
 
 
 @pytest.mark.slow
-def test_quick_pass_runs_and_writes_json(tmp_path):
+def test_smoke_pass_runs_and_writes_json(tmp_path):
     out = tmp_path / 'bench.json'
     env = dict(os.environ, AMENT_PREFIX_PATH=os.environ.get('AMENT_PREFIX_PATH', sys.prefix))
     proc = subprocess.run(
-        [sys.executable, RUN, '--quick', '--out', str(out),
+        [sys.executable, RUN, '--smoke', '--out', str(out),
          '--domain', os.environ.get('ROS_DOMAIN_ID', '85')],
         capture_output=True, text=True, timeout=150, cwd=REPO, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:] + proc.stdout[-2000:]
@@ -67,6 +89,7 @@ def test_quick_pass_runs_and_writes_json(tmp_path):
     for key in ('machine', 'options', 'parts', 'ratios', 'targets', 'errors', 'elapsed_s'):
         assert key in results
     assert results['errors'] == []
+    assert results['options']['smoke'] and results['options']['runs'] == 1
     assert results['machine']['nproc'] >= 1
     parts = results['parts']
     assert sorted(parts) == ['a', 'ab_paired', 'b', 'c', 'd', 'e', 'f']
