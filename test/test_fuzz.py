@@ -75,7 +75,11 @@ class Recorder:
 
 
 def test_arbitrary_messages_kill_no_node_and_break_no_limit(ros_context):
-    stack = Stack(context=ros_context, joints=JOINTS, realtime=False, manager_params={})
+    # Drives that hold (a foreign /joint_states or valve command) skip some cycles; the
+    # lockstep plant then steps after lockstep_timeout_s of wall time, which need not be the
+    # default's half second in one process (the spin loop is the same either way).
+    stack = Stack(context=ros_context, joints=JOINTS, realtime=False, manager_params={},
+                  plant_params={'lockstep_timeout_s': 0.05})
     probe = Probe(ros_context, {topics.MODE: String})
     stack.add_node(probe)
     sent_valves = {j: [] for j in JOINTS}
