@@ -161,7 +161,9 @@ def test_signal_stops_cleanly(ros_context, exe, signum):
     bringup = exe.startswith('bringup')
     joints = ['left_j1', JOINT] if bringup else [JOINT]
     watcher = Watcher(ros_context, joints)
-    extra = ['--arms', 'right'] if bringup else []
+    # Nothing else runs on the test's domain: bringup need not look for a running stack
+    # first (2.5 s of nothing to find; test_lab_graph.py runs that look and its refusal).
+    extra = ['--arms', 'right', '--discovery-wait', '0'] if bringup else []
     proc = subprocess.Popen(
         [sys.executable, '-m', 'exo_pneumatic'] + exe.split() + extra + ['--ros-args']
         + EXECUTABLES[exe], env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
