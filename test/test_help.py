@@ -14,8 +14,9 @@ While it runs, an observer node in the test process (its own Context, the tests'
 discovery) polls ``get_node_names_and_namespaces()``: no new node may appear.  A node that
 lives for a tenth of a second, as the help's does, is gone before discovery would show it
 (measured: never seen), so for the node executables the help is also run with its node held
-for :data:`HOLD_S` while the parameters are listed (:data:`HELD`), and the same held help with
-the discovery left on is the control: the observer must see that one.
+for :data:`HOLD_S` while the parameters are listed (:data:`HELD`; the four at once, their holds
+overlapping), and the same held help with the discovery left on, alone, is the control: the
+observer must see that one.
 """
 
 import os
@@ -102,32 +103,57 @@ def run_watched(observer, command, directory):
 
     :returns: ``(returncode, output, seconds, nodes that appeared)``.
     """
+    (result,), appeared = run_all_watched(observer, [(command, directory)])
+    return result + (appeared,)
+
+
+def run_all_watched(observer, runs):
+    """
+    Run every ``(command, directory)`` of ``runs`` at once while ``observer`` watches the graph.
+
+    Each runs in its own directory, also its HOME; ``seconds`` is from the start of them all
+    to its exit, and a child still running after :data:`HELP_BOUND_S` is killed.
+
+    :returns: ``([(returncode, output, seconds)] in the order of runs, the nodes that
+        appeared while any of them ran)``; returncode None for a killed child.
+    """
     before = node_names(observer)
-    env = ros_env(HOME=directory)
-    for name in ('ROS_HOME', 'ROS_LOG_DIR', 'XDG_CACHE_HOME', 'XDG_CONFIG_HOME',
-                 'MPLCONFIGDIR'):
-        env.pop(name, None)
     start = time.monotonic()
-    child = subprocess.Popen(command, cwd=directory, env=env, stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True)
-    appeared = set()
-    output = ''
+    children = []
     try:
-        while child.poll() is None and time.monotonic() - start < HELP_BOUND_S:
+        for command, directory in runs:
+            env = ros_env(HOME=directory)
+            for name in ('ROS_HOME', 'ROS_LOG_DIR', 'XDG_CACHE_HOME', 'XDG_CONFIG_HOME',
+                         'MPLCONFIGDIR'):
+                env.pop(name, None)
+            children.append(subprocess.Popen(command, cwd=directory, env=env,
+                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                             text=True))
+        appeared = set()
+        exited = [None] * len(children)
+        while None in exited and time.monotonic() - start < HELP_BOUND_S:
             appeared |= node_names(observer) - before
+            for i, child in enumerate(children):
+                if exited[i] is None and child.poll() is not None:
+                    exited[i] = time.monotonic() - start
             time.sleep(0.01)
-        output, _ = child.communicate(timeout=max(HELP_BOUND_S - (time.monotonic() - start),
-                                                  0.1))
-    except subprocess.TimeoutExpired:
-        child.kill()
-        output, _ = child.communicate()
-        return None, output, time.monotonic() - start, appeared
-    seconds = time.monotonic() - start
+        results = []
+        for child, seconds in zip(children, exited):
+            if seconds is None:
+                child.kill()
+                results.append((None, child.communicate()[0], time.monotonic() - start))
+            else:
+                results.append((child.returncode, child.communicate(timeout=10.0)[0], seconds))
+    finally:
+        for child in children:
+            if child.poll() is None:
+                child.kill()
+                child.communicate()
     tail = time.monotonic() + TAIL_S
     while time.monotonic() < tail:
         appeared |= node_names(observer) - before
         time.sleep(0.01)
-    return child.returncode, output, seconds, appeared
+    return results, appeared
 
 
 def held_command(name, visible):
@@ -154,16 +180,36 @@ def test_help_prints_the_usage_and_touches_nothing(name, flag, tmp_path, observe
     assert not appeared, 'nodes in the graph during {} {}: {}'.format(name, flag, appeared)
 
 
+@pytest.fixture(scope='module')
+def held_helps(observer, tmp_path_factory):
+    """
+    Run the held help of every node executable at once, discovery off, while ``observer`` watches.
+
+    Each child holds its node for :data:`HOLD_S` once it is built, the holds overlapping: the
+    observer watches for the four nodes together for as long as it watched for one.
+
+    :returns: ``({name: (returncode, output, seconds, its empty directory)}, the nodes that
+        appeared)``.
+    """
+    directories = [str(tmp_path_factory.mktemp('held_' + name)) for name in NODES]
+    results, appeared = run_all_watched(
+        observer, [(held_command(name, visible=False), directory)
+                   for name, directory in zip(NODES, directories)])
+    return ({name: result + (directory,)
+             for name, result, directory in zip(NODES, results, directories)}, appeared)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('name', NODES)
-def test_a_held_help_node_stays_out_of_the_graph(name, tmp_path, observer):
-    status, output, seconds, appeared = run_watched(
-        observer, held_command(name, visible=False), str(tmp_path))
+def test_a_held_help_node_stays_out_of_the_graph(name, held_helps):
+    results, appeared = held_helps
+    status, output, seconds, directory = results[name]
     assert status == 0, output
     assert seconds >= HOLD_S
     assert 'ROS parameters (name = default' in output, output
-    assert not appeared, 'nodes in the graph during {} --help: {}'.format(name, appeared)
-    assert os.listdir(str(tmp_path)) == []
+    assert not appeared, 'nodes in the graph during the held helps of {}: {}'.format(
+        ', '.join(NODES), appeared)
+    assert os.listdir(directory) == []
 
 
 @pytest.mark.slow
