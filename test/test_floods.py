@@ -199,8 +199,10 @@ def _stop(proc, timeout_s=15.0):
 @pytest.mark.slow
 def test_a_garbage_flood_holds_the_arm_and_leaves_no_backlog(ros_context):
     env = ros_env()
-    bringup = subprocess.Popen([sys.executable, '-m', 'exo_pneumatic', 'bringup'], env=env,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Nothing else runs on the test's domain: no look for a running stack first (2.5 s).
+    bringup = subprocess.Popen(
+        [sys.executable, '-m', 'exo_pneumatic', 'bringup', '--discovery-wait', '0'], env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log = Lines(bringup.stdout)
     watcher = Watcher(ros_context)
     flood = None
