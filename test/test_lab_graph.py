@@ -68,62 +68,55 @@ def _stop_all(procs):
             stop(proc)
 
 
-@pytest.mark.parametrize('order', ['drives_first', 'plant_first'])
-def test_start_order_does_not_matter(lab, order):
+def _start_in_order(lab, procs, first, second):
+    """
+    Start ``first``, ``second`` 3 s later (appended to ``procs``): the order does not matter.
+
+    Every drive ``ok`` within 40 s of the second start; past the plant's startup brake, no
+    latched fault and no joint moved more than :data:`BOUND_RAD`.
+    """
+    procs.append(start(*first))
+    lab.spin_for(3.0)
+    procs.append(start(*second))
+    assert lab.spin_until(lab.all_ok, 40.0), _states(lab)
+    lab.spin_for(4.0)  # past the plant's startup brake
+    _no_fault_and_held(lab)
+
+
+def test_drives_first_then_the_plant_restarted_under_them(lab):
     procs = []
     try:
-        first, second = (('bringup', '--no-plant'), ('sim_plant',))
-        if order == 'plant_first':
-            first, second = second, first
-        procs.append(start(*first))
-        lab.spin_for(3.0)
-        procs.append(start(*second))
-        assert lab.spin_until(lab.all_ok, 40.0), {
-            j: lab.observer.state(j) for j in JOINT_NAMES}
-        lab.spin_for(4.0)  # past the plant's startup brake
-        _no_fault_and_held(lab)
-    finally:
-        _stop_all(procs)
-
-
-def test_plant_restarted_under_running_drives(lab):
-    drives = start('bringup', '--no-plant')
-    plant = start('sim_plant')
-    try:
-        assert lab.spin_until(lab.all_ok, 40.0), _states(lab)
-        lab.spin_for(4.0)
-        assert stop(plant)[0] == 0
+        _start_in_order(lab, procs, ('bringup', '--no-plant'), ('sim_plant',))
+        assert stop(procs[1])[0] == 0
         # The drives hold without their plant (valves closed, nothing to act on) ...
         assert lab.spin_until(lambda: all(
             (lab.observer.state(j) or '').startswith('hold') for j in JOINT_NAMES), 10.0)
         restarted = time.monotonic()
-        plant = start('sim_plant')
+        procs[1] = start('sim_plant')
         # ... and take the new one as a fresh start: resynchronised, no fault.
         assert lab.spin_until(lambda: lab.all_ok() and lab.observer.samples[-1][0] > restarted,
-                              40.0), {j: lab.observer.state(j) for j in JOINT_NAMES}
+                              40.0), _states(lab)
         lab.spin_for(4.0)
         _no_fault_and_held(lab, since_s=restarted)
     finally:
-        _stop_all([drives, plant])
+        _stop_all(procs)
 
 
-def test_drives_restarted_under_a_running_plant(lab):
-    plant = start('sim_plant')
-    drives = start('bringup', '--no-plant')
+def test_plant_first_then_the_drives_restarted_under_it(lab):
+    procs = []
     try:
-        assert lab.spin_until(lab.all_ok, 40.0), _states(lab)
-        lab.spin_for(4.0)
-        assert stop(drives)[0] == 0
+        _start_in_order(lab, procs, ('sim_plant',), ('bringup', '--no-plant'))
+        assert stop(procs[1])[0] == 0
         lab.spin_for(1.0)  # the plant closes the valves of silent drives: the arm is held
-        drives = start('bringup', '--no-plant')
+        procs[1] = start('bringup', '--no-plant')
         restarted = time.monotonic()
         assert lab.spin_until(
             lambda: lab.all_ok() and any(t > restarted for t, _ in lab.observer.states[
-                JOINT_NAMES[0]]), 40.0)
+                JOINT_NAMES[0]]), 40.0), _states(lab)
         lab.spin_for(2.0)
         _no_fault_and_held(lab)
     finally:
-        _stop_all([drives, plant])
+        _stop_all(procs)
 
 
 def test_a_second_stack_is_refused_and_the_first_is_untouched(lab):
