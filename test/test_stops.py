@@ -49,8 +49,10 @@ def test_restarted_drive_resynchronises_without_a_torque_step(ros_context):
         old.destroy_node()
         # The plant, without commands, closes the valves after valve_timeout_s.
         assert stack.run_for(0.3, timeout_s=30.0)
+        # As the stack's lockstep drives: valves sent every cycle, which the plant waits for.
         new = JointDrive(node_name='{}_drive'.format(JOINT), joint=JOINT, context=ros_context,
-                         parameter_overrides=[Parameter('use_sim_time', value=True)])
+                         parameter_overrides=[Parameter('use_sim_time', value=True),
+                                              Parameter('valve_keepalive_s', value=0.0)])
         stack.drives[JOINT] = new
         stack.add_node(new)
         assert stack.spin_until(lambda: new.state == 'ok: robot_in_charge', 30.0), new.state
