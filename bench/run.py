@@ -49,9 +49,9 @@ class Plan:
     """
 
     def __init__(self, quick, runs, smoke=False):
-        self.quick = quick or smoke
+        quick = quick or smoke
+        self.quick = quick
         self.smoke = smoke
-        quick = self.quick
         self.runs = runs
         self.window_s = 0.5 if smoke else 1.0 if quick else 5.0
         self.brake_s = 0.3 if quick else 1.0
@@ -684,9 +684,9 @@ def parse_args(argv):
                              'run once, reused where two parts measure it; checks that every '
                              'part runs, its figures mean nothing')
     parser.add_argument('--parts', default=','.join(PARTS),
-                        help='comma-separated subset of a,b,c,d,e (default all)')
+                        help='comma-separated subset of a,b,c,d,e,f (default all)')
     parser.add_argument('--runs', type=int, default=None,
-                        help='runs per case (default 3, or 1 with --quick)')
+                        help='runs per case (default 3, or 1 with --quick or --smoke)')
     parser.add_argument('--out', default=None,
                         help='JSON output (default bench/results/<UTC timestamp>.json)')
     parser.add_argument('--domain', type=int, default=None,
