@@ -34,7 +34,6 @@ from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.ros import spinning
 from exo_pneumatic.ros.bringup import default_params_file
 from exo_pneumatic.ros.params import JOINT_FIELDS
-import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -351,7 +350,5 @@ def main(args=None):
             node.destroy_node()
         if executor is not None:
             executor.shutdown()
-        rclpy.try_shutdown()
-        if spinning.stopping():
-            spinning.ignore_stop_signals()
+        spinning.shut_down()
     return 0

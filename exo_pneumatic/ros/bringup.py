@@ -494,7 +494,5 @@ def main(args=None):
     finally:
         if stack is not None:
             stack.shutdown()
-        rclpy.try_shutdown()
-        if spinning.stopping():
-            spinning.ignore_stop_signals()
+        spinning.shut_down()
     return 0

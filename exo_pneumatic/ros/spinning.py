@@ -105,6 +105,13 @@ def ignore_stop_signals():
         signal.signal(signum, signal.SIG_IGN)
 
 
+def shut_down():
+    """End a main: ``rclpy.try_shutdown()``, then ignore stop signals after one was received."""
+    rclpy.try_shutdown()
+    if stopping():
+        ignore_stop_signals()
+
+
 def stopping():
     """Return True once a stop signal has been received (later signals are only noted)."""
     return _state['signal'] is not None
@@ -289,7 +296,5 @@ def run_node(name, factory, args=None, on_stop=None, description='', example='',
             if on_stop is not None and rclpy.ok():
                 on_stop(node)
             node.destroy_node()
-        rclpy.try_shutdown()
-        if stopping():
-            ignore_stop_signals()
+        shut_down()
     return take_exit_request() or 0
