@@ -30,6 +30,12 @@ RELEASED_RAD = 0.05
 """How far an arm let go mid-motion may settle, from 1 s after the release, rad."""
 
 
+def patient_target_rad(joint, t, centre=0.0):
+    """Return where the patient wants ``joint`` ``t`` s into his motion (faded in over 1 s)."""
+    return centre + min(1.0, t) * AMPLITUDE_RAD[joint] * math.sin(
+        2.0 * math.pi * FREQUENCY_HZ[joint] * t)
+
+
 def settle(joint, settings=None):
     loop = ClosedLoop([joint], settings=settings, startup_brake_s=1.0)
     loop.run(4.0)
@@ -45,10 +51,7 @@ def move(loop, joint, seconds):
 
     def patient(lp):
         t = lp.plant.time_s - start
-        fade = min(1.0, t)
-        target = centre + fade * AMPLITUDE_RAD[joint] * math.sin(
-            2.0 * math.pi * FREQUENCY_HZ[joint] * t)
-        lp.plant.set_patient_target(0, target)
+        lp.plant.set_patient_target(0, patient_target_rad(joint, t, centre))
         if t > 1.0:
             torques.append(float(lp.plant.human_torque_nm[0]))
 
@@ -117,8 +120,7 @@ def test_a_hold_and_resume_in_patient_in_charge_keeps_the_arm(while_moving):
         def patient(lp):
             t = lp.plant.time_s - start
             for i, joint in enumerate(joints):
-                lp.plant.set_patient_target(i, centre[i] + min(1.0, t) * AMPLITUDE_RAD[joint]
-                                            * math.sin(2.0 * math.pi * FREQUENCY_HZ[joint] * t))
+                lp.plant.set_patient_target(i, patient_target_rad(joint, t, centre[i]))
             qp = lp.plant.pneumatic_torque_nm
             if last[0] is not None:
                 torque_steps.append(float(np.max(np.abs(qp - last[0]))))
@@ -183,8 +185,7 @@ def test_short_holds_on_a_late_command_path_raise_no_fault():
     for k in range(40):
         t = loop.plant.time_s - start
         for i, joint in enumerate(joints):
-            loop.plant.set_patient_target(i, min(1.0, t) * AMPLITUDE_RAD[joint] * math.sin(
-                2.0 * math.pi * FREQUENCY_HZ[joint] * t))
+            loop.plant.set_patient_target(i, patient_target_rad(joint, t))
         loop.holding = k % 2 == 1 and k < 39
         loop.run(0.1 if not loop.holding else 1.0 / RATE_HZ)
     loop.holding = False
@@ -198,8 +199,7 @@ def patient_moves(loop, joint, seconds, until=None):
     start, centre = plant.time_s, float(plant.positions_rad[0])
     for _ in range(int(seconds * RATE_HZ)):
         t = plant.time_s - start
-        plant.set_patient_target(0, centre + min(1.0, t) * AMPLITUDE_RAD[joint] * math.sin(
-            2.0 * math.pi * FREQUENCY_HZ[joint] * t))
+        plant.set_patient_target(0, patient_target_rad(joint, t, centre))
         loop.cycle()
         if until is not None and t > 1.5 and until(loop):
             return True

@@ -393,17 +393,17 @@ class DriveController:
             return self._step_degraded(position_rad, pa_pa, pb_pa)
 
         mode = self.mode
+        servo_was_engaged = self._servo_until_s is not None
+        patient = mode == PATIENT_IN_CHARGE and self._servo_engaged(time_s, velocity_rad_s)
         ref = self.reference
         if ref is None:
             ref = self._resync(position_rad, pa_pa, pb_pa)
-            self._servo_torque_nm = None
             if self._goal_at_resync:
                 self.robot_goal_rad = self.set_position_rad
                 self._goal_at_resync = False
         elif mode == PATIENT_IN_CHARGE:
-            if abs(position_rad - self.set_position_rad) > s.follow_threshold_rad or (
-                    self._servo_until_s is not None and time_s >= self._servo_until_s
-                    and abs(velocity_rad_s) <= s.patient_servo_release_velocity_rad_s):
+            if (abs(position_rad - self.set_position_rad) > s.follow_threshold_rad
+                    or servo_was_engaged and not patient):
                 # Moved on, or the servo lets go: re-trap where the joint is (bumpless).
                 ref = self._resync(position_rad, pa_pa, pb_pa)
         else:
@@ -426,7 +426,6 @@ class DriveController:
         p_atm = geometry.p_atm_pa
         tolerance = s.tolerance_pa
         c = geom.torque_per_pa
-        patient = mode == PATIENT_IN_CHARGE and self._servo_engaged(time_s, velocity_rad_s)
         servo_line = None
         servo = 0.0
         if patient:
