@@ -12,6 +12,8 @@
   <maintainer email="exo-pneumatic@example.org">exo_pneumatic developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every key resolves with rosdep against ros/rosdistro and rosdep/exo_pneumatic.yaml
+       (the keys ending -pip that rosdistro lacks); test/test_dependencies.py checks it. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -25,23 +27,31 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-zstandard-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <!-- the live view: foxglove-sdk from PyPI, see docs/live_view.md -->
+  <!-- the live view: foxglove-sdk from PyPI (rosdep/exo_pneumatic.yaml), docs/live_view.md -->
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>
+  <!-- the Parquet tables of bag export (optional: the CSV tables need nothing) -->
+  <exec_depend>python3-pyarrow-pip</exec_depend>
 
-  <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <test_depend>python3-rosbags</test_depend>
-  <test_depend>python3-mcap-ros2-support</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>mcap-ros2-support</test_depend>
   <test_depend>liburdfdom-tools</test_depend>
   <test_depend>python3-websockets</test_depend>
+  <test_depend>python3-pandas</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-mypy</test_depend>
+  <test_depend>python3-packaging</test_depend>
+  <test_depend>python3-setuptools</test_depend>
+  <test_depend>python3-colcon-common-extensions</test_depend>
+  <test_depend>lifecycle_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -7,20 +7,36 @@ state and the CPU of a process is that of the thing measured.
 """
 
 import argparse
+from collections.abc import Callable
+from collections.abc import Iterable
+from collections.abc import Mapping
+from collections.abc import Sequence
 import json
 import math
 import os
 import subprocess
 import sys
 import time
+from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # rclpy only where a child runs ROS
+    from rclpy.context import Context
+    from rclpy.executors import Executor
+    from rclpy.publisher import Publisher
 
 BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
 REPO_DIR = os.path.dirname(BENCH_DIR)
 DEFAULT_DOMAIN_ID = 81
 RESULT_PREFIX = 'BENCH_RESULT '
 
+Result = dict[str, Any]
+"""A benchmark result: a JSON object (numbers, texts, lists and objects of them)."""
+Stats = dict[str, float | int | None]
+"""``{'median', 'min', 'max', 'n'}`` of :func:`summarise`."""
 
-def setup_environment(domain_id=None):
+
+def setup_environment(domain_id: int | None = None) -> int:
     """
     Pin the ROS environment of this process (and its children) before rclpy initialises.
 
@@ -39,7 +55,7 @@ def setup_environment(domain_id=None):
     return domain_id
 
 
-def child_parser(doc):
+def child_parser(doc: str) -> argparse.ArgumentParser:
     """
     Return the argument parser of a benchmark child: ``doc``'s first line, and ``--domain``.
 
@@ -50,7 +66,8 @@ def child_parser(doc):
     return parser
 
 
-def child_main(parser, argv, run_case):
+def child_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None,
+               run_case: Callable[[argparse.Namespace], Result]) -> int:
     """
     Parse ``argv``, pin the ROS environment, and print the JSON result of ``run_case(args)``.
 
@@ -65,18 +82,18 @@ def child_main(parser, argv, run_case):
     return 0
 
 
-def percentile(values, q):
+def percentile(values: Iterable[float], q: float) -> float:
     """Return the q-th percentile of ``values``, q in [0, 100], interpolated; NaN if empty."""
-    values = sorted(values)
-    if not values:
+    ordered = sorted(values)
+    if not ordered:
         return math.nan
-    pos = (len(values) - 1) * q / 100.0
+    pos = (len(ordered) - 1) * q / 100.0
     lo = int(math.floor(pos))
-    hi = min(lo + 1, len(values) - 1)
-    return values[lo] + (values[hi] - values[lo]) * (pos - lo)
+    hi = min(lo + 1, len(ordered) - 1)
+    return ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo)
 
 
-def summarise(values):
+def summarise(values: Iterable[float | None]) -> Stats:
     """
     Return ``{'median', 'min', 'max', 'n'}`` of the finite numbers in ``values``.
 
@@ -89,14 +106,14 @@ def summarise(values):
             'n': len(finite)}
 
 
-def summarise_runs(runs):
+def summarise_runs(runs: Sequence[Mapping[str, Any]]) -> dict[str, Stats]:
     """
     Summarise a list of flat result dicts key by key (numbers only).
 
     :param runs: list of dicts from repeated runs of one case.
     :returns: dict key -> :func:`summarise` of that key over the runs.
     """
-    keys = []
+    keys: list[str] = []
     for run in runs:
         for key, value in run.items():
             if isinstance(value, (int, float)) and not isinstance(value, bool) \
@@ -108,12 +125,12 @@ def summarise_runs(runs):
 class CpuWindow:
     """CPU time of this process over a wall-time window (percent of one core)."""
 
-    def start(self):
+    def start(self) -> None:
         """Start the window."""
         self.wall0 = time.perf_counter()
         self.cpu0 = time.process_time()
 
-    def stop(self):
+    def stop(self) -> tuple[float, float]:
         """
         End the window.
 
@@ -124,12 +141,12 @@ class CpuWindow:
         return self.wall_s, self.cpu_s
 
     @property
-    def percent(self):
+    def percent(self) -> float:
         """CPU of the window in percent of one core."""
         return 100.0 * self.cpu_s / self.wall_s
 
 
-def proc_cpu_s(pid):
+def proc_cpu_s(pid: int) -> float:
     """Return user + system CPU seconds of process ``pid`` from /proc, or NaN if gone."""
     try:
         with open('/proc/{}/stat'.format(pid)) as stat:
@@ -140,12 +157,13 @@ def proc_cpu_s(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def emit(result):
+def emit(result: Result) -> None:
     """Print ``result`` as the child's JSON result line."""
     print(RESULT_PREFIX + json.dumps(result), flush=True)
 
 
-def run_child(module, args, timeout_s, env=None):
+def run_child(module: str, args: Iterable[object], timeout_s: float,
+              env: Mapping[str, str] | None = None) -> Result:
     """
     Run ``python bench/<module>.py args`` and return its JSON result.
 
@@ -162,14 +180,16 @@ def run_child(module, args, timeout_s, env=None):
         return {'error': 'timeout after {} s: {}'.format(timeout_s, ' '.join(cmd))}
     for line in reversed(proc.stdout.splitlines()):
         if line.startswith(RESULT_PREFIX):
-            return json.loads(line[len(RESULT_PREFIX):])
+            result: Result = json.loads(line[len(RESULT_PREFIX):])
+            return result
     tail = (proc.stderr or proc.stdout or '').strip().splitlines()[-5:]
     return {'error': 'exit {}: {}'.format(proc.returncode, ' | '.join(tail))}
 
 
-def spin_for(executor, context, seconds, timeout_sec=0.1):
+def spin_for(executor: 'Executor', context: 'Context | None', seconds: float,
+             timeout_sec: float = 0.1) -> None:
     """Spin ``executor`` for ``seconds`` of wall time, as the package's executables spin."""
-    from exo_pneumatic.ros import spinning
+    from exo_pneumatic.runtime import spinning
     spinning.spin(executor, context=context, timeout_sec=timeout_sec, duration_s=seconds)
 
 
@@ -182,12 +202,13 @@ class PublishProxy:
     :param after: callable ``after(msg)`` run just after it returns, or None.
     """
 
-    def __init__(self, publisher, before=None, after=None):
+    def __init__(self, publisher: 'Publisher', before: Callable[[Any], object] | None = None,
+                 after: Callable[[Any], object] | None = None) -> None:
         self.publisher = publisher
         self.before = before
         self.after = after
 
-    def publish(self, msg):
+    def publish(self, msg: Any) -> None:
         """Publish ``msg`` through the real publisher, calling the hooks around it."""
         if self.before is not None:
             self.before(msg)
@@ -195,7 +216,7 @@ class PublishProxy:
         if self.after is not None:
             self.after(msg)
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Any:
         return getattr(self.publisher, name)
 
 
@@ -209,46 +230,50 @@ class CycleTracker:
     :param sinks: the sink names expected once per cycle (e.g. the twelve joints).
     """
 
-    def __init__(self, sinks):
+    def __init__(self, sinks: Iterable[str]) -> None:
         self.sinks = tuple(sinks)
         self.active = False
-        self.source_times = {}
-        self.sink_times = {}
+        self.source_times: dict[object, float] = {}
+        self.sink_times: dict[object, dict[str, float]] = {}
         self.sink_counts = dict.fromkeys(self.sinks, 0)
-        self.window = None
+        self.window: list[float | None] | None = None  # [start, stop], perf_counter s
 
-    def source(self, key):
+    def source(self, key: object) -> None:
         """Record the source publication of cycle ``key`` (now)."""
         if self.active:
             self.source_times[key] = time.perf_counter()
 
-    def sink(self, key, name):
+    def sink(self, key: object, name: str) -> None:
         """Record sink ``name``'s publication for cycle ``key`` (now)."""
         if self.active:
             self.sink_counts[name] += 1
             if key in self.source_times:
                 self.sink_times.setdefault(key, {})[name] = time.perf_counter()
 
-    def start(self):
+    def start(self) -> None:
         """Start counting (the measurement window)."""
         self.window = [time.perf_counter(), None]
         self.active = True
 
-    def stop(self):
+    def stop(self) -> None:
         """Stop counting."""
+        assert self.window is not None, 'stop() before start()'
         self.window[1] = time.perf_counter()
         self.active = False
 
-    def results(self, nominal_rate_hz=None, grace_s=0.05):
+    def results(self, nominal_rate_hz: float | None = None, grace_s: float = 0.05) -> Result:
         """
         Return rates, intervals and latencies of the window as a flat dict (ms, Hz).
 
         :param nominal_rate_hz: the rate asked for (for the missed-cycle count), or None.
         :param grace_s: cycles published this close to the window end are not judged.
         """
+        assert self.window is not None, 'results() before start()'
         t0, t1 = self.window
+        assert t0 is not None and t1 is not None, 'results() before stop()'
         wall = t1 - t0
         times = sorted(self.source_times.values())
+        out: Result
         out = {'window_s': wall, 'cycles': len(times),
                'source_rate_hz': len(times) / wall}
         rates = [self.sink_counts[name] / wall for name in self.sinks]
@@ -257,7 +282,7 @@ class CycleTracker:
         gaps = [b - a for a, b in zip(times, times[1:])]
         out['interval_p99_ms'] = 1e3 * percentile(gaps, 99.0)
         out['interval_max_ms'] = 1e3 * max(gaps) if gaps else math.nan
-        latencies = []
+        latencies: list[float] = []
         incomplete = 0
         for key, started in self.source_times.items():
             if started > t1 - grace_s:

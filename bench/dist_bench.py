@@ -18,28 +18,47 @@ state during the window, ``drive_fault_holds_total`` those caused by the fault m
 start-up (from their logs).
 """
 
+import argparse
+from collections.abc import Sequence
+import dataclasses
+import functools
 import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
+from typing import TYPE_CHECKING
 
 import common
 
+if TYPE_CHECKING:  # rclpy is imported in the child only
+    from rclpy.context import Context
+    from rclpy.node import Node
 
-def _plant_cmd(rate_hz, brake_s):
+
+@dataclasses.dataclass
+class ProbeState:
+    """What the probe saw: the last ``/joint_states`` stamp, s, and each drive's last effort."""
+
+    latest: float | None = None
+    seen: dict[str, float] = dataclasses.field(default_factory=dict)  # joint -> monotonic s
+
+
+def _plant_cmd(rate_hz: float, brake_s: float) -> list[str]:
     return [sys.executable, '-m', 'exo_pneumatic', 'sim_plant', '--ros-args',
             '-p', 'realtime:=true', '-p', 'rate_hz:={:.1f}'.format(rate_hz),
             '-p', 'startup_brake_s:={:.1f}'.format(brake_s)]
 
 
-def _drive_cmd(joint, rate_hz):
+def _drive_cmd(joint: str, rate_hz: float) -> list[str]:
     return [sys.executable, '-m', 'exo_pneumatic', 'joint_drive', '--ros-args',
             '-p', 'joint:={}'.format(joint), '-p', 'control_rate_hz:={:.1f}'.format(rate_hz)]
 
 
-def start_processes(layout, rate_hz, brake_s, log_dir):
+def start_processes(layout: str, rate_hz: float, brake_s: float,
+                    log_dir: str) -> list[tuple[str, subprocess.Popen[bytes]]]:
     """
     Start the processes of ``layout``.
 
@@ -53,7 +72,7 @@ def start_processes(layout, rate_hz, brake_s, log_dir):
                                 '--domain', os.environ['ROS_DOMAIN_ID']]))
     else:
         cmds += [(joint, _drive_cmd(joint, rate_hz)) for joint in JOINT_NAMES]
-    procs = []
+    procs: list[tuple[str, subprocess.Popen[bytes]]] = []
     for name, cmd in cmds:
         log = open(os.path.join(log_dir, name + '.log'), 'w')
         procs.append((name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
@@ -62,7 +81,8 @@ def start_processes(layout, rate_hz, brake_s, log_dir):
     return procs
 
 
-def stop_processes(procs, timeout_s=15.0):
+def stop_processes(procs: Sequence[tuple[str, subprocess.Popen[bytes]]],
+                   timeout_s: float = 15.0) -> None:
     """
     SIGINT every process we started, then kill the ones still running after ``timeout_s``.
 
@@ -81,7 +101,7 @@ def stop_processes(procs, timeout_s=15.0):
             proc.wait()
 
 
-def count_holds(log_dir, what='safe state'):
+def count_holds(log_dir: str, what: str = 'safe state') -> int:
     """Return how many warnings containing ``what`` the processes logged so far."""
     holds = 0
     for name in os.listdir(log_dir):
@@ -90,48 +110,48 @@ def count_holds(log_dir, what='safe state'):
     return holds
 
 
-def build_probe(context, tracker):
-    """Return the probe node: ``/joint_states`` and the efforts feed ``tracker``."""
-    from exo_pneumatic.ros import topics
+def build_probe(context: 'Context',
+                tracker: common.CycleTracker) -> 'tuple[Node, ProbeState]':
+    """Return the probe node and what it saw (``/joint_states``, efforts: fed to ``tracker``)."""
     from exo_pneumatic.model.joints import JOINT_NAMES
-    from exo_pneumatic.ros.qos import STATE_QOS
+    from exo_pneumatic.runtime.qos import STATE_QOS
+    from exo_pneumatic.wire import topics
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
     node = Node('bench_probe', context=context)
-    node.latest = None
-    node.seen = {}
+    state = ProbeState()
 
-    def on_js(msg):
-        node.latest = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        tracker.source(node.latest)
+    def on_js(msg: Any) -> None:
+        state.latest = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        tracker.source(state.latest)
 
-    def on_effort(joint, msg):
-        node.seen[joint] = time.monotonic()
-        tracker.sink(node.latest, joint)
+    def on_effort(joint: str, msg: Any) -> None:
+        state.seen[joint] = time.monotonic()
+        tracker.sink(state.latest, joint)
 
     # Reliable (the plant offers reliable): the probe counts what the plant published.
     node.create_subscription(JointState, topics.JOINT_STATES, on_js, STATE_QOS)
     for joint in JOINT_NAMES:
         node.create_subscription(Float64, topics.joint_topic(joint, 'effort'),
-                                 lambda msg, joint=joint: on_effort(joint, msg), STATE_QOS)
-    return node
+                                 functools.partial(on_effort, joint), STATE_QOS)
+    return node, state
 
 
-def run_case(args):
+def run_case(args: argparse.Namespace) -> common.Result:
     """Run one measurement and return its result dict."""
-    from exo_pneumatic.ros import spinning
     from exo_pneumatic.model.joints import JOINT_NAMES
+    from exo_pneumatic.runtime import spinning
     import rclpy
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context)
     tracker = common.CycleTracker(JOINT_NAMES)
-    probe = build_probe(context, tracker)
+    probe, probed = build_probe(context, tracker)
     executor = spinning.make_executor([probe], context=context)
     log_dir = tempfile.mkdtemp(prefix='exo_bench_dist_')
-    procs = []
+    procs: list[tuple[str, subprocess.Popen[bytes]]] = []
     try:
         t0 = time.perf_counter()
         procs = start_processes(args.layout, args.rate, args.brake, log_dir)
@@ -140,7 +160,7 @@ def run_case(args):
         ready = False
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-            if len(probe.seen) == len(JOINT_NAMES) and time.perf_counter() - t0 > args.brake:
+            if len(probed.seen) == len(JOINT_NAMES) and time.perf_counter() - t0 > args.brake:
                 ready = True  # every drive has run a cycle
                 break
         startup_s = time.perf_counter() - t0
@@ -180,7 +200,7 @@ def run_case(args):
         rclpy.try_shutdown(context=context)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Parse the arguments, run one case, print its JSON result line."""
     parser = common.child_parser(__doc__)
     parser.add_argument('--layout', choices=('two', 'per_node'), required=True)

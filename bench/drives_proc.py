@@ -8,12 +8,13 @@ Runs until SIGINT / SIGTERM::
     python bench/drives_proc.py --rate 200
 """
 
+from collections.abc import Sequence
 import sys
 
 import common
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Compose the drives on one EventsExecutor and spin until stopped."""
     parser = common.child_parser(__doc__)
     parser.add_argument('--rate', type=float, default=200.0, help='control_rate_hz, Hz')
@@ -21,8 +22,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     common.setup_environment(args.domain)
 
-    from exo_pneumatic.ros import spinning
     from exo_pneumatic.ros.bringup import Stack
+    from exo_pneumatic.runtime import spinning
     import rclpy
     from rclpy.executors import ExternalShutdownException
 

@@ -15,15 +15,26 @@ measured exactly as for the stack (:mod:`stack_bench`): ``perf_counter`` stamps 
 publications, ``process_time`` over the window.
 
 ``--raw``: the same with serialised messages, as the stack sends its per-cycle topics: the
-source packs its JointState with :class:`exo_pneumatic.ros.cdr.JointStateEncoder`, the relays take
+source packs its JointState with :class:`exo_pneumatic.wire.cdr.JointStateEncoder`, the relays take
 bytes (``raw=True``) and republish them unchanged: the lowest cost rclpy offers.
 """
 
+import argparse
+from collections.abc import Sequence
+import functools
 import os
 import sys
 import time
+from typing import Any
+from typing import Protocol
+from typing import TYPE_CHECKING
 
 import common
+
+if TYPE_CHECKING:  # rclpy is imported in the child only
+    from rclpy.context import Context
+    from rclpy.executors import Executor
+    from rclpy.node import Node
 
 SOURCE_TOPIC = '/bench/joint_states'
 RELAYS = 12
@@ -31,20 +42,28 @@ STALL_S = 0.02
 """Ping-pong: publish the next message anyway after this long without all answers, s."""
 
 
-def _key(stamp):
+class FloorSource(Protocol):
+    """What the measurement reads of the floor's source node."""
+
+    cycles: int
+    stalls: int
+
+
+def _key(stamp: Any) -> int:
     return stamp.sec * 1000000000 + stamp.nanosec
 
 
-def _key_of(msg):
+def _key_of(msg: Any) -> int:
     """Return the stamp key of a JointState, or of its serialised bytes."""
     if isinstance(msg, bytes):
-        from exo_pneumatic.ros import cdr
+        from exo_pneumatic.wire import cdr
         sec, nanosec = cdr.Reader(msg).stamp()
         return sec * 1000000000 + nanosec
     return _key(msg.header.stamp)
 
 
-def build_floor(context, rate_hz, pingpong, raw=False):
+def build_floor(context: 'Context', rate_hz: float, pingpong: bool, raw: bool = False
+                ) -> 'tuple[list[Node], Executor, common.CycleTracker, FloorSource]':
     """
     Return ``(nodes, executor, tracker, source)`` of the floor.
 
@@ -53,10 +72,10 @@ def build_floor(context, rate_hz, pingpong, raw=False):
     :param pingpong: publish on the relays' answers instead of a timer.
     :param raw: serialised messages instead of rclpy message objects.
     """
-    from exo_pneumatic.ros import cdr
-    from exo_pneumatic.ros import spinning
-    from exo_pneumatic.ros.qos import SENSOR_QOS
-    from exo_pneumatic.ros.qos import STATE_QOS
+    from exo_pneumatic.runtime import spinning
+    from exo_pneumatic.runtime.qos import SENSOR_QOS
+    from exo_pneumatic.runtime.qos import STATE_QOS
+    from exo_pneumatic.wire import cdr
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
@@ -66,7 +85,7 @@ def build_floor(context, rate_hz, pingpong, raw=False):
     class Source(Node):
         """The JointState source (timer or ping-pong)."""
 
-        def __init__(self):
+        def __init__(self) -> None:
             super().__init__('floor_source', context=context)
             self.msg = JointState(name=['joint_{}'.format(i) for i in range(12)])
             self.encoder = cdr.JointStateEncoder(self.msg.name)
@@ -76,18 +95,18 @@ def build_floor(context, rate_hz, pingpong, raw=False):
             self.count = 0
             self.stalls = 0
             self.cycles = 0
-            self.answered = set()
+            self.answered: set[str] = set()
             self.last_publish = time.monotonic()
             if pingpong:
                 for name in names:
                     self.create_subscription(
                         JointState, '/bench/' + name,
-                        lambda msg, name=name: self.on_answer(name, msg), STATE_QOS, raw=raw)
+                        functools.partial(self.on_answer, name), STATE_QOS, raw=raw)
                 self.create_timer(STALL_S / 2.0, self.on_stall)
             else:
                 self.create_timer(1.0 / rate_hz, self.publish_next)
 
-        def publish_next(self):
+        def publish_next(self) -> None:
             self.count += 1
             msg = self.msg
             msg.header.stamp.sec = self.count // 1000000000
@@ -106,13 +125,13 @@ def build_floor(context, rate_hz, pingpong, raw=False):
             self.pub.publish(msg)
             self.cycles += 1
 
-        def on_answer(self, name, msg):
+        def on_answer(self, name: str, msg: Any) -> None:
             if _key_of(msg) == self.count:
                 self.answered.add(name)
                 if len(self.answered) == RELAYS:
                     self.publish_next()
 
-        def on_stall(self):
+        def on_stall(self) -> None:
             if time.monotonic() - self.last_publish > STALL_S:
                 self.stalls += 1
                 self.publish_next()
@@ -120,7 +139,7 @@ def build_floor(context, rate_hz, pingpong, raw=False):
     class Relay(Node):
         """A bare relay: republish what arrives on its own topic."""
 
-        def __init__(self, name):
+        def __init__(self, name: str) -> None:
             super().__init__(name, context=context)
             real = self.create_publisher(JointState, '/bench/' + name, STATE_QOS)
             self.pub = common.PublishProxy(
@@ -129,19 +148,20 @@ def build_floor(context, rate_hz, pingpong, raw=False):
                                      raw=raw)
 
     source = Source()
-    nodes = [source] + [Relay(name) for name in names]
+    nodes: list[Node] = [source]
+    nodes += [Relay(name) for name in names]
     executor = spinning.make_executor(nodes, context=context)
     return nodes, executor, tracker, source
 
 
-def run_case(args):
+def run_case(args: argparse.Namespace) -> common.Result:
     """Run one measurement and return its result dict."""
     import rclpy
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context)
-    nodes = []
-    executor = None
+    nodes: list[Node] = []
+    executor: Executor | None = None
     try:
         pingpong = args.case == 'pingpong'
         nodes, executor, tracker, source = build_floor(context, args.rate, pingpong, args.raw)
@@ -173,7 +193,7 @@ def run_case(args):
         rclpy.try_shutdown(context=context)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Parse the arguments, run one case, print its JSON result line."""
     parser = common.child_parser(__doc__)
     parser.add_argument('--case', choices=('realtime', 'pingpong'), required=True)

@@ -13,17 +13,20 @@ parent knows when every channel is.
 """
 
 import argparse
+from collections.abc import Sequence
 import json
 import signal
 import sys
 import time
+from types import FrameType
 
 from websockets.sync.client import connect
+from websockets.typing import Subprotocol
 
-SUBPROTOCOLS = ['foxglove.websocket.v1', 'foxglove.sdk.v1']
+SUBPROTOCOLS = [Subprotocol('foxglove.websocket.v1'), Subprotocol('foxglove.sdk.v1')]
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Connect, subscribe to everything, count frames for ``--duration`` s, print the counts."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--port', type=int, required=True)
@@ -32,7 +35,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, _stop)
     counts = {'channels': 0, 'subscribed': 0, 'messages': 0, 'bytes': 0}
-    subscribed = set()
+    subscribed: set[int] = set()
     deadline = time.monotonic() + args.duration
     try:
         _receive(args, counts, subscribed, deadline)
@@ -43,11 +46,12 @@ def main(argv=None):
     return 0
 
 
-def _stop(signum, frame):
+def _stop(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
-def _receive(args, counts, subscribed, deadline):
+def _receive(args: argparse.Namespace, counts: dict[str, int], subscribed: set[int],
+             deadline: float) -> None:
     with connect('ws://{}:{}'.format(args.host, args.port), subprotocols=SUBPROTOCOLS,
                  open_timeout=10.0, max_size=None) as ws:
         while time.monotonic() < deadline:

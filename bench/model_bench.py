@@ -9,6 +9,8 @@ real-time factors are the best of three runs of ``4 s x scale`` of simulated tim
 wall time.
 """
 
+from collections.abc import Callable
+from collections.abc import Sequence
 import math
 import os
 import sys
@@ -17,7 +19,7 @@ import time
 import common
 
 
-def _time_per_call(func, min_s, repeats=3):
+def _time_per_call(func: Callable[[], object], min_s: float, repeats: int = 3) -> float:
     """
     Return wall seconds per call of ``func()``: the best of ``repeats`` timed loops.
 
@@ -42,23 +44,23 @@ def _time_per_call(func, min_s, repeats=3):
     return best / reps
 
 
-def chamber_figures(min_s):
+def chamber_figures(min_s: float) -> dict[str, float]:
     """Return evaluations per second for arrays of 12 and 10^6, and µs per scalar call."""
     from exo_pneumatic.model import chamber
     import numpy as np
-    out = {}
+    out: dict[str, float] = {}
     rng = np.random.default_rng(0)
     for n, label in ((12, '12'), (1000000, '1e6')):
         pa0 = rng.uniform(0.0, 600e3, n)
         pb0 = rng.uniform(0.0, 600e3, n)
         x = rng.uniform(-0.014, 0.014, n)
 
-        def evaluate():
+        def evaluate() -> None:
             chamber.torque_nm(pa0, pb0, x)
             chamber.stiffness_nm_per_rad(pa0, pb0, x)
         out['chamber_evals_per_s_' + label] = n / _time_per_call(evaluate, min_s)
 
-    def scalar():
+    def scalar() -> None:
         chamber.torque_nm(200e3, 100e3, 0.004)
         chamber.stiffness_nm_per_rad(200e3, 100e3, 0.004)
     out['chamber_scalar_us_per_eval'] = 1e6 * _time_per_call(scalar, min_s)
@@ -69,23 +71,23 @@ def chamber_figures(min_s):
     return out
 
 
-def solver_figures(min_s):
+def solver_figures(min_s: float) -> dict[str, float]:
     """Return µs per ``solver.solve`` call (a mix of torques and stiffness requests)."""
     from exo_pneumatic.model import solver
     requests = [(q, k) for q in (-12.0, -3.0, 0.0, 4.8928, 5.0, 11.3, 20.0)
                 for k in (0.0, 3.0, 15.0)]
 
-    def solve_all():
+    def solve_all() -> None:
         for torque, stiffness in requests:
             solver.solve(torque, stiffness, p_floor_pa=5e3)
     return {'solver_us_per_call': 1e6 * _time_per_call(solve_all, min_s) / len(requests)}
 
 
-def plant_figures(sim_s):
+def plant_figures(sim_s: float) -> dict[str, float]:
     """Return the real-time factor of the 12-joint plant at 1 kHz, lines closed and open."""
     from exo_pneumatic.plant import JointPlantParams
     from exo_pneumatic.plant import PneumaticPlant
-    out = {}
+    out: dict[str, float] = {}
     for case in ('closed', 'open'):
         wall = math.inf
         for _ in range(3):
@@ -101,7 +103,7 @@ def plant_figures(sim_s):
     return out
 
 
-def loop_figures(sim_s):
+def loop_figures(sim_s: float) -> dict[str, float]:
     """Return the real-time factor of :class:`ClosedLoop` (12 drives + plant, 200 Hz)."""
     from exo_pneumatic.model.joints import JOINT_NAMES
     from exo_pneumatic.sim.loop import ClosedLoop
@@ -116,7 +118,7 @@ def loop_figures(sim_s):
     return {'loop_rtf': sim_s / wall, 'loop_us_per_cycle': 1e6 * wall / cycles}
 
 
-def drive_step_figure(min_s):
+def drive_step_figure(min_s: float) -> dict[str, float]:
     """Return µs per ``DriveController.step`` (a settled patient_in_charge drive)."""
     from exo_pneumatic.control.drive_control import DriveController
     from exo_pneumatic.model.joints import default_spec
@@ -124,16 +126,16 @@ def drive_step_figure(min_s):
     state = {'t': 0.0}
     controller.step(0.0, 0.0, 0.0, 100e3, 100e3)
 
-    def step():
+    def step() -> None:
         state['t'] += 0.005
         controller.step(state['t'], 0.001, 0.0, 100e3, 60e3)
     return {'drive_step_us': 1e6 * _time_per_call(step, min_s)}
 
 
-def run_case(scale):
+def run_case(scale: float) -> common.Result:
     """Return every figure of part d as a flat dict."""
     min_s = 0.25 * scale
-    out = {}
+    out: common.Result = {}
     out.update(chamber_figures(min_s))
     out.update(solver_figures(min_s))
     out.update(drive_step_figure(min_s))
@@ -143,7 +145,7 @@ def run_case(scale):
     return out
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Parse the arguments, run, print the JSON result line."""
     parser = common.child_parser(__doc__)
     parser.add_argument('--scale', type=float, default=1.0, help='time scale (quick: 0.1)')

@@ -25,17 +25,25 @@ after the window and the executor drained, so the recorder's count over the same
 equal the published count on every recorded topic.
 """
 
+import argparse
 import collections
+from collections.abc import Callable
+from collections.abc import Sequence
 import os
 import shutil
 import sys
 import tempfile
 import time
+from typing import Any
+from typing import TYPE_CHECKING
 
 import common
 
+if TYPE_CHECKING:  # rclpy and the stack are imported in the child only
+    from exo_pneumatic.ros.bringup import Stack
 
-def sample_cdr():
+
+def sample_cdr() -> bytes:
     """Return the CDR bytes of a 12-joint JointState."""
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
@@ -46,10 +54,11 @@ def sample_cdr():
                      effort=[1.5 * i for i in range(12)])
     msg.header.stamp.sec = 12
     msg.header.stamp.nanosec = 345000000
-    return serialize_message(msg)
+    data: bytes = serialize_message(msg)
+    return data
 
 
-def _ours(path, data, n, compression):
+def _ours(path: str, data: bytes, n: int, compression: str) -> None:
     from exo_pneumatic.bag.writer import BagWriter
     writer = BagWriter(path, compression=compression, chunk_max_age_s=0.0)
     writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
@@ -60,7 +69,7 @@ def _ours(path, data, n, compression):
     writer.close()
 
 
-def _rosbags(path, data, n, compression):
+def _rosbags(path: str, data: bytes, n: int, compression: str) -> None:
     from rosbags.rosbag2 import StoragePlugin
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import CompressionFormat
@@ -80,16 +89,18 @@ def _rosbags(path, data, n, compression):
     writer.close()
 
 
-def throughput(n, repeats=3):
+def throughput(n: int, repeats: int = 3) -> common.Result:
     """Return messages/s and MB/s of both writers, zstd and none, as a flat dict."""
     data = sample_cdr()
-    out = {'message_bytes': len(data), 'messages': n}
+    out: common.Result = {'message_bytes': len(data), 'messages': n}
     root = tempfile.mkdtemp(prefix='exo_bench_rec_')
-    best = {}
+    best: dict[str, float] = {}
+    writers: tuple[tuple[str, Callable[[str, bytes, int, str], None]], ...] = (
+        ('exo', _ours), ('rosbags', _rosbags))
     try:
         # Interleaved, best of ``repeats``: each writer sees the same load on the machine.
         for rep in range(repeats):
-            for name, func in (('exo', _ours), ('rosbags', _rosbags)):
+            for name, func in writers:
                 for compression in ('zstd', 'none'):
                     key = '{}_{}'.format(name, compression)
                     path = os.path.join(root, '{}_{}'.format(key, rep))
@@ -114,52 +125,58 @@ def throughput(n, repeats=3):
     return out
 
 
-def _count_publishes(counts, state):
+def _count_publishes(counts: collections.Counter[str], state: dict[str, bool]) -> None:
     from rclpy.publisher import Publisher
     real = Publisher.publish
 
-    def publish(self, msg):
+    def publish(self: Publisher, msg: Any) -> None:
         if state['on']:
             counts[self.topic_name] += 1
         return real(self, msg)
-    Publisher.publish = publish
+    setattr(Publisher, 'publish', publish)
 
 
-def _pause_and_drain(stack, drain_s):
+def _pause_and_drain(stack: 'Stack', drain_s: float) -> None:
     # Nothing publishes while paused: the plant's timer and the drives' watchdogs (a stale
     # drive re-publishes its closed valves on every watchdog tick) are cancelled.
+    assert stack.plant is not None and stack.fanout is not None  # the whole stack runs
+    assert stack.fanout.watchdog_timer is not None  # made with the first drive
     stack.plant._timer.cancel()
     stack.fanout.watchdog_timer.cancel()
     common.spin_for(stack.executor, stack.context, drain_s, timeout_sec=0.02)
 
 
-def _resume(stack):
+def _resume(stack: 'Stack') -> None:
+    assert stack.plant is not None and stack.fanout is not None  # the whole stack runs
+    assert stack.fanout.watchdog_timer is not None  # made with the first drive
     stack.fanout.watchdog_timer.reset()
     stack.plant._timer.reset()
 
 
-def stack_recording(args):
+def stack_recording(args: argparse.Namespace) -> common.Result:
     """Run the stack with and without the recorder; return CPU, counts, drops."""
     import rclpy
     from rclpy.context import Context
     import stack_bench
     from exo_pneumatic.bag.record_node import Recorder
-    counts = collections.Counter()
+    counts: collections.Counter[str] = collections.Counter()
     state = {'on': False}
     _count_publishes(counts, state)
     context = Context()
     rclpy.init(context=context)
-    stack = None
+    stack: Stack | None = None
     bag_root = tempfile.mkdtemp(prefix='exo_bench_bag_')
     try:
         stack, _ = stack_bench.build_stack(context, args.rate, True, args.brake)
         stack_bench.warm_up(stack, args.brake)
-        cycles0 = stack.plant.cycles
+        plant = stack.plant
+        assert plant is not None  # the stack runs its simulated plant
+        cycles0 = plant.cycles
         base = common.CpuWindow()
         base.start()
         common.spin_for(stack.executor, stack.context, args.duration)
         base.stop()
-        base_cycles = stack.plant.cycles - cycles0
+        base_cycles = plant.cycles - cycles0
         recorder = Recorder(context=context, output=os.path.join(bag_root, 'bag'),
                             compression=args.compression)
         stack.add_node(recorder)
@@ -169,12 +186,12 @@ def stack_recording(args):
         before = dict(recorder.message_counts)
         state['on'] = True
         _resume(stack)
-        cycles0 = stack.plant.cycles
+        cycles0 = plant.cycles
         window = common.CpuWindow()
         window.start()
         common.spin_for(stack.executor, stack.context, args.duration)
         window.stop()
-        cycles = stack.plant.cycles - cycles0
+        cycles = plant.cycles - cycles0
         _pause_and_drain(stack, 1.0)
         state['on'] = False
         after = dict(recorder.message_counts)
@@ -209,7 +226,7 @@ def stack_recording(args):
         shutil.rmtree(bag_root, ignore_errors=True)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Parse the arguments, run one case, print its JSON result line."""
     parser = common.child_parser(__doc__)
     parser.add_argument('--case', choices=('throughput', 'stack'), required=True)

@@ -17,11 +17,14 @@ marker and text (so that Markdown ends the table before the marker); NAME is one
 """
 
 import argparse
+from collections.abc import Mapping
+from collections.abc import Sequence
 import json
 import os
 import re
 import sys
 
+from common import Result
 import run
 
 BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
@@ -33,13 +36,14 @@ BLOCK_RE = re.compile(
     r'(<!-- results_table\.py: (\w+) -->\n)(.*?)(<!-- results_table\.py: end -->)', re.DOTALL)
 
 
-def load(path=REFERENCE_JSON):
+def load(path: str = REFERENCE_JSON) -> Result:
     """Return the results dict of a JSON file written by ``bench/run.py``."""
     with open(path) as stream:
-        return json.load(stream)
+        results: Result = json.load(stream)
+    return results
 
 
-def machine(results):
+def machine(results: Result) -> str:
     """Return what the run measured, on what and when, as one Markdown paragraph."""
     m = results['machine']
     versions = m.get('versions') or {}
@@ -60,10 +64,10 @@ def machine(results):
                   if code.get('modified') else ''),
         command=results.get('command'), started=results.get('started_utc'),
         elapsed=results.get('elapsed_s') or 0.0, runs=results['options']['runs'],
-        load_start=run._fmt(load_start), load_end=run._fmt(load_end))
+        load_start=run.fmt(load_start), load_end=run.fmt(load_end))
 
 
-def blocks(results):
+def blocks(results: Result) -> dict[str, str]:
     """Return ``{name: Markdown text}`` of every block in :data:`BLOCKS`."""
     return {'machine': machine(results),
             'results': run.table(results),
@@ -71,7 +75,7 @@ def blocks(results):
             'targets': run.targets_table(results['targets'])}
 
 
-def render_into(markdown, generated):
+def render_into(markdown: str, generated: Mapping[str, str]) -> str:
     """
     Return ``markdown`` with every block replaced by its generated text.
 
@@ -79,7 +83,7 @@ def render_into(markdown, generated):
     :param generated: from :func:`blocks`.
     :raises ValueError: for a block name that is not generated.
     """
-    def replace(match):
+    def replace(match: re.Match[str]) -> str:
         name = match.group(2)
         if name not in generated:
             raise ValueError('unknown block {!r}; blocks are {}'.format(name, ', '.join(BLOCKS)))
@@ -87,12 +91,12 @@ def render_into(markdown, generated):
     return BLOCK_RE.sub(replace, markdown)
 
 
-def found_blocks(markdown):
+def found_blocks(markdown: str) -> dict[str, str]:
     """Return ``{name: text}`` of the blocks present in ``markdown`` (text without markers)."""
     return {match.group(2): match.group(3).strip('\n') for match in BLOCK_RE.finditer(markdown)}
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Print, write or check the blocks; return the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--json', default=REFERENCE_JSON,

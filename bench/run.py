@@ -3,10 +3,12 @@ Run the benchmarks of the twelve-joint stack, print a table and write JSON.
 
 ``./exo.sh bench`` (= ``python bench/run.py`` from the repository root in the venv)::
 
-    python bench/run.py                      # every part, 3 runs each (about 9 minutes)
-    python bench/run.py --quick              # a quick pass, about a minute
-    python bench/run.py --smoke              # the smoke pass of CI, about half a minute
+    python bench/run.py                      # every part, 3 runs each
+    python bench/run.py --quick              # a quick pass, one short run per case
+    python bench/run.py --smoke              # the smoke pass of CI
     python bench/run.py --parts a,b --runs 5 --out /tmp/bench.json
+
+How long each takes, measured with its conditions, is in docs/benchmarks.md ("Running them").
 
 Parts: a the stack in one process, b the bare rclpy floor, c distributed over processes,
 d the model without ROS, e recording, f the live view (Foxglove WebSocket server, one client
@@ -19,6 +21,9 @@ nothing.
 """
 
 import argparse
+from collections.abc import Callable
+from collections.abc import Iterator
+from collections.abc import Sequence
 import copy
 import datetime
 import importlib.metadata
@@ -27,8 +32,10 @@ import os
 import platform
 import sys
 import time
+from typing import Any
 
 import common
+from common import Result
 
 PARTS = ('a', 'b', 'c', 'd', 'e', 'f')
 VARIANT_SETS = ('', 'no_clock', 'aggregate_pressures', 'stiffness_aux',
@@ -48,7 +55,7 @@ class Plan:
         paired rounds reuse the runs of parts a and b, part f's baseline part a's 200 Hz).
     """
 
-    def __init__(self, quick, runs, smoke=False):
+    def __init__(self, quick: bool, runs: int, smoke: bool = False) -> None:
         quick = quick or smoke
         self.quick = quick
         self.smoke = smoke
@@ -57,15 +64,15 @@ class Plan:
         self.brake_s = 0.3 if quick else 1.0
         self.variant_window_s = 2.5
         self.sweep_window_s = 2.5
-        self.variant_sets = () if quick else VARIANT_SETS
-        self.sweep = () if quick else SWEEP_RATES_HZ
-        self.layouts = ('two',) if quick else ('two', 'per_node')
+        self.variant_sets: tuple[str, ...] = () if quick else VARIANT_SETS
+        self.sweep: tuple[float, ...] = () if quick else SWEEP_RATES_HZ
+        self.layouts: tuple[str, ...] = ('two',) if quick else ('two', 'per_node')
         self.startup_timeout_s = 15.0 if quick else 30.0
         self.model_scale = 0.05 if quick else 1.0
         self.record_messages = 5000 if quick else 50000
 
 
-def machine_info():
+def machine_info() -> Result:
     """Return what the numbers ran on: cores, CPU model, Python, rclpy, load."""
     model = ''
     try:
@@ -76,7 +83,7 @@ def machine_info():
                     break
     except OSError:
         pass
-    versions = {}
+    versions: dict[str, str | None] = {}
     for package in ('rclpy', 'numpy', 'rosbags', 'mcap'):
         try:
             versions[package] = importlib.metadata.version(package)
@@ -88,10 +95,10 @@ def machine_info():
             'loadavg_start': os.getloadavg(), 'code': code_info()}
 
 
-def code_info():
+def code_info() -> Result:
     """Return the git commit measured and the package files modified in the work tree."""
     import subprocess
-    info = {'commit': None, 'modified': []}
+    info: Result = {'commit': None, 'modified': []}
     try:
         info['commit'] = subprocess.run(
             ['git', 'rev-parse', 'HEAD'], capture_output=True, text=True, timeout=10,
@@ -114,14 +121,15 @@ class Runner:
     :param log: callable printing progress.
     """
 
-    def __init__(self, plan, domain, log):
+    def __init__(self, plan: Plan, domain: int, log: Callable[[str], None]) -> None:
         self.plan = plan
         self.domain = domain
         self.log = log
         self.count = -1
-        self.measured = {}  # smoke pass: (module, args, runs, ros) -> the case's entry
+        # smoke pass: (module, args, runs, ros) -> the case's entry
+        self.measured: dict[tuple[str, tuple[str, ...], int, bool], Result] = {}
 
-    def run_domain(self):
+    def run_domain(self) -> int:
         """
         Return the domain of the next run: rotating over 81-85 when the base is in that range.
 
@@ -133,7 +141,8 @@ class Runner:
             return 81 + (self.domain - 81 + self.count) % 5
         return self.domain
 
-    def case(self, module, base_args, runs=None, timeout_s=120.0, ros=True):
+    def case(self, module: str, base_args: Sequence[object], runs: int | None = None,
+             timeout_s: float = 120.0, ros: bool = True) -> Result:
         """
         Run ``bench/<module>.py args`` ``runs`` times.
 
@@ -144,10 +153,13 @@ class Runner:
         if self.plan.smoke and key in self.measured:
             self.log('  {} {}: measured already, its runs reused'.format(
                 module, ' '.join(key[1])))
-            return copy.deepcopy(self.measured[key])
-        results, errors = [], []
+            reused: Result = copy.deepcopy(self.measured[key])
+            return reused
+        results: list[Result] = []
+        errors: list[str] = []
         for i in range(runs):
-            args = list(base_args) + (['--domain', str(self.run_domain())] if ros else [])
+            args: list[object] = list(base_args)
+            args += ['--domain', str(self.run_domain())] if ros else []
             t0 = time.monotonic()
             result = common.run_child(module, args, timeout_s)
             if 'error' in result:
@@ -166,28 +178,29 @@ class Runner:
         return entry
 
 
-def median(entry, key):
+def median(entry: Result | None, key: str) -> Any:
     """Return the median of ``key`` in a case entry, or None."""
     if not entry:
         return None
     return entry['summary'].get(key, {}).get('median')
 
 
-def sustained(result):
+def sustained(result: Result) -> bool:
     """Return whether a real-time run delivered every cycle (none missed or incomplete)."""
-    return (result.get('cycles_missed', 1) == 0 and result.get('cycles_incomplete', 1) == 0)
+    return bool(result.get('cycles_missed', 1) == 0 and result.get('cycles_incomplete', 1) == 0)
 
 
-def delivered(result):
+def delivered(result: Result) -> float:
     """Return the fraction of a real-time run's nominal cycles that every drive answered."""
     lost = result.get('cycles_missed', 0) + result.get('cycles_incomplete', 0)
     nominal = result.get('cycles', 0) + result.get('cycles_missed', 0)
-    return 1.0 - lost / nominal if nominal else 0.0
+    fraction: float = 1.0 - lost / nominal if nominal else 0.0
+    return fraction
 
 
-def sweep(runner, module, extra):
+def sweep(runner: Runner, module: str, extra: list[object]) -> Result:
     """Run real-time cases at rising rates until one misses cycles; return the points."""
-    points = []
+    points: list[Result] = []
     for rate in runner.plan.sweep:
         entry = runner.case(module, ['--case', 'realtime', '--rate', rate,
                                      '--duration', runner.plan.sweep_window_s] + extra, runs=1)
@@ -207,10 +220,10 @@ def sweep(runner, module, extra):
     return {'points': points, 'max_rate_no_missed_hz': best, 'max_rate_99pct_hz': best99}
 
 
-def part_a(runner):
+def part_a(runner: Runner) -> Result:
     """Measure the stack in one process: 200 and 500 Hz, lockstep, rate sweep, experiments."""
     plan = runner.plan
-    out = {}
+    out: Result = {}
     for rate in (200.0, 500.0):
         out['realtime_{:.0f}'.format(rate)] = runner.case(
             'stack_bench', ['--case', 'realtime', '--rate', rate, '--duration', plan.window_s,
@@ -223,7 +236,7 @@ def part_a(runner):
     return out
 
 
-def variant_experiments(runner):
+def variant_experiments(runner: Runner) -> Result:
     """
     Run the optimisation experiments interleaved: each round runs every set once.
 
@@ -232,7 +245,8 @@ def variant_experiments(runner):
     same round.
     """
     plan = runner.plan
-    entries = {name or 'baseline': {'runs': [], 'errors': []} for name in plan.variant_sets}
+    entries: Result = {name or 'baseline': {'runs': [], 'errors': []}
+                       for name in plan.variant_sets}
     for _ in range(plan.runs):
         for name in plan.variant_sets:
             entry = runner.case('stack_bench', ['--case', 'realtime', '--rate', 200.0,
@@ -249,10 +263,10 @@ def variant_experiments(runner):
     return entries
 
 
-def part_b(runner):
+def part_b(runner: Runner) -> Result:
     """Measure the floor: a source and twelve relays, same rates, ping-pong, rate sweep."""
     plan = runner.plan
-    out = {}
+    out: Result = {}
     for rate in (200.0, 500.0):
         out['realtime_{:.0f}'.format(rate)] = runner.case(
             'floor_bench', ['--case', 'realtime', '--rate', rate, '--duration', plan.window_s])
@@ -266,7 +280,7 @@ def part_b(runner):
     return out
 
 
-def paired(runner):
+def paired(runner: Runner) -> Result:
     """
     Run the stack's lockstep and the floor's ping-pong (typed and serialised) round by round.
 
@@ -275,16 +289,17 @@ def paired(runner):
     over rounds is reported.
     """
     plan = runner.plan
+    cases: dict[str, tuple[str, list[object]]]
     cases = {'stack': ('stack_bench', ['--case', 'lockstep', '--brake', plan.brake_s]),
              'floor': ('floor_bench', ['--case', 'pingpong']),
              'floor_raw': ('floor_bench', ['--case', 'pingpong', '--raw'])}
-    entries = {name: {'runs': [], 'errors': []} for name in cases}
+    entries: Result = {name: {'runs': [], 'errors': []} for name in cases}
     for _ in range(plan.runs):
         for name, (module, args) in cases.items():
             entry = runner.case(module, args + ['--duration', plan.window_s], runs=1)
             entries[name]['runs'] += entry['runs']
             entries[name]['errors'] += entry['errors']
-    out = {}
+    out: Result = {}
     for name, entry in entries.items():
         entry['summary'] = common.summarise_runs(entry['runs'])
         out[name] = entry
@@ -303,7 +318,7 @@ def paired(runner):
     return out
 
 
-def part_c(runner):
+def part_c(runner: Runner) -> Result:
     """Measure plant and drives in two processes, and one node per process."""
     plan = runner.plan
     return {layout: runner.case(
@@ -312,13 +327,13 @@ def part_c(runner):
         timeout_s=plan.startup_timeout_s + 60.0) for layout in plan.layouts}
 
 
-def part_d(runner):
+def part_d(runner: Runner) -> Result:
     """Measure the model without ROS."""
     return {'model': runner.case('model_bench', ['--scale', runner.plan.model_scale],
                                  ros=False)}
 
 
-def part_e(runner):
+def part_e(runner: Runner) -> Result:
     """Measure the writers' throughput, and the recorder on the 200 Hz stack."""
     plan = runner.plan
     try:
@@ -335,7 +350,7 @@ def part_e(runner):
     }
 
 
-def part_f(runner):
+def part_f(runner: Runner) -> Result:
     """
     Measure the live view's cost: the 200 Hz stack with and without it, interleaved.
 
@@ -348,11 +363,14 @@ def part_f(runner):
     except ImportError as error:
         return {'skipped': 'the live view is not available: {}'.format(error)}
     plan = runner.plan
-    base = ['--case', 'realtime', '--rate', 200.0, '--duration', plan.window_s,
-            '--brake', plan.brake_s]
+    base: list[object] = ['--case', 'realtime', '--rate', 200.0, '--duration', plan.window_s,
+                          '--brake', plan.brake_s]
+    entries: Result
     entries = {'baseline': {'runs': [], 'errors': []}, 'live_view': {'runs': [], 'errors': []}}
     for _ in range(plan.runs):
-        for name, extra in (('baseline', []), ('live_view', ['--live-view'])):
+        extras: tuple[tuple[str, list[object]], ...] = (('baseline', []),
+                                                        ('live_view', ['--live-view']))
+        for name, extra in extras:
             entry = runner.case('stack_bench', base + extra, runs=1)
             entries[name]['runs'] += entry['runs']
             entries[name]['errors'] += entry['errors']
@@ -364,12 +382,12 @@ def part_f(runner):
     return entries
 
 
-def ratios(parts):
+def ratios(parts: Result) -> dict[str, float]:
     """Return the stack-over-floor ratios of the maximum cycle rate and CPU per cycle."""
     a, b = parts.get('a'), parts.get('b')
     if not a or not b:
         return {}
-    out = {}
+    out: dict[str, float] = {}
     stack_max = median(a.get('lockstep'), 'max_cycle_rate_hz')
     floor_max = median(b.get('pingpong'), 'max_cycle_rate_hz')
     if stack_max and floor_max:
@@ -408,13 +426,13 @@ def ratios(parts):
     return out
 
 
-def _target(name, value, met, detail):
+def _target(name: str, value: object, met: bool, detail: str) -> Result:
     return {'target': name, 'value': value, 'met': met, 'detail': detail}
 
 
-def targets(parts, ratio):
+def targets(parts: Result, ratio: dict[str, float]) -> list[Result]:
     """Return the issue's targets with the measured values and whether each is met."""
-    out = []
+    out: list[Result] = []
     a = parts.get('a')
     if a:
         r200 = a['realtime_200']
@@ -436,7 +454,7 @@ def targets(parts, ratio):
         fractions = [delivered(r) for r in r500['runs']]
         out.append(_target('500 Hz sustained', fractions, bool(fractions) and all(
             f >= 0.995 for f in fractions), 'fraction of cycles delivered per run, >= 0.995; '
-            'achieved {} Hz'.format(_fmt(rate))))
+            'achieved {} Hz'.format(fmt(rate))))
         floor_misses = [r.get('cycles_missed', 0) for r in
                         (parts.get('b') or {}).get('realtime_500', {}).get('runs', [])]
         out.append(_target('500 Hz: every cycle delivered (strict)',
@@ -476,7 +494,13 @@ def targets(parts, ratio):
     return out
 
 
-def _fmt(value, digits=3):
+def fmt(value: object, digits: int = 3) -> str:
+    """
+    Return a table cell: ``-`` for None, ``digits`` significant digits for a float.
+
+    :param value: a number, None, or anything with a ``str``.
+    :param digits: significant digits of a float below 1e5 (above, three in e-notation).
+    """
     if value is None:
         return '-'
     if isinstance(value, float):
@@ -484,17 +508,17 @@ def _fmt(value, digits=3):
     return str(value)
 
 
-def _row(label, entry, key, unit='', digits=3):
+def _row(label: str, entry: Result | None, key: str, unit: str = '', digits: int = 3) -> str:
     stats = entry['summary'].get(key) if entry else None
     if not stats or stats['median'] is None:
         return '| {} | - | - |'.format(label)
-    text = '| {} | {} {} | {} - {} |'.format(label, _fmt(stats['median'], digits), unit,
-                                             _fmt(stats['min'], digits),
-                                             _fmt(stats['max'], digits))
+    text = '| {} | {} {} | {} - {} |'.format(label, fmt(stats['median'], digits), unit,
+                                             fmt(stats['min'], digits),
+                                             fmt(stats['max'], digits))
     return text.replace('  |', ' |')
 
 
-def table(results):
+def table(results: Result) -> str:
     """Return the results as a markdown table: median, and spread min - max."""
     parts = results['parts']
     lines = ['| measurement | median | spread (min - max) |', '|---|---:|---:|']
@@ -524,8 +548,8 @@ def table(results):
                        'ms')]
         if 'sweep' in a:
             lines.append('| a. stack real time: highest rate, no missed cycles | {} | {} |'.format(
-                _fmt(a['sweep']['max_rate_no_missed_hz']),
-                '>= 99 %: ' + _fmt(a['sweep']['max_rate_99pct_hz'])))
+                fmt(a['sweep']['max_rate_no_missed_hz']),
+                '>= 99 %: ' + fmt(a['sweep']['max_rate_99pct_hz'])))
     b = parts.get('b')
     if b:
         for name in ('realtime_200', 'realtime_500'):
@@ -550,8 +574,8 @@ def table(results):
                            'cpu_ms_per_cycle', 'ms')]
         if 'sweep' in b:
             lines.append('| b. floor real time: highest rate, no missed cycles | {} | {} |'.format(
-                _fmt(b['sweep']['max_rate_no_missed_hz']),
-                '>= 99 %: ' + _fmt(b['sweep']['max_rate_99pct_hz'])))
+                fmt(b['sweep']['max_rate_no_missed_hz']),
+                '>= 99 %: ' + fmt(b['sweep']['max_rate_99pct_hz'])))
     ab = parts.get('ab_paired')
     if ab:
         for name, label in (('stack', 'stack lockstep'), ('floor', 'floor ping-pong'),
@@ -561,7 +585,7 @@ def table(results):
             lines.append(_row('a/b paired rounds: {}: CPU per cycle'.format(label), ab[name],
                               'cpu_ms_per_cycle', 'ms'))
     for key, value in results.get('ratios', {}).items():
-        lines.append('| a/b. {} | {} | |'.format(key.replace('_', ' '), _fmt(value)))
+        lines.append('| a/b. {} | {} | |'.format(key.replace('_', ' '), fmt(value)))
     c = parts.get('c')
     if c:
         for layout, entry in c.items():
@@ -637,7 +661,7 @@ def table(results):
     return '\n'.join(lines)
 
 
-def variants_table(results):
+def variants_table(results: Result) -> str:
     """Return the optimisation experiments (part a, 200 Hz) as a markdown table, or ''."""
     variants = results['parts'].get('a', {}).get('variants') or {}
     base = median(variants.get('baseline'), 'cpu_ms_per_cycle')
@@ -655,26 +679,26 @@ def variants_table(results):
             gain = '{:+.0f} % ({:+.0f} to {:+.0f} %)'.format(
                 *(100.0 * (ratio[k] - 1.0) for k in ('median', 'min', 'max')))
         lines.append('| {} | {} ({}) | {} | {} / {} |'.format(
-            name.replace(',', ' + '), _fmt(cpu.get('median')), _fmt(cpu.get('min')), gain,
-            _fmt(median(entry, 'latency_p50_ms')), _fmt(median(entry, 'latency_p99_ms'))))
+            name.replace(',', ' + '), fmt(cpu.get('median')), fmt(cpu.get('min')), gain,
+            fmt(median(entry, 'latency_p50_ms')), fmt(median(entry, 'latency_p99_ms'))))
     return '\n'.join(lines)
 
 
-def targets_table(items):
+def targets_table(items: Sequence[Result]) -> str:
     """Return the targets as a markdown table."""
     lines = ['| target | measured | met |', '|---|---|---|']
     for item in items:
         value = item['value']
         if isinstance(value, list):
-            value = ', '.join(_fmt(v) for v in value)
+            value = ', '.join(fmt(v) for v in value)
         else:
-            value = _fmt(value)
+            value = fmt(value)
         met = 'yes' if item['met'] else '**no**'
         lines.append('| {} | {} ({}) | {} |'.format(item['target'], value, item['detail'], met))
     return '\n'.join(lines)
 
 
-def parse_args(argv):
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """Return the parsed command line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--quick', action='store_true',
@@ -705,7 +729,7 @@ def parse_args(argv):
     return args
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Run the selected parts, print the tables, write the JSON; return the exit status."""
     args = parse_args(argv)
     domain = common.setup_environment(args.domain)
@@ -713,12 +737,14 @@ def main(argv=None):
     out_path = args.out or os.path.join(
         common.BENCH_DIR, 'results', started.strftime('%Y%m%dT%H%M%SZ') + '.json')
 
-    def log(text):
+    def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
     runner = Runner(Plan(args.quick, args.runs, smoke=args.smoke), domain, log)
+    functions: dict[str, Callable[[Runner], Result]]
     functions = {'a': part_a, 'b': part_b, 'c': part_c, 'd': part_d, 'e': part_e,
                  'f': part_f}
+    results: Result
     results = {'machine': machine_info(), 'started_utc': started.isoformat(),
                'command': ' '.join(['python', 'bench/run.py'] + list(
                    sys.argv[1:] if argv is None else argv)),
@@ -759,7 +785,7 @@ def main(argv=None):
     return 1 if errors else 0
 
 
-def _entries(part):
+def _entries(part: object) -> Iterator[Result]:
     """Yield every case entry (dicts with 'runs') nested in a part's results."""
     if isinstance(part, dict):
         if 'runs' in part and 'summary' in part:

@@ -7,7 +7,7 @@ Run as a child of ``bench/run.py``::
     python bench/stack_bench.py --case lockstep --duration 5
     python bench/stack_bench.py --case realtime --rate 200 --live-view   # part f
 
-With ``--live-view`` the stack also runs the live view (``exo_pneumatic.ros.live_view``) on a
+With ``--live-view`` the stack also runs the live view (``exo_pneumatic.live.view``) on a
 free loopback port, and ``bench/live_client.py``, in another process, subscribes to every
 channel before the window starts; the result then has the client's message count.
 
@@ -20,19 +20,33 @@ effort just after its ``publish`` returns, keyed by the cycle's header stamp (th
 ``time.process_time()`` (all threads of the process, DDS included) over the window.
 """
 
+import argparse
+from collections.abc import Iterable
+from collections.abc import Sequence
+import functools
 import math
 import os
+import subprocess
 import sys
 import time
+from typing import Any
+from typing import TYPE_CHECKING
 
 import common
 
+if TYPE_CHECKING:  # rclpy and the stack are imported in the child only
+    from exo_pneumatic.live.view import LiveView
+    from exo_pneumatic.ros.bringup import Stack
+    from exo_pneumatic.ros.drive_node import JointDrive
+    from rclpy.context import Context
 
-def _stamp_key(data):
+
+def _stamp_key(data: bytes) -> float:
     """Return the header stamp (s) of a serialised JointState, as the drives compute it."""
-    from exo_pneumatic.ros import cdr
+    from exo_pneumatic.wire import cdr
     sec, nanosec = cdr.Reader(data).stamp()
-    return sec + 1e-9 * nanosec
+    key: float = sec + 1e-9 * nanosec
+    return key
 
 
 VARIANTS = {
@@ -46,7 +60,7 @@ VARIANTS = {
 AGGREGATE_TOPIC = '/bench/line_pressures'
 
 
-def apply_variants(stack, variants):
+def apply_variants(stack: 'Stack', variants: Iterable[str]) -> None:
     """
     Apply the experiments named in ``variants`` to a built stack (monkeypatching only).
 
@@ -56,7 +70,7 @@ def apply_variants(stack, variants):
     drives = list(stack.drives.values())
     if 'stiffness_aux' in variants:
         for drive in drives:
-            drive._pub_stiffness = _EveryNth(drive._pub_stiffness, 10)
+            setattr(drive, '_pub_stiffness', _EveryNth(drive._pub_stiffness, 10))
     if 'aggregate_pressures' in variants:
         _aggregate_pressures(stack, drives)
 
@@ -64,48 +78,50 @@ def apply_variants(stack, variants):
 class _EveryNth(common.PublishProxy):
     """A publisher stand-in that publishes every ``n``-th message only."""
 
-    def __init__(self, publisher, n):
+    def __init__(self, publisher: Any, n: int) -> None:
         super().__init__(publisher)
         self.n, self.count = n, 0
 
-    def publish(self, msg):
+    def publish(self, msg: Any) -> None:
         """Publish every ``n``-th ``msg``."""
         self.count += 1
         if self.count % self.n == 0:
             self.publisher.publish(msg)
 
 
-def _aggregate_pressures(stack, drives):
+def _aggregate_pressures(stack: 'Stack', drives: Sequence['JointDrive']) -> None:
     """Replace the 24 pressure topics by one JointState (position = p_a, velocity = p_b)."""
-    from exo_pneumatic.ros import cdr
-    from exo_pneumatic.ros.qos import SENSOR_QOS
-    from exo_pneumatic.ros.qos import STATE_QOS
+    from exo_pneumatic.runtime.qos import SENSOR_QOS
+    from exo_pneumatic.runtime.qos import STATE_QOS
+    from exo_pneumatic.wire import cdr
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     plant = stack.plant
+    assert plant is not None  # the stack runs its simulated plant
     names = list(plant.joint_names)
     values = [[0.0] * len(names), [0.0] * len(names)]
 
     class _Store:
         """Keeps what the plant would publish on one pressure topic."""
 
-        def __init__(self, line, i):
+        def __init__(self, line: int, i: int) -> None:
             self.line, self.i = line, i
 
-        def publish(self, data):
+        def publish(self, data: bytes) -> None:
             values[self.line][self.i] = cdr.unpack_fluid_pressure(data)[2]
 
-    plant._pub_pressure = [(_Store(0, i), _Store(1, i)) for i in range(len(names))]
+    setattr(plant, '_pub_pressure', [(_Store(0, i), _Store(1, i)) for i in range(len(names))])
     pub = plant.create_publisher(JointState, AGGREGATE_TOPIC, STATE_QOS)
     encoder = cdr.JointStateEncoder(names, fields=('position', 'velocity'))
     real_js = plant._pub_js
 
-    def publish_js(data):
+    def publish_js(data: bytes) -> None:
         sec, nanosec = cdr.Reader(data).stamp()
         pub.publish(encoder.pack(sec, nanosec, values[0], values[1]))
         real_js.publish(data)
-    plant._pub_js = common.PublishProxy(real_js)
-    plant._pub_js.publish = publish_js
+    proxy = common.PublishProxy(real_js)
+    setattr(proxy, 'publish', publish_js)
+    setattr(plant, '_pub_js', proxy)
     for drive in drives:
         for sub in list(drive.subscriptions):
             if sub.topic_name.endswith(('/pressure_a', '/pressure_b')):
@@ -114,7 +130,7 @@ def _aggregate_pressures(stack, drives):
     node = Node('pressure_fanout', context=stack.context)
     decoder = cdr.JointStateDecoder()
 
-    def on_pressures(data):
+    def on_pressures(data: bytes) -> None:
         agg = decoder.decode(data)
         pa, pb = agg.position, agg.velocity
         for drive in drives:
@@ -125,7 +141,9 @@ def _aggregate_pressures(stack, drives):
     stack.add_node(node)
 
 
-def build_stack(context, rate_hz, realtime, brake_s, manager=True, variants=()):
+def build_stack(context: 'Context', rate_hz: float, realtime: bool, brake_s: float,
+                manager: bool = True,
+                variants: Iterable[str] = ()) -> 'tuple[Stack, common.CycleTracker]':
     """
     Return the stack and a :class:`common.CycleTracker` wired into its publishers.
 
@@ -140,6 +158,7 @@ def build_stack(context, rate_hz, realtime, brake_s, manager=True, variants=()):
     from exo_pneumatic.model.joints import JOINT_NAMES
     # A whole number of steps of at most 1 ms per cycle (the plant checks it).
     step_s = 1.0 / (rate_hz * math.ceil(1000.0 / rate_hz - 1e-9))
+    plant_params: dict[str, float | bool]
     plant_params = {'rate_hz': float(rate_hz), 'step_s': step_s,
                     'startup_brake_s': float(brake_s)}
     if 'no_clock' in variants:
@@ -151,36 +170,43 @@ def build_stack(context, rate_hz, realtime, brake_s, manager=True, variants=()):
     apply_variants(stack, variants)
     tracker = common.CycleTracker(stack.joints)
     plant = stack.plant
-    plant._pub_js = common.PublishProxy(
-        plant._pub_js, before=lambda data: tracker.source(_stamp_key(data)))
+    assert plant is not None  # the stack runs its simulated plant
+    setattr(plant, '_pub_js', common.PublishProxy(
+        plant._pub_js, before=lambda data: tracker.source(_stamp_key(data))))
     for joint, drive in stack.drives.items():
-        drive._pub_effort = common.PublishProxy(
-            drive._pub_effort,
-            after=lambda msg, drive=drive, joint=joint: tracker.sink(
-                drive._last_cycle_stamp, joint))
+        setattr(drive, '_pub_effort', common.PublishProxy(
+            drive._pub_effort, after=functools.partial(_sink, tracker, drive, joint)))
     return stack, tracker
 
 
-def warm_up(stack, brake_s, timeout_s=20.0):
+def _sink(tracker: common.CycleTracker, drive: 'JointDrive', joint: str, msg: Any) -> None:
+    tracker.sink(drive.last_stamp_s, joint)
+
+
+def warm_up(stack: 'Stack', brake_s: float, timeout_s: float = 20.0) -> bool:
     """
     Spin until the brakes are released and every drive is ``ok``.
 
     :returns: True if reached within ``timeout_s``.
     """
+    plant = stack.plant
+    assert plant is not None  # the stack runs its simulated plant
     return stack.spin_until(
-        lambda: (stack.plant.plant.time_s >= brake_s + 0.3
-                 and all(d.state.startswith('ok') for d in stack.drives.values())),
+        lambda: (plant.plant.time_s >= brake_s + 0.3
+                 and all((d.state or '').startswith('ok') for d in stack.drives.values())),
         timeout_s)
 
 
-def _free_port():
+def _free_port() -> int:
     import socket
     with socket.socket() as sock:
         sock.bind(('127.0.0.1', 0))
-        return sock.getsockname()[1]
+        port: int = sock.getsockname()[1]
+        return port
 
 
-def start_live_view(stack, duration_s, timeout_s=20.0):
+def start_live_view(stack: 'Stack', duration_s: float, timeout_s: float = 20.0
+                    ) -> 'tuple[LiveView, subprocess.Popen[str]]':
     """
     Add the live view to ``stack`` and start a client subscribed to all of it.
 
@@ -188,8 +214,7 @@ def start_live_view(stack, duration_s, timeout_s=20.0):
     :returns: ``(view, client process)``; the client has subscribed to every channel once
         the view serves a subscription per channel (or ``timeout_s`` passed).
     """
-    import subprocess
-    from exo_pneumatic.ros.live_view import LiveView
+    from exo_pneumatic.live.view import LiveView
     view = LiveView(port=_free_port(), context=stack.context)
     stack.add_node(view)
     client = subprocess.Popen(
@@ -201,15 +226,15 @@ def start_live_view(stack, duration_s, timeout_s=20.0):
     return view, client
 
 
-def run_case(args):
+def run_case(args: argparse.Namespace) -> common.Result:
     """Run one measurement and return its result dict."""
     import json
     import rclpy
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context)
-    stack = None
-    client = None
+    stack: Stack | None = None
+    client: subprocess.Popen[str] | None = None
     try:
         realtime = args.case == 'realtime'
         variants = [v for v in args.variants.split(',') if v]
@@ -218,13 +243,15 @@ def run_case(args):
         t_start = time.perf_counter()
         ready = warm_up(stack, args.brake)
         warm_s = time.perf_counter() - t_start
-        view = None
+        plant = stack.plant
+        assert plant is not None  # the stack runs its simulated plant
+        view: LiveView | None = None
         if args.live_view:
             view, client = start_live_view(stack, args.duration + 30.0)
             forwarded0 = view.forwarded
         cpu = common.CpuWindow()
-        sim0 = stack.plant.plant.time_s
-        cycles0 = stack.plant.cycles
+        sim0 = plant.plant.time_s
+        cycles0 = plant.cycles
         drive0 = {j: d.cycles for j, d in stack.drives.items()}
         tracker.start()
         cpu.start()
@@ -233,19 +260,19 @@ def run_case(args):
         tracker.stop()
         # Let the in-flight cycle finish so its efforts are recorded for the grace window.
         out = tracker.results(args.rate if realtime else None)
-        cycles = stack.plant.cycles - cycles0
+        cycles = plant.cycles - cycles0
         out.update({
             'case': args.case, 'rate_hz': args.rate, 'variants': args.variants,
             'ready': ready, 'warmup_s': warm_s,
             'cpu_percent': cpu.percent, 'cpu_ms_per_cycle': 1e3 * cpu.cpu_s / max(cycles, 1),
             'plant_cycles': cycles, 'loadavg_1min': os.getloadavg()[0],
-            'sim_per_wall': (stack.plant.plant.time_s - sim0) / cpu.wall_s,
+            'sim_per_wall': (plant.plant.time_s - sim0) / cpu.wall_s,
             'drive_cycles_min': min(d.cycles - drive0[j] for j, d in stack.drives.items()),
-            'drives_ok': sum(d.state.startswith('ok') for d in stack.drives.values()),
+            'drives_ok': sum((d.state or '').startswith('ok') for d in stack.drives.values()),
         })
         if not realtime:
             out['max_cycle_rate_hz'] = cycles / cpu.wall_s
-        if view is not None:
+        if view is not None and client is not None:
             out.update({'live_channels': len(view.channels),
                         'live_subscribed': len(view.subscribers),
                         'live_forwarded_per_s': (view.forwarded - forwarded0) / cpu.wall_s})
@@ -265,7 +292,7 @@ def run_case(args):
         rclpy.try_shutdown(context=context)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Parse the arguments, run one case, print its JSON result line."""
     parser = common.child_parser(__doc__)
     parser.add_argument('--case', choices=('realtime', 'lockstep'), required=True)

@@ -36,9 +36,14 @@
     patient_tolerance_pa: 1500.0  # tolerance of the patient_in_charge torque servo, Pa
     patient_hold_stiffness_nm_per_rad: 3.0  # spring towards an anchor dragged along beyond the band, N m/rad
     patient_hold_band_rad: 0.02  # the anchor follows the joint this far behind, rad
-    patient_servo_engage_velocity_rad_s: 0.05  # the servo engages when the joint moves faster than this, rad/s
-    patient_servo_release_velocity_rad_s: 0.02  # ... stays engaged while it moves faster than this, rad/s
+    patient_servo_engage_velocity_rad_s: 0.08  # the servo engages when the joint moves faster than this, rad/s
+    patient_servo_release_velocity_rad_s: 0.04  # ... stays engaged while it moves faster than this, rad/s
+    patient_servo_creep_rad: 0.02  # ... or when it has crept this far from where its chambers were trapped, rad
+    patient_servo_still_rad: 0.005  # ... or while it creeps more than this within a linger, rad
     patient_servo_linger_s: 0.3  # ... lets go this long after: at rest the trapped air holds the joint, valves closed, s
+    patient_servo_max_latency_s: 0.03  # the servo acts only on a command path known to act within this; slower: trapped air alone, s
+    patient_servo_switch_latency_s: 0.01  # after a switch from another mode, on a path slower than this, the servo waits for the lines' ramp down, s
+    velocity_filter_s: 0.02  # the measured velocity is low-pass filtered with this time constant before use, s (0: as measured)
     # assist_as_needed (docs/drive.md#assist-as-needed): dK/dt = gain (|e| - deadband) - (K - K_min) / forgetting_time
     assist:
       gain_nm_per_rad2_s: 60.0  # stiffness rise per rad of tracking error beyond the deadband, N m/rad per (rad s)
@@ -191,9 +196,10 @@ sim_plant:
     realtime: true  # false: lockstep with the drives, as fast as they answer
     supply_pa: 600000.0  # supply pressure, Pa abs
     vacuum_pa: 0.0  # vacuum source, Pa abs (the paper's full vacuum)
-    pressure_noise_std_pa: 0.0
-    position_noise_std_rad: 0.0
-    seed: 0
+    # The hardware it imitates (hardware.*: valve timing, transducers, encoders, command
+    # transport) defaults to the lab profile; config/hardware/*.yaml, loaded after this file,
+    # choose another (ideal.yaml: the ideal plant).
+    seed: 0  # noise and jitter seed
     valve_timeout_s: 0.1  # a joint whose valve command is older is closed, sim s
     startup_brake_s: 3.0  # joints held at start while the drives build pressure, sim s
     human_stiffness_nm_per_rad: 30.0  # simulated patient impedance

@@ -5,6 +5,8 @@ It runs the same ``main()`` that ``ros2 run exo_pneumatic <exe>`` runs after ``c
 with ``sys.argv`` set as if the executable had been started directly, so ``--ros-args`` works.
 """
 
+from collections.abc import Callable
+from collections.abc import Sequence
 import importlib
 import sys
 
@@ -12,14 +14,14 @@ from exo_pneumatic.executables import EXECUTABLES
 from exo_pneumatic.executables import PREFIXED_ENTRY
 
 
-def usage():
+def usage() -> str:
     """Return the usage text listing every executable."""
     lines = ['usage: {} <executable> [args...]'.format(PREFIXED_ENTRY), '', 'executables:']
     lines += ['  ' + name for name in sorted(EXECUTABLES)]
     return '\n'.join(lines)
 
 
-def resolve(name):
+def resolve(name: str) -> Callable[[], object]:
     """
     Return the ``main`` callable of executable ``name``.
 
@@ -28,10 +30,11 @@ def resolve(name):
     """
     target = EXECUTABLES[name]
     module_name, func_name = target.split(':')
-    return getattr(importlib.import_module(module_name), func_name)
+    main: Callable[[], object] = getattr(importlib.import_module(module_name), func_name)
+    return main
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Dispatch to the named executable and return its exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ('-h', '--help', 'help'):

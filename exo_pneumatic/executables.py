@@ -7,7 +7,7 @@ This module imports nothing, so that setup.py can read it before the package is 
 """
 
 EXECUTABLES = {
-    'paper': 'exo_pneumatic.paper.paper_cli:main',
+    'paper': 'exo_pneumatic.paper.cli:main',
     'joint_drive': 'exo_pneumatic.ros.drive_node:main',
     'sim_plant': 'exo_pneumatic.ros.plant_node:main',
     'mode_manager': 'exo_pneumatic.ros.mode_manager_node:main',
@@ -15,8 +15,8 @@ EXECUTABLES = {
     'bringup': 'exo_pneumatic.ros.bringup:main',
     'session': 'exo_pneumatic.session.cli:main',
     'record': 'exo_pneumatic.bag.record_node:main',
-    'bag': 'exo_pneumatic.bag.bag_cli:main',
-    'calibrate': 'exo_pneumatic.calibration.calibrate_cli:main',
+    'bag': 'exo_pneumatic.bag.cli:main',
+    'calibrate': 'exo_pneumatic.calibration.cli:main',
 }
 
 PREFIXED_ENTRY = 'exo-pneumatic'

@@ -22,8 +22,8 @@ import struct
 import sys
 import time
 
-from exo_pneumatic.ros import cdr
-from exo_pneumatic.ros import topics
+from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import topics
 import rclpy
 from rclpy.context import Context
 from rclpy.qos import QoSProfile

@@ -15,9 +15,9 @@ import sys
 import time
 
 from exo_pneumatic.model.joints import JOINT_NAMES
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.wire import topics
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
@@ -69,6 +69,23 @@ def finish(proc, timeout_s=60.0):
         output, _ = proc.communicate(timeout=10)
         return None, output
     return proc.returncode, output
+
+
+class BusyCore:
+    """
+    Keep one core busy while in the block: a process spinning at the stack's own priority.
+
+    A lab's PC also runs a viewer, a recorder and a browser; the stack must not read what
+    that does to its timing as hardware faults.
+    """
+
+    def __enter__(self):
+        self.proc = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+        return self
+
+    def __exit__(self, *exc_info):
+        self.proc.kill()
+        self.proc.wait(timeout=10)
 
 
 class Observer(Node):

@@ -10,8 +10,8 @@ import collections
 import threading
 import time
 
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.wire import topics
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState

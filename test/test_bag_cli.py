@@ -12,7 +12,7 @@ import io
 import os
 import shutil
 
-from exo_pneumatic.bag import bag_cli
+from exo_pneumatic.bag import cli as bag_cli
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag.writer import BagWriter
 import numpy as np

@@ -28,6 +28,7 @@ def test_a_writer_holds_the_lock_until_the_bag_is_finalised(tmp_path):
     assert sorted(os.listdir(bag)) == ['metadata.yaml', 'run_0.mcap']
 
 
+@pytest.mark.slow
 def test_the_lock_is_seen_held_from_another_process(tmp_path):
     bag = tmp_path / 'run'
     writer = BagWriter(str(bag))

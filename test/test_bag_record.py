@@ -8,6 +8,7 @@ Every bag is read back with rosbags (``AnyReader``, Jazzy typestore) and mcap + 
 the decoded values are compared with what was published.
 """
 
+import json
 import os
 import signal
 import subprocess
@@ -251,6 +252,7 @@ def publish_and_ack(graph, publishers, n):
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+@pytest.mark.slow
 def test_record_subprocess_finalises_on_signal(ros_context, tmp_path, signum):
     from sensor_msgs.msg import FluidPressure
     from sensor_msgs.msg import JointState
@@ -284,8 +286,18 @@ def test_record_subprocess_finalises_on_signal(ros_context, tmp_path, signum):
         50e3 + i for i in range(500)]
     meta = bag_metadata.read_metadata(bag)
     assert meta['message_count'] == 1000
+    # the executable records its own setup and keeps the wall clock
+    custom = meta['custom_data']
+    assert custom['time_base'] == 'wall'
+    setup = json.loads(custom['setup'])
+    assert setup['program'] == 'record'
+    assert setup['argv'][:3] == ['--ros-args', '-p', 'output:={}'.format(bag)]
+    assert setup['params_files'] == [] and setup['package']['version'] == '0.1.0'
+    assert setup['recorder_parameters']['output'] == bag
+    assert setup['recorder_parameters']['use_sim_time'] is False
 
 
+@pytest.mark.slow
 def test_hard_killed_recorder_is_recovered(ros_context, tmp_path):
     from std_msgs.msg import Float64
 
@@ -374,8 +386,9 @@ def read_mcap_count(path):
         return sum(1 for _ in reader.iter_messages())
 
 
+@pytest.mark.slow
 def test_recover_refuses_a_bag_that_is_being_recorded(ros_context, tmp_path, capfd):
-    from exo_pneumatic.bag import bag_cli
+    from exo_pneumatic.bag import cli as bag_cli
     from std_msgs.msg import Float64
 
     bag = str(tmp_path / 'live')
@@ -445,6 +458,7 @@ def test_recover_refuses_a_bag_that_is_being_recorded(ros_context, tmp_path, cap
     ([signal.SIGHUP], 2000), ([signal.SIGINT, signal.SIGINT], 2000),
     ([signal.SIGTERM, signal.SIGHUP], 2000), ([signal.SIGINT, 'until exit'], 200)],
     ids=['SIGHUP', 'SIGINT-SIGINT', 'SIGTERM-SIGHUP', 'SIGINT-every-10ms'])
+@pytest.mark.slow
 def test_record_finalises_on_hangup_and_on_a_second_signal(ros_context, tmp_path, signals, n):
     # 'until exit': Ctrl-C hammered every 10 ms, through finalisation and the interpreter's
     # exit (where Python resets its handlers to the default action).
@@ -494,6 +508,7 @@ def test_record_finalises_on_hangup_and_on_a_second_signal(ros_context, tmp_path
                                for s in signals)))
 
 
+@pytest.mark.slow
 def test_record_finalises_when_its_terminal_is_closed(ros_context, tmp_path):
     from std_msgs.msg import Float64
 
@@ -536,6 +551,7 @@ def test_record_finalises_when_its_terminal_is_closed(ros_context, tmp_path):
     print('terminal closed: finalised 1000 messages, exit {:.3f} s'.format(elapsed_s))
 
 
+@pytest.mark.slow
 def test_record_help_prints_usage_and_touches_nothing(tmp_path):
     for flag in ('--help', '-h'):
         try:
@@ -566,3 +582,94 @@ def test_record_help_does_not_initialise_ros(monkeypatch, capsys, tmp_path):
     assert record_node.main(['record', 'stray_argument']) == 2
     assert 'stray_argument' in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
+
+
+# -- the time base --------------------------------------------------------------------------------
+
+
+def clock_message(time_s):
+    """Return a ``rosgraph_msgs/Clock`` at ``time_s``."""
+    from rosgraph_msgs.msg import Clock
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = int(time_s), int(round((time_s % 1.0) * 1e9))
+    return msg
+
+
+@pytest.mark.parametrize('use_sim_time', [True, False], ids=['sim-time', 'wall-clock'])
+def test_log_times_are_the_clock_of_the_graph(ros_context, tmp_path, use_sim_time):
+    from exo_pneumatic.bag.record_node import Recorder
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    bag = str(tmp_path / 'timed')
+    graph = Graph(ros_context)
+    clock = graph.publisher(Clock, '/clock', depth=1000)
+    effort = graph.publisher(Float64, '/exo/right_j5/effort', depth=1000)
+    recorder = Recorder(context=ros_context, output=bag, discovery_period_s=0.05,
+                        use_sim_time=use_sim_time)
+    graph.executor.add_node(recorder)
+    before_ns = time.time_ns()
+    try:
+        graph.wait_matched(effort)
+        if use_sim_time:
+            graph.wait_matched(clock)
+        # a message before the first tick, then ticks of a simulation slower than real time
+        effort.publish(Float64(data=-1.0))
+        spin_until(graph.executor, lambda: recorder.message_counts.get(
+            '/exo/right_j5/effort') == 1, 10.0, 'the first message')
+        for k in range(50):
+            clock.publish(clock_message(100.0 + 0.005 * k))
+            effort.publish(Float64(data=float(k)))
+            spin_until(graph.executor, lambda: recorder.message_counts.get(
+                '/exo/right_j5/effort') == k + 2, 10.0, 'message {}'.format(k))
+    finally:
+        recorder.close()
+        after_ns = time.time_ns()
+        graph.executor.remove_node(recorder)
+        recorder.destroy_node()
+        graph.close()
+    times = {}
+    with open(os.path.join(bag, 'timed_0.mcap'), 'rb') as stream:
+        for _, channel, message in mcap_reader.make_reader(stream).iter_messages():
+            times.setdefault(channel.topic, []).append(message.log_time)
+    meta = bag_metadata.read_metadata(bag)
+    if use_sim_time:
+        # each message stamped with the last tick received before it; 0 before the first
+        assert times['/exo/right_j5/effort'] == [0] + [
+            100 * 10 ** 9 + 5000000 * k for k in range(50)]
+        assert meta['custom_data']['time_base'] == 'simulated'
+        assert recorder.clock_messages == 50
+        assert '/clock' not in times  # the recorder's own subscription records nothing
+    else:
+        assert all(before_ns <= t <= after_ns for t in times['/exo/right_j5/effort'])
+        assert meta['custom_data']['time_base'] == 'wall'
+    assert json.loads(meta['custom_data']['setup'])['recorder_parameters'][
+        'use_sim_time'] is use_sim_time
+
+
+def test_sim_time_without_a_clock_is_named(ros_context, tmp_path):
+    from exo_pneumatic.bag import cli as bag_cli
+    from exo_pneumatic.bag.record_node import Recorder
+    from std_msgs.msg import Float64
+
+    bag = str(tmp_path / 'clockless')
+    graph = Graph(ros_context)
+    effort = graph.publisher(Float64, '/exo/right_j5/effort', depth=100)
+    recorder = Recorder(context=ros_context, output=bag, discovery_period_s=0.05,
+                        use_sim_time=True)
+    graph.executor.add_node(recorder)
+    try:
+        graph.wait_matched(effort)
+        for k in range(5):
+            effort.publish(Float64(data=float(k)))
+        spin_until(graph.executor, lambda: recorder.message_counts.get(
+            '/exo/right_j5/effort') == 5, 10.0, 'five messages')
+    finally:
+        recorder.close()
+        graph.executor.remove_node(recorder)
+        recorder.destroy_node()
+        graph.close()
+    assert bag_cli.main(['export', bag, '--topic', '/exo/right_j5/effort', '--csv',
+                         str(tmp_path / 'x.csv')]) == 2
+    assert not os.path.exists(tmp_path / 'x.csv')
+    assert 'has no clock' in bag_cli.info_text(bag)

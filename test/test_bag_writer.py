@@ -11,12 +11,13 @@ import os
 import random
 import shutil
 
+from exo_pneumatic.bag import lock as bag_lock
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag.recovery import has_summary
 from exo_pneumatic.bag.recovery import recover
 from exo_pneumatic.bag.writer import BagWriter
 from exo_pneumatic.bag.writer import LIBRARY
-from exo_pneumatic.ros import msgdefs
+from exo_pneumatic.wire import msgdefs
 import numpy as np
 import pytest
 from test_mcap_records import check_file_indexes
@@ -377,6 +378,26 @@ def test_writer_rejects_bad_use(tmp_path):
         writer.write('/a', b'', T0_NS)
     with pytest.raises(FileNotFoundError):
         recover(str(tmp_path / 'nothing'))
+
+
+def test_failed_split_leaves_a_writer_that_says_so(tmp_path):
+    # The next file cannot be created (its name is taken): the write that splits raises, and
+    # every later use says that no file is open, rather than failing on a missing one; the
+    # bag is not finalised (its lock file stays, not held: `bag recover`).
+    bag = tmp_path / 'bag'
+    writer = BagWriter(str(bag), max_bag_duration_s=1.0)
+    writer.add_topic('/a', 'std_msgs/msg/Float64')
+    writer.write('/a', b'\x00\x01\x00\x00' + bytes(8), T0_NS)
+    (bag / 'bag_1.mcap').write_bytes(b'')
+    with pytest.raises(FileExistsError):
+        writer.write('/a', b'\x00\x01\x00\x00' + bytes(8), T0_NS + 2_000_000_000)
+    for use in (lambda: writer.write('/a', b'\x00\x01\x00\x00' + bytes(8), T0_NS),
+                writer.flush, writer.flush_stale, writer.close):
+        with pytest.raises(ValueError, match='no file open'):
+            use()
+    assert writer.closed
+    assert has_summary(str(bag / 'bag_0.mcap'))
+    assert bag_lock.probe(str(bag)) is not None and not bag_lock.probe(str(bag))['held']
 
 
 # -- the MCAP records, exactly ------------------------------------------------------------------

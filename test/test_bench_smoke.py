@@ -69,6 +69,7 @@ def test_the_smoke_runner_measures_a_case_once_the_full_one_every_time(monkeypat
     assert len(calls) == 6
 
 
+@pytest.mark.slow
 def test_unknown_part_is_refused():
     proc = subprocess.run([sys.executable, RUN, '--parts', 'a,x'], capture_output=True,
                           text=True, timeout=30, cwd=REPO)

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import time
 
-from exo_pneumatic.calibration import calibrate_cli
+from exo_pneumatic.calibration import cli as calibrate_cli
 from exo_pneumatic.calibration.calibrator import CalibrationPlan
 from exo_pneumatic.calibration.calibrator import Calibrator
 from exo_pneumatic.calibration.calibrator import JointResult
@@ -30,9 +30,9 @@ from exo_pneumatic.control.gravity_calibration import GravityFit
 from exo_pneumatic.control.gravity_calibration import SettleConfig
 from exo_pneumatic.model.gravity import GravityModel
 from exo_pneumatic.model.joints import default_spec
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.bringup import default_params_file
 from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.ros.stack_options import default_params_file
+from exo_pneumatic.wire import topics
 from lab_graph import ros_env
 import numpy as np
 import pytest
@@ -148,6 +148,7 @@ def resting_patient_torque(stack, mover, position_rad):
     return float(np.mean(torque))
 
 
+@pytest.mark.slow
 def test_calibration_finds_the_heavier_plant_and_the_drives_then_carry_it(tmp_path):
     config = default_params_file()
     out = tmp_path / 'gravity.yaml'
@@ -246,6 +247,7 @@ def test_a_joint_that_does_not_settle_is_an_error_and_no_file_is_written(tmp_pat
     assert any('back at the start position' in line for line in lines), lines
 
 
+@pytest.mark.slow
 def test_a_fit_above_its_residual_bound_is_an_error_and_no_file_is_written(tmp_path):
     # The fit residual on this plant is about 4 mN m: a bound of 0.5 mN m refuses it.
     config = default_params_file()

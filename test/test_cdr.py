@@ -3,9 +3,9 @@
 import math
 import struct
 
-from exo_pneumatic.ros import cdr
-from exo_pneumatic.ros import raw_topics
-from exo_pneumatic.ros.rejections import RejectionLog
+from exo_pneumatic.runtime import raw_topics
+from exo_pneumatic.runtime.rejections import RejectionLog
+from exo_pneumatic.wire import cdr
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -283,3 +283,43 @@ def test_rejections_name_oversized_and_undecodable_messages_apart():
     assert rejections.counts == {'joint_states: oversized message': 2,
                                  'joint_states: undecodable message': 1}
     assert len(log) == 2
+
+
+def _valve_states(names, positions, velocities):
+    msg = JointState(name=names, position=positions, velocity=velocities)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 5000000
+    return msg
+
+
+def test_valve_states_decode_by_joint_both_ways():
+    decode = raw_topics.valve_state_decoder()
+    encoder = cdr.JointStateEncoder(['right_j5/line_a', 'right_j5/line_b', 'left_j3/line_a',
+                                     'left_j3/line_b'], fields=('position', 'velocity'))
+    fast = encoder.pack(12, 5000000, [1.0, 0.0, 3.0, 2.0], [0.002, 1.5, 0.0, 0.25])
+    middleware = serialize_message(_valve_states(
+        ['right_j5/line_a', 'right_j5/line_b', 'left_j3/line_a', 'left_j3/line_b'],
+        [1.0, 0.0, 3.0, 2.0], [0.002, 1.5, 0.0, 0.25]))
+    expected = (12, 5000000, {'right_j5': ((1, 0.002), (0, 1.5)),
+                              'left_j3': ((3, 0.0), (2, 0.25))})
+    assert decode(fast) == expected
+    assert decode(middleware) == expected
+    assert decode(b'\x00\x03\x00\x00' + middleware[4:]) == expected  # through the fallback
+
+
+@pytest.mark.parametrize('names, positions, velocities, match', [
+    (['j/line_a'], [1.0], [0.1], 'without line b'),
+    (['j/line_a', 'j/line_c'], [1.0, 0.0], [0.1, 0.1], 'not <joint>/line_a'),
+    (['j', 'j/line_b'], [1.0, 0.0], [0.1, 0.1], 'not <joint>/line_a'),
+    (['j/line_a', 'j/line_b'], [4.0, 0.0], [0.1, 0.1], 'not 0-3'),
+    (['j/line_a', 'j/line_b'], [1.5, 0.0], [0.1, 0.1], 'not 0-3'),
+    (['j/line_a', 'j/line_b'], [1.0, 0.0], [-0.1, 0.1], 'dwell'),
+    (['j/line_a', 'j/line_b'], [1.0, 0.0], [math.inf, 0.1], 'dwell'),
+    (['j/line_a', 'j/line_b'], [1.0, 0.0], [0.1], 'one position'),
+    (['j/line_a', 'j/line_a'], [1.0, 0.0], [0.1, 0.1], 'twice'),
+])
+def test_malformed_valve_states_are_rejected(names, positions, velocities, match):
+    data = serialize_message(_valve_states(names, positions, velocities))
+    with pytest.raises(ValueError, match=match):
+        raw_topics.valve_state_decoder()(data)
+    log = RejectionLog(lambda text: None)
+    assert raw_topics.decode(raw_topics.valve_state_decoder(), data, log, 'valve_states') is None

@@ -107,6 +107,7 @@ def test_resolve_unknown_name_raises_key_error():
         cli.resolve('no_such_executable')
 
 
+@pytest.mark.slow
 def test_help_lists_every_executable():
     result = _dispatch('--help')
     assert result.returncode == 0, result.stderr
@@ -120,6 +121,7 @@ def test_main_without_executable_prints_usage(argv, capsys):
     assert sorted(_listed_executables(capsys.readouterr().out)) == sorted(EXECUTABLES)
 
 
+@pytest.mark.slow
 def test_unknown_executable_exits_2_with_message():
     result = _dispatch('no_such_executable', '--help')
     assert result.returncode == 2

@@ -13,8 +13,8 @@ from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.solver import solve
 from exo_pneumatic.model.solver import stiffness_range_nm_per_rad
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
+from exo_pneumatic.wire import topics
 from probe import Probe
 import pytest
 from sensor_msgs.msg import FluidPressure
@@ -83,13 +83,16 @@ def check_settled(probe, stack, joint, since_s, stiffness=0.0):
     assert codes, joint
     expected = (3 if config.a_open else 0, 3 if config.b_open else 0)
     assert all(code == expected for code in codes[-20:]), (joint, codes[-20:])
-    # Published effort = Q_p of the measured pressures (eq. 2); the plant's effort agrees.
-    # The lines are settled, so consecutive cycles differ by far less than 2 mN m (40 Pa).
+    # Published effort = Q_p of the measured pressures (eq. 2); the plant's effort (the true
+    # Q_p) agrees.  The lines are settled: the readings differ by the transducers' noise and
+    # ADC steps (2 mN m, 40 Pa, on an exact one).
+    sensor = plant.hardware.pressure
+    reading_pa = 6.0 * math.sqrt(2.0) * sensor.noise_std_pa + 2.0 * sensor.resolution_pa + 40.0
     pa, pb = value(probe, joint, 'pressure_a'), value(probe, joint, 'pressure_b')
-    assert value(probe, joint, 'effort') == pytest.approx((pa - pb) * C, abs=2e-3)
+    assert value(probe, joint, 'effort') == pytest.approx((pa - pb) * C, abs=reading_pa * C)
     js = probe.last(topics.JOINT_STATES)
     assert js.effort[list(js.name).index(joint)] == pytest.approx(
-        value(probe, joint, 'effort'), abs=2e-3)
+        value(probe, joint, 'effort'), abs=reading_pa * C)
     return config
 
 
@@ -107,6 +110,7 @@ def test_one_joint_reaches_the_solver_pressures_closes_and_holds(ros_context):
         stack.shutdown()
 
 
+@pytest.mark.slow
 def test_twelve_joints_closed_loop(ros_context):
     stack, probe = make_stack(ros_context, JOINT_NAMES)
     try:
@@ -143,7 +147,11 @@ def measure_stiffness(stack, probe, joint, torque_nm):
 @pytest.mark.parametrize('joint', ['right_j5', 'left_j3'])
 def test_stiffness_measured_in_the_plant_patient_vs_robot(ros_context, joint):
     no_friction = {'{}.coulomb_nm'.format(joint): 0.0}
-    stack, probe = make_stack(ros_context, [joint], plant_params=no_friction)
+    # The trapped air's spring: the patient_in_charge torque servo, which takes that spring
+    # off a moving joint, does not engage.
+    no_servo = {'patient_servo_engage_velocity_rad_s': 2.0, 'patient_servo_creep_rad': 0.5}
+    stack, probe = make_stack(ros_context, [joint], plant_params=no_friction,
+                              drive_params=no_servo)
     try:
         assert stack.run_for(3.0)
         patient, patient_qp, patient_pub = measure_stiffness(stack, probe, joint, 0.05)

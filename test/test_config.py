@@ -6,10 +6,10 @@ import os
 from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
-from exo_pneumatic.ros.bringup import default_params_file
-from exo_pneumatic.ros.drive_params import ASSIST
-from exo_pneumatic.ros.drive_params import TUNING
-from exo_pneumatic.ros.params import JOINT_FIELDS
+from exo_pneumatic.ros.drive_parameters import ASSIST
+from exo_pneumatic.ros.drive_parameters import TUNING
+from exo_pneumatic.ros.stack_options import default_params_file
+from exo_pneumatic.runtime.node_parameters import JOINT_FIELDS
 import pytest
 import yaml
 

@@ -16,7 +16,7 @@ import re
 import sys
 
 from exo_pneumatic.executables import EXECUTABLES
-from exo_pneumatic.ros import topics
+from exo_pneumatic.wire import topics
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

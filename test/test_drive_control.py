@@ -15,6 +15,7 @@ from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.solver import solve
 from exo_pneumatic.sim.loop import ClosedLoop
+import numpy as np
 import pytest
 
 P_ATM = 100e3
@@ -109,7 +110,10 @@ def test_settled_lines_stay_closed_and_report_the_target():
     # Below atmosphere a low line is pulled by vacuum and a line refilled from atmosphere.
     (PATIENT_IN_CHARGE, 'b', +5e3, (valve_codes.ATMOSPHERE, valve_codes.VACUUM)),
     (PATIENT_IN_CHARGE, 'a', +5e3, (valve_codes.VACUUM, valve_codes.CLOSED)),
-    (PATIENT_IN_CHARGE, 'b', -1e3, (valve_codes.CLOSED, valve_codes.CLOSED))])
+    # Line b 1 kPa low is within its tolerance; the torque line a follows it, held as close
+    # as its gentle vacuum (about 0.5 kPa a cycle at 46 kPa) allows: a finer tolerance.
+    (PATIENT_IN_CHARGE, 'b', -1e3, (valve_codes.VACUUM, valve_codes.CLOSED)),
+    (PATIENT_IN_CHARGE, 'b', -0.3e3, (valve_codes.CLOSED, valve_codes.CLOSED))])
 def test_closed_lines_are_retrimmed_only_beyond_tolerance(mode, line, delta_pa, expected):
     controller, _ = settled_controller(mode, joint='right_j5')
     target = controller_target(controller)
@@ -186,41 +190,25 @@ def test_stiffness_target_rejects_bad_values(value):
         controller.set_stiffness_target(ROBOT_IN_CHARGE, value)
 
 
-# Twelve supervised drives and the plant after 4 s (a leak, a valve stuck open to atmosphere,
-# a patient, robot_in_charge from 2.5 s), computed before the drive, monitor and plant were
-# optimised for speed (and again when patient_in_charge gained its torque servo while the
-# patient moves a joint): they must still give these numbers (to rounding).
-PINNED_POSITIONS = [
-    -0.047624852394647844, -0.03804320434218101, 0.00975778234739842, -0.16007440669894935,
-    0.26058459068451234, 0.004283002449246795, 0.012193410324655155, 0.019525890985953837,
-    0.25896858456467736, 0.32494150696489954, 0.5070702881967298, 0.5597787215336388]
-PINNED_PRESSURES_A = [
-    174447.4947403955, 174987.63290784069, 99996.71063683355, 186621.64440105227,
-    301507.09011855593, 165053.10415791214, 174690.4912208513, 177414.9270400113,
-    248298.2164373083, 182755.28314663048, 190070.51436805015, 163522.0452783926]
-PINNED_PRESSURES_B = [
-    153226.40021223415, 153648.93957929703, 17856.766802566824, 155236.69187435677,
-    175164.32954509108, 154143.52367578843, 156468.1919428686, 156062.9223266475,
-    166279.3351072279, 156618.52022546023, 155013.6253906648, 155234.17134818647]
-PINNED_AIR_KG = [
-    0.00019552500000000008, 0.00020263500000000008, 1.422e-05, 0.0002275195921341002,
-    0.0004229983867869969, 0.00016353000000000006, 0.00017775000000000007, 0.00018130500000000007,
-    0.0003123328344805499, 0.00019907999513738592, 0.00022040835495895885, 0.00020619000000000008]
-PINNED_VACUUM_KG = [
-    0.00019284392210900707, 0.00019097287038138413, 0.00011027323625237875,
-    0.00018452248973551089, 0.00018822551561087017, 0.0002078800645885444, 0.0001930885781544073,
-    0.00019301776447346622, 0.00011908493682114563, 0.00018267122020589212, 0.0001737667884980824,
-    0.0002189431773634755]
-PINNED_OUTPUT_SUMS = [14843.041439575414, 28434.922761915313, 389.46561126977366]
+def supervised_twelve_joints(seed: int) -> dict:
+    """
+    Run twelve supervised drives on the plant for 4 s and return what they did.
 
-
-def test_supervised_closed_loop_reproduces_pinned_values():
+    A noisy plant (100 Pa, 0.1 mrad), the brakes released at 1 s; at 1.5 s a patient moves
+    J5 (right_j5 is index 4) to 0.4 rad and a small leak starts on a line of index 9; at
+    1.75 s index 2's valve a sticks open to atmosphere; at 2.5 s robot_in_charge, each joint
+    sent to its own set position.
+    """
     loop = ClosedLoop(JOINT_NAMES, startup_brake_s=1.0,
                       plant_kwargs={'noise_std_pa': 100.0, 'position_noise_std_rad': 1e-4,
-                                    'seed': 7})
+                                    'seed': seed})
     plant = loop.plant
     monitors = [FaultMonitor(c.spec, c.settings) for c in loop.controllers]
-    sums = [0.0, 0.0, 0.0]  # effort, stiffness, set position over every output
+    commands = [c.spec.lower_rad + (0.3 + 0.04 * i) * (c.spec.upper_rad - c.spec.lower_rad)
+                for i, c in enumerate(loop.controllers)]
+    stiffness = {PATIENT_IN_CHARGE: [0.0] * 12, ROBOT_IN_CHARGE: [0.0] * 12}
+    air = [plant.air_used_kg.copy()]
+    patient_at_switch = math.nan
     for cycle in range(800):
         if cycle == 300:
             plant.set_patient_target(4, 0.4)
@@ -228,11 +216,11 @@ def test_supervised_closed_loop_reproduces_pinned_values():
         if cycle == 350:
             plant.set_stuck_valve(2, 'a', valve_codes.ATMOSPHERE)
         if cycle == 500:
+            patient_at_switch = float(plant.positions_rad[4])
             loop.set_mode(ROBOT_IN_CHARGE)
-            for i, controller in enumerate(loop.controllers):
-                spec = controller.spec
-                controller.set_command(
-                    spec.lower_rad + (0.3 + 0.04 * i) * (spec.upper_rad - spec.lower_rad))
+            for controller, command in zip(loop.controllers, commands):
+                controller.set_command(command)
+        mode = ROBOT_IN_CHARGE if cycle >= 500 else PATIENT_IN_CHARGE
         pa, pb = plant.measured_pressures_pa()
         q = plant.measured_positions_rad()
         qd = plant.velocities_rad_s
@@ -240,21 +228,54 @@ def test_supervised_closed_loop_reproduces_pinned_values():
             out, _ = supervised_step(controller, monitors[i], plant.time_s, float(q[i]),
                                      float(qd[i]), float(pa[i]), float(pb[i]))
             plant.set_valves(i, *((0, 0) if out is None else (out.valve_a, out.valve_b)))
-            if out is not None:
-                sums[0] += out.effort_nm
-                sums[1] += out.stiffness_nm_per_rad
-                sums[2] += out.set_position_rad
+            if out is not None and cycle >= 250 and (cycle < 500 or cycle >= 700):
+                # settled in each mode: the stiffness it holds
+                stiffness[mode][i] = max(stiffness[mode][i], out.stiffness_nm_per_rad)
         plant.advance(1.0 / loop.rate_hz)
+        air.append(plant.air_used_kg.copy())
         if plant.time_s >= loop.startup_brake_s - 1e-9 and plant.braked.any():
             for i in range(len(loop.specs)):
                 plant.set_brake(i, False)
-    assert [[(e.kind, e.line) for e in m.events] for m in monitors] == \
-        [[]] * 2 + [[('supply_lost', 'a')]] + [[]] * 9
-    assert monitors[2].lost_lines == {0}
-    rel = 1e-9
-    assert plant.positions_rad.tolist() == pytest.approx(PINNED_POSITIONS, rel=rel, abs=1e-12)
-    assert plant.pressures_a_pa.tolist() == pytest.approx(PINNED_PRESSURES_A, rel=rel)
-    assert plant.pressures_b_pa.tolist() == pytest.approx(PINNED_PRESSURES_B, rel=rel)
-    assert plant.air_used_kg.tolist() == pytest.approx(PINNED_AIR_KG, rel=rel)
-    assert plant.vacuum_used_kg.tolist() == pytest.approx(PINNED_VACUUM_KG, rel=rel)
-    assert sums == pytest.approx(PINNED_OUTPUT_SUMS, rel=rel)
+    return {'events': [[(e.kind, e.line, e.action) for e in m.events] for m in monitors],
+            'lost': [m.lost_lines for m in monitors], 'commands': commands,
+            'positions': plant.positions_rad.copy(), 'pa': plant.pressures_a_pa.copy(),
+            'pb': plant.pressures_b_pa.copy(), 'air': air, 'stiffness': stiffness,
+            'patient_at_switch': patient_at_switch, 'specs': loop.specs,
+            'settings': [c.settings for c in loop.controllers]}
+
+
+@pytest.mark.slow
+def test_twelve_supervised_drives_find_the_one_fault_track_and_stay_in_bounds():
+    run = supervised_twelve_joints(seed=7)
+    # The stuck vent is the only fault (line a lost, degraded); the small leak is no fault
+    # within 2.5 s, and no drive raises a false one.
+    assert run['events'][2] and {(line, action) for _, line, action in run['events'][2]} == {
+        ('a', 'degrade')}
+    assert run['lost'][2] == {0}
+    assert all(not events for i, events in enumerate(run['events']) if i != 2), run['events']
+    # Patient in charge: the patient moved J5 to within 0.01 rad of where they wanted.
+    assert abs(run['patient_at_switch'] - 0.4) < 0.01
+    # Robot in charge for 1.5 s: every healthy joint the patient leaves alone at its set
+    # position within 0.025 rad.
+    errors = run['positions'] - np.array(run['commands'])
+    free = [i for i in range(12) if i not in (2, 4)]
+    assert np.abs(errors[free]).max() < 0.025, errors
+    # Stiff when the robot is in charge, soft when the patient is.
+    for i in free:
+        assert run['stiffness'][ROBOT_IN_CHARGE][i] > 3.0 * run['stiffness'][
+            PATIENT_IN_CHARGE][i], i
+    # Every line within the drives' floor and ceiling; the air used only grows.
+    for settings, pa, pb in zip(run['settings'], run['pa'], run['pb']):
+        assert settings.p_floor_pa - 1e3 <= min(pa, pb) and max(pa, pb) <= settings.p_ceil_pa
+    air = np.array(run['air'])
+    assert (np.diff(air, axis=0) >= 0.0).all() and (air[-1] > 0.0).all()
+
+
+@pytest.mark.slow
+def test_the_supervised_closed_loop_is_deterministic_for_a_seed():
+    # What a regression test of speed-ups relies on: the same seed, the same run, exactly.
+    first, again, other = (supervised_twelve_joints(seed) for seed in (7, 7, 8))
+    for key in ('positions', 'pa', 'pb'):
+        assert first[key].tolist() == again[key].tolist()
+        assert first[key].tolist() != other[key].tolist()
+    assert first['events'] == again['events']

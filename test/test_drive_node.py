@@ -10,11 +10,11 @@ import math
 import struct
 import time
 
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.drive_node import JointDrive
-from exo_pneumatic.ros.qos import LATCHED_QOS
-from exo_pneumatic.ros.spinning import make_executor
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.runtime.spinning import make_executor
+from exo_pneumatic.wire import topics
 from probe import Probe
 import pytest
 from rclpy.parameter import Parameter
@@ -224,9 +224,9 @@ def _be_fluid_pressure(sec, nanosec, value):
 def test_pressures_in_either_byte_order_are_read(fake):
     fake.pa.publish(_be_fluid_pressure(1, 2, 123456.0))
     deadline = time.monotonic() + 2.0
-    while fake.drive._pressure[0][0] != 123456.0 and time.monotonic() < deadline:
+    while fake.drive.pressures_pa[0] != 123456.0 and time.monotonic() < deadline:
         fake.executor.spin_once(timeout_sec=0.01)
-    assert fake.drive._pressure[0][0] == 123456.0
+    assert fake.drive.pressures_pa[0] == 123456.0
 
 
 @pytest.mark.parametrize('data', [b'\x00\x01\x00\x00\x01', b'garbage!', b''])

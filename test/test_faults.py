@@ -24,12 +24,13 @@ from exo_pneumatic.control.fault_monitor import HOLD
 from exo_pneumatic.control.fault_monitor import WARN
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.joints import default_spec
-from exo_pneumatic.ros import topics
+from exo_pneumatic.plant.hardware import LAB
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.diagnostics import status_level
 from exo_pneumatic.ros.plant_node import parse_sensor_fault
 from exo_pneumatic.ros.plant_node import SimPlant
 from exo_pneumatic.sim.loop import ClosedLoop
+from exo_pneumatic.wire import topics
 from probe import Probe
 import pytest
 from rclpy.parameter import Parameter
@@ -290,14 +291,22 @@ def test_a_gap_in_the_input_is_not_compared_across():
     assert not monitor.events
 
 
-@pytest.mark.parametrize('latency_s', [None, 0.02], ids=['default', 'told 20 ms'])
-def test_a_late_command_path_is_no_fault_once_the_monitor_knows_its_latency(latency_s):
-    # The plant applies every valve command three cycles (15 ms) late, as a slow driver or
-    # network would; nothing is broken.  Start-up, a robot move of 0.5 rad, back to patient.
-    config = FaultConfig() if latency_s is None else FaultConfig(command_latency_s=latency_s)
+LATE_PATHS = [(0.0, 0.0), (0.010, 0.005), (0.020, 0.005), (0.030, 0.005), (0.040, 0.005)]
+"""Command paths (delay, +-jitter) of the plant, s: none, then 10 to 40 ms late +-5 ms."""
+
+
+@pytest.mark.parametrize('echo', [True, False], ids=['echo', 'no echo'])
+@pytest.mark.parametrize('delay_s, jitter_s', LATE_PATHS,
+                         ids=['{:.0f} ms'.format(1e3 * d) for d, _ in LATE_PATHS])
+def test_a_late_command_path_is_no_fault_and_a_robot_move_reaches(delay_s, jitter_s, echo):
+    # The lab plant applies every valve command delay +- jitter late, as a slow driver or a
+    # lab network would; nothing is broken and the drives are told nothing: they measure the
+    # path (from the plant's echo, or without it from the pressure response).  Start-up, a
+    # robot move of 0.5 rad, back to patient_in_charge.
+    hardware = LAB.replace(command_delay_s=delay_s, command_jitter_s=jitter_s)
     goals = (0.5, -0.5)
-    loop = ClosedLoop(['right_j3', 'right_j5'], supervised=True, fault_config=config,
-                      command_delay_cycles=3, startup_brake_s=1.0)
+    loop = ClosedLoop(['right_j3', 'right_j5'], supervised=True, hardware=hardware, echo=echo,
+                      startup_brake_s=1.0)
     loop.run(4.0)
     loop.set_mode(ROBOT_IN_CHARGE)
     for controller, goal in zip(loop.controllers, goals):
@@ -307,37 +316,74 @@ def test_a_late_command_path_is_no_fault_once_the_monitor_knows_its_latency(late
     loop.set_mode(PATIENT_IN_CHARGE)
     loop.run(3.0)
     events = [[(e.kind, e.line) for e in m.events] for m in loop.monitors]
-    print('latency {}: faults {}, robot errors {}'.format(latency_s, events, errors))
-    if latency_s is None:
-        # The default allows one cycle: the late effects of closed valves read as valves
-        # stuck open, and the drives degrade.
-        assert all(any(kind == 'stuck_open' for kind, _ in e) for e in events)
-    else:
-        assert events == [[], []]
-        assert max(errors) < 0.05
+    estimate = loop.monitors[1].path.estimate
+    print('{:.0f} +- {:.0f} ms, {}: faults {}, robot errors {} rad, path {:.1f} +- {:.1f} ms '
+          '({})'.format(1e3 * delay_s, 1e3 * jitter_s, 'echo' if echo else 'no echo', events,
+                        ['{:.4f}'.format(e) for e in errors], 1e3 * estimate.latency_s,
+                        1e3 * estimate.jitter_s, estimate.source))
+    assert events == [[], []]
+    assert max(errors) < 0.01
+    # Measured: the valves' own dead time (3 ms) and ramp add to the transport's delay.
+    assert estimate.measured
+    assert delay_s - jitter_s <= estimate.latency_s <= delay_s + jitter_s + 0.006
 
 
-@pytest.mark.parametrize('name, found_within_s', [
-    ('valve stuck open to supply (robot)', 0.02),
-    ('leak in the pressurised line (robot)', 0.3),
-    # The price: each closed segment is judged 20 ms later, and this slow leak near the
-    # vacuum floor trims in segments that never show two samples beyond drift_pa.
-    ('leak in the vacuum line (patient)', None)])
-def test_real_faults_with_the_command_latency_told(name, found_within_s):
-    mode, inject, _, kind, line, _, _, _, _ = CASES[name]
-    loop = ClosedLoop([JOINT], mode=mode, supervised=True,
-                      fault_config=FaultConfig(command_latency_s=0.02))
+@pytest.mark.slow
+@pytest.mark.parametrize('echo', [True, False], ids=['echo', 'no echo'])
+def test_a_restarted_plant_is_a_new_time_base_and_no_fault(echo):
+    # The drives ran 5 s on a plant (the path measured); the plant restarts: its stamps start
+    # from 0 again, its lines are at p_atm, its brake on for 3 s (sim_plant's default startup
+    # brake: the drives build their pressures meanwhile).  The drive node takes the
+    # stamps going back as a restart (FaultMonitor.restart); the same drives then run on it.
+    hardware = LAB.replace(command_delay_s=0.02, command_jitter_s=0.005)
+    first = ClosedLoop(['right_j3', 'right_j5'], supervised=True, hardware=hardware, echo=echo,
+                       startup_brake_s=1.0)
+    first.run(5.0)
+    # (Without the echo a resting joint's path may stay unmeasured: its valves rest too.)
+    assert all(m.path.estimate.measured for m in first.monitors) or not echo
+    again = ClosedLoop(['right_j3', 'right_j5'], supervised=True, hardware=hardware, echo=echo,
+                       startup_brake_s=3.0)
+    again.controllers, again.monitors = first.controllers, first.monitors
+    for monitor in again.monitors:
+        monitor.restart()
+        assert not monitor.path.estimate.measured
+    motion = [0.0]
+    q0 = again.plant.positions_rad.copy()
+    again.run(6.0, lambda lp: motion.append(float(abs(lp.plant.positions_rad - q0).max())))
+    print('restarted, {}: moved {:.3f} rad, path {}'.format(
+        'echo' if echo else 'no echo', max(motion), [m.path.estimate for m in again.monitors]))
+    assert [[e.key for e in m.events] for m in again.monitors] == [[], []]
+    assert all(m.path.estimate.measured for m in again.monitors) or not echo
+    assert max(motion) < 0.05
+
+
+REAL_FAULTS = ['valve stuck open to supply (robot)', 'valve stuck open to vacuum (patient)',
+               'valve stuck open to atmosphere (robot)', 'leak in the pressurised line (robot)',
+               'supply lost, then a mode switch']
+"""The faults that must still be found on a realistic plant and a late command path."""
+
+
+@pytest.mark.parametrize('echo', [True, False], ids=['echo', 'no echo'])
+@pytest.mark.parametrize('delay_s', [None, 0.030], ids=['lab', '30 ms +- 5 ms'])
+@pytest.mark.parametrize('name', REAL_FAULTS)
+def test_real_faults_are_found_on_the_lab_plant_and_a_late_path(name, delay_s, echo):
+    mode, inject, then, kind, line, level, action, detect_s, motion_rad = CASES[name]
+    hardware = LAB if delay_s is None else LAB.replace(command_delay_s=delay_s,
+                                                       command_jitter_s=0.005)
+    loop = ClosedLoop([JOINT], mode=mode, supervised=True, hardware=hardware, echo=echo)
     loop.run(4.0)
     assert not loop.monitors[0].events
-    t0 = loop.plant.time_s
-    inject(loop.plant)
-    loop.run(3.0)
-    events = loop.monitors[0].events
-    if found_within_s is None:
-        assert not events, events
-    else:
-        assert events and (events[0].kind, events[0].line) == (kind, line), events
-        assert events[0].time_s - t0 <= found_within_s
+    fault, delay, motion = inject_and_run(loop, inject, then)
+    print('{} on {}, {}: {} after {:.3f} s (ideal bound {:.3f} s), arm moved {:.3f} rad'.format(
+        name, 'lab' if delay_s is None else '30 ms', 'echo' if echo else 'no echo', fault.key,
+        delay, detect_s, motion))
+    assert (fault.kind, fault.line, fault.action) == (kind, line, action), fault
+    # Found: within the ideal plant's bound and what the path's latency (and, without the
+    # echo, the longest a late command may take) adds; the arm stays bounded.
+    latency = 0.0 if delay_s is None else delay_s + 0.005
+    allowed = detect_s + latency + (0.0 if echo else FaultConfig().max_command_latency_s)
+    assert delay <= allowed + 0.05
+    assert motion <= 2.0 * motion_rad + 0.1
 
 
 def test_the_event_history_is_bounded_over_a_long_run():
@@ -459,8 +505,8 @@ def test_ros_sensor_dropout_holds_and_reports_error(ros_context):
 
 
 @pytest.mark.parametrize('leaf, value, check', [
-    ('leak_a_m3_s_pa', 1e-10, lambda p: p._leak_c[0, 0] == 1e-10 and p._leak_c[0, 1] == 0),
-    ('leak_b_m3_s_pa', 2e-10, lambda p: p._leak_c[0, 1] == 2e-10 and p._leak_c[0, 0] == 0),
+    ('leak_a_m3_s_pa', 1e-10, lambda p: p.leak_conductances_m3_s_pa[0].tolist() == [1e-10, 0]),
+    ('leak_b_m3_s_pa', 2e-10, lambda p: p.leak_conductances_m3_s_pa[0].tolist() == [0, 2e-10]),
     ('stuck_valve_a', 3, lambda p: tuple(p.effective_valves[0]) == (3, 0)),
     ('stuck_valve_b', 1, lambda p: tuple(p.effective_valves[0]) == (0, 1)),
     ('sensor_a', 'freeze', lambda p: p.sensor_faults[(JOINT, 'a')][0] == 'freeze'),

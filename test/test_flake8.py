@@ -1,5 +1,6 @@
 """ament_flake8 with ament's own configuration (99 columns, single quotes, google imports)."""
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -17,7 +18,10 @@ RUN = ('import sys; from ament_flake8.main import main_with_errors; '
 
 @pytest.mark.flake8
 @pytest.mark.linter
+@pytest.mark.slow
 def test_flake8():
+    if importlib.util.find_spec('ament_flake8') is None:
+        pytest.skip('ament_flake8 is not installed')
     done = subprocess.run([sys.executable, '-c', RUN] + PATHS, cwd=REPO, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, 'code style errors / warnings:\n' + done.stdout + done.stderr

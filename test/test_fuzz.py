@@ -9,16 +9,17 @@ frozen clock here, so a second line for a cause would be a flood).
 
 import math
 
-from exo_pneumatic.ros import cdr
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
-from exo_pneumatic.ros.qos import LATCHED_QOS
-from exo_pneumatic.ros.rejections import RejectionLog
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.runtime.rejections import RejectionLog
+from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import topics
 from hypothesis import given
 from hypothesis import HealthCheck
 from hypothesis import settings
 from hypothesis import strategies as st
 from probe import Probe
+import pytest
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -74,6 +75,7 @@ class Recorder:
         return getattr(self.__dict__['_publisher'], name)
 
 
+@pytest.mark.slow
 def test_arbitrary_messages_kill_no_node_and_break_no_limit(ros_context):
     # Drives that hold (a foreign /joint_states or valve command) skip some cycles; the
     # lockstep plant then steps after lockstep_timeout_s of wall time, which need not be the

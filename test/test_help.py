@@ -8,7 +8,7 @@ environment (:func:`lab_graph.ros_env`), in an empty temporary directory that is
 It must exit 0 within :data:`HELP_BOUND_S`, print a usage with the options, the ROS parameters
 it takes (or that it takes none) and an example, and leave the directory empty.  The node
 executables list their parameters as the node declares them (built with discovery off by
-``exo_pneumatic/ros/node_help.py``).
+``exo_pneumatic/runtime/node_help.py``).
 
 While it runs, an observer node in the test process (its own Context, the tests' domain and
 discovery) polls ``get_node_names_and_namespaces()``: no new node may appear.  A node that
@@ -53,7 +53,7 @@ HELD = """
 import sys
 import time
 
-from exo_pneumatic.ros import node_help
+from exo_pneumatic.runtime import node_help
 
 lines = node_help.parameter_lines
 
@@ -67,10 +67,10 @@ node_help.parameter_lines = held
 if {visible}:
     import contextlib
 
-    from exo_pneumatic.ros import spinning
+    from exo_pneumatic.runtime import discovery
 
     # The help's discovery OFF is never set: the node is visible.
-    spinning.discovery_range = lambda value: contextlib.nullcontext()
+    discovery.discovery_range = lambda value: contextlib.nullcontext()
 from exo_pneumatic.cli import main
 sys.exit(main(sys.argv[1:]))
 """

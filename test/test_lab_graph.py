@@ -12,11 +12,13 @@ import signal
 import time
 
 from exo_pneumatic.model.joints import arm_joints
+from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
-from exo_pneumatic.ros import authority
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.qos import COMMAND_QOS
-from exo_pneumatic.ros.qos import STATE_QOS
+from exo_pneumatic.ros.stack_options import default_params_file
+from exo_pneumatic.runtime import authority
+from exo_pneumatic.runtime.qos import COMMAND_QOS
+from exo_pneumatic.runtime.qos import STATE_QOS
+from exo_pneumatic.wire import topics
 import lab_graph
 from lab_graph import start
 from lab_graph import stop
@@ -25,6 +27,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_msgs.msg import UInt8MultiArray
+import yaml
 
 BOUND_RAD = 0.1
 """No joint moves more than this in any scenario, rad."""
@@ -33,6 +36,13 @@ RIGHT = arm_joints(['right'])
 PLANT_RIGHT = ['-p', 'joint_names:=[{}]'.format(', '.join(RIGHT))]
 
 pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def busy_core():
+    """Keep one core busy by another process for the test (:class:`lab_graph.BusyCore`)."""
+    with lab_graph.BusyCore() as busy:
+        yield busy
 
 
 @pytest.fixture
@@ -84,7 +94,7 @@ def _start_in_order(lab, procs, first, second):
     _no_fault_and_held(lab)
 
 
-def test_drives_first_then_the_plant_restarted_under_them(lab):
+def test_drives_first_then_the_plant_restarted_under_them(lab, busy_core):
     procs = []
     try:
         _start_in_order(lab, procs, ('bringup', '--no-plant'), ('sim_plant',))
@@ -103,7 +113,7 @@ def test_drives_first_then_the_plant_restarted_under_them(lab):
         _stop_all(procs)
 
 
-def test_plant_first_then_the_drives_restarted_under_it(lab):
+def test_plant_first_then_the_drives_restarted_under_it(lab, busy_core):
     procs = []
     try:
         _start_in_order(lab, procs, ('sim_plant',), ('bringup', '--no-plant'))
@@ -178,10 +188,12 @@ def test_a_foreign_joint_states_publisher_makes_the_drives_hold(lab):
         stop(stack)
 
 
-@pytest.mark.parametrize('signals', [
-    (signal.SIGINT,), (signal.SIGTERM,), (signal.SIGHUP,), (signal.SIGINT, signal.SIGINT)],
-    ids=['SIGINT', 'SIGTERM', 'SIGHUP', 'double-SIGINT'])
-def test_every_stop_signal_leaves_every_valve_closed_within_a_second(lab, signals):
+@pytest.mark.parametrize('signals, busy', [
+    ((signal.SIGINT,), False), ((signal.SIGTERM,), False), ((signal.SIGHUP,), False),
+    ((signal.SIGINT, signal.SIGINT), False), ((signal.SIGINT,), True)],
+    ids=['SIGINT', 'SIGTERM', 'SIGHUP', 'double-SIGINT', 'SIGINT, a core busy'])
+def test_every_stop_signal_leaves_every_valve_closed_within_a_second(lab, signals, busy):
+    busy_core = lab_graph.BusyCore().__enter__() if busy else None
     plant = start('sim_plant')
     drives = start('bringup', '--no-plant')
     valves = {j: [] for j in JOINT_NAMES}  # joint -> [(wall receive s, codes)]
@@ -207,8 +219,42 @@ def test_every_stop_signal_leaves_every_valve_closed_within_a_second(lab, signal
             closed_s, exited_s))
         assert closed_s < 1.0
         assert {lab.observer.state(j) for j in JOINT_NAMES} == {'hold: drive stopped'}
+        assert lab.observer.latched_faults() == {}
     finally:
         _stop_all([plant, drives])
+        if busy_core is not None:
+            busy_core.__exit__(None, None, None)
+
+
+def test_calibrate_on_a_running_stack_writes_its_file_with_a_core_busy(
+        lab, busy_core, tmp_path):
+    # The lab's calibration of a segment 30 % heavier than the drives' model, on a running
+    # real-time stack, while another process keeps a core busy.
+    joint = 'right_j5'
+    heavy = tmp_path / 'heavy_plant.yaml'
+    mass = 1.3 * default_spec(joint).mass_kg
+    heavy.write_text(yaml.safe_dump({'sim_plant': {'ros__parameters': {
+        joint + '.mass_kg': mass}}}))
+    stack = start('bringup', '--arms', 'right', '--discovery-wait', '0',
+                  ros_args=('--params-file', default_params_file(), '--params-file',
+                            str(heavy)))
+    out = tmp_path / 'gravity.yaml'
+    try:
+        assert lab.spin_until(lambda: lab.all_ok(RIGHT), 40.0), _states(lab, RIGHT)
+        lab.spin_for(4.0)  # past the startup brake
+        calibrate = start('calibrate', '--joints', joint, '--positions', '3', '--out',
+                          str(out))
+        assert lab.spin_until(lambda: calibrate.poll() is not None, 240.0)
+        code, output = lab_graph.finish(calibrate, 10.0)
+        print(output[-2000:])
+        assert code == 0, output
+        assert lab.observer.latched_faults() == {}
+    finally:
+        _stop_all([stack])
+    params = yaml.safe_load(out.read_text())['/**']['ros__parameters'][joint]
+    print('calibrated {} mass {:.3f} kg (the plant: {:.3f} kg)'.format(
+        joint, params['mass_kg'], mass))
+    assert params['mass_kg'] == pytest.approx(mass, rel=0.1)
 
 
 # -- simulated time -----------------------------------------------------------------------------
@@ -307,8 +353,11 @@ def test_two_mode_managers_started_together_leave_one_authority(lab):
     assert gave_way
     for code, output in gave_way:
         assert code == 2, output
+        # the other named, or (a loaded graph) seen before its name was discovered
         assert ('another mode authority appeared: /mode_manager' in output
-                or 'another mode manager runs: /mode_manager' in output), output
+                or 'another mode manager runs: /mode_manager' in output
+                or 'another mode manager runs: a node whose name is not discovered yet'
+                in output), output
     for proc, (code, output) in zip(procs, results):
         if proc in running:
             assert code == 0, output

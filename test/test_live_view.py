@@ -1,5 +1,5 @@
 """
-The live view (``exo_pneumatic.ros.live_view``) against a lockstep stack, over loopback.
+The live view (``exo_pneumatic.live.view``) against a lockstep stack, over loopback.
 
 A WebSocket client (``websockets``, subprotocol ``foxglove.websocket.v1``) checks what the
 Foxglove app relies on: the advertised channels (``cdr``, ``ros2msg``, the schema text of the
@@ -13,19 +13,21 @@ import socket
 import struct
 import time
 
+from exo_pneumatic.live.view import LiveView
 from exo_pneumatic.model.joints import JOINT_NAMES
-from exo_pneumatic.ros import msgdefs
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
-from exo_pneumatic.ros.live_view import LiveView
-from exo_pneumatic.ros.qos import STATE_QOS
+from exo_pneumatic.runtime.qos import STATE_QOS
+from exo_pneumatic.wire import msgdefs
+from exo_pneumatic.wire import topics
 import pytest
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from websockets.sync.client import connect
+
+connect = pytest.importorskip('websockets.sync.client',
+                              reason='the test client needs websockets').connect
 
 SUBPROTOCOLS = ['foxglove.websocket.v1', 'foxglove.sdk.v1']
 """The protocol the Foxglove app speaks, by its old and its new name (foxglove-sdk 0.30 takes
@@ -179,7 +181,7 @@ def test_bringup_and_session_options():
 
 def test_a_taken_port_is_a_clear_error(live, capsys):
     from argparse import Namespace
-    from exo_pneumatic.ros.bringup import start_live_view
+    from exo_pneumatic.ros.stack_options import start_live_view
     stack, view, _ = live
     options = Namespace(foxglove=True, foxglove_host='127.0.0.1', foxglove_port=view.port)
     with pytest.raises(ValueError, match=str(view.port)):

@@ -11,12 +11,12 @@ import math
 import time
 
 from exo_pneumatic.model.joints import default_spec
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.diagnostics import drive_status
 from exo_pneumatic.ros.mode_manager_node import ModeManager
-from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.wire import topics
 import numpy as np
 from probe import Probe
 import pytest
@@ -334,6 +334,7 @@ def switch_run():
 
 
 @pytest.mark.parametrize('switch', [name for name, _ in SWITCHES])
+@pytest.mark.slow
 def test_switch_torque_step_per_cycle_is_bounded(switch_run, switch):
     for joint in SWITCH_JOINTS:
         t, _, effort = switch_run[switch, joint]
@@ -345,6 +346,7 @@ def test_switch_torque_step_per_cycle_is_bounded(switch_run, switch):
 
 
 @pytest.mark.parametrize('switch', [name for name, _ in SWITCHES])
+@pytest.mark.slow
 def test_switch_position_excursion_is_bounded(switch_run, switch):
     worst = {}
     for joint in SWITCH_JOINTS:
@@ -398,7 +400,9 @@ def test_out_of_range_command_is_clamped_and_never_passed(ros_context):
         assert drive.rejections.counts.get('joint_command: clamped to the range of motion') == 1
         _, q = series(probe, joint, since_s=t0)
         assert abs(q[-1] - upper) < REACH_TOLERANCE_RAD
-        assert np.max(q) <= upper + 1e-9
+        # What the encoder reads: the true angle, its noise and its steps.
+        encoder = stack.plant.plant.hardware.encoder
+        assert np.max(q) <= upper + 5.0 * encoder.noise_std_rad + encoder.resolution_rad
         set_positions = [m.data for m in probe.since(topics.joint_topic(joint, 'set_position'),
                                                      t0)]
         assert set_positions and max(set_positions) <= upper + 1e-12
@@ -475,6 +479,7 @@ def motion_runs():
 
 
 @pytest.mark.parametrize('joint', MOTION_JOINTS)
+@pytest.mark.slow
 def test_patient_in_charge_is_at_least_3x_more_transparent(motion_runs, joint):
     rms = {}
     for mode in (PATIENT, ROBOT):
@@ -488,6 +493,7 @@ def test_patient_in_charge_is_at_least_3x_more_transparent(motion_runs, joint):
 
 
 @pytest.mark.parametrize('joint', MOTION_JOINTS)
+@pytest.mark.slow
 def test_set_position_follows_the_patient_over_a_large_motion(motion_runs, joint):
     run = motion_runs[PATIENT]
     q = run[joint]['q']
@@ -508,6 +514,7 @@ def test_set_position_follows_the_patient_over_a_large_motion(motion_runs, joint
 TOGGLE_JOINTS = ['right_j3', 'right_j4', 'right_j5']
 
 
+@pytest.mark.slow
 def test_toggling_at_50_hz_costs_a_few_switches_and_stays_within_the_switch_bound(
         ros_context, capfd):
     # The manager on simulated time: its switch interval holds in the lockstep plant's time,

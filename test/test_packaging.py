@@ -46,9 +46,14 @@ def _copy_sources(dest):
 
 
 def _colcon_command():
-    """Return the venv's colcon as an argv prefix."""
+    """Return this interpreter's colcon (the venv's, or a lab's on PATH) as an argv prefix."""
     script = os.path.join(sys.prefix, 'bin', 'colcon')
-    return [script] if os.access(script, os.X_OK) else [sys.executable, '-m', 'colcon']
+    if os.access(script, os.X_OK):
+        return [script]
+    found = shutil.which('colcon')
+    if found is None:
+        pytest.skip('colcon is not installed (rosdep key python3-colcon-common-extensions)')
+    return [found]
 
 
 @pytest.fixture(scope='module')
@@ -149,15 +154,17 @@ def test_colcon_installs_every_config_yaml_and_the_layouts(workspace):
                    if f.endswith('.yaml'))
     assert yamls, 'config/ holds no *.yaml to install'
     installed_dir = os.path.join(_prefix(workspace), 'share', PACKAGE, 'config')
-    layouts = ['foxglove/exo_pneumatic.json', 'plotjuggler/exo_pneumatic.xml']
-    layouts += sorted('exercises/' + f for f in os.listdir(os.path.join(config, 'exercises'))
-                      if f.endswith('.yaml'))
+    layouts = ['foxglove/exo_pneumatic_live.json', 'foxglove/exo_pneumatic_review.json',
+               'plotjuggler/exo_pneumatic.xml']
+    for directory in ('exercises', 'hardware'):
+        layouts += sorted(directory + '/' + f for f in os.listdir(os.path.join(config, directory))
+                          if f.endswith('.yaml'))
     installed = sorted(f for f in os.listdir(installed_dir)
                        if os.path.isfile(os.path.join(installed_dir, f)))
     assert installed == yamls
     assert sorted(d for d in os.listdir(installed_dir)
                   if os.path.isdir(os.path.join(installed_dir, d))) == [
-        'exercises', 'foxglove', 'plotjuggler']
+        'exercises', 'foxglove', 'hardware', 'plotjuggler']
     for name in yamls + layouts:
         with open(os.path.join(installed_dir, name), 'rb') as installed_file, \
                 open(os.path.join(config, name), 'rb') as source:

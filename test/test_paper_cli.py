@@ -1,4 +1,4 @@
-"""Tests of the ``paper`` executable (exo_pneumatic.paper.paper_cli), run in-process."""
+"""Tests of the ``paper`` executable (exo_pneumatic.paper.cli), run in-process."""
 
 import csv
 import io
@@ -6,8 +6,8 @@ import json
 import sys
 
 from exo_pneumatic import cli
+from exo_pneumatic.paper import cli as paper_cli
 from exo_pneumatic.paper import figures
-from exo_pneumatic.paper import paper_cli
 import pytest
 
 C = (804e-6 + 725e-6) * 0.032

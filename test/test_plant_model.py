@@ -10,9 +10,9 @@ from exo_pneumatic.model.valve_codes import SUPPLY
 from exo_pneumatic.model.valve_codes import VACUUM
 from exo_pneumatic.model.valve_codes import validate_code
 from exo_pneumatic.model.valve_codes import VALVE_NAMES
-from exo_pneumatic.plant.params import JointPlantParams
-from exo_pneumatic.plant.params import ValveSupply
-from exo_pneumatic.plant.plant_model import PneumaticPlant
+from exo_pneumatic.plant.integrator import PneumaticPlant
+from exo_pneumatic.plant.physical_parameters import JointPlantParams
+from exo_pneumatic.plant.physical_parameters import ValveSupply
 from exo_pneumatic.plant.valves import Orifice
 from exo_pneumatic.plant.valves import orifice_flow
 from exo_pneumatic.plant.valves import orifice_flows
@@ -671,9 +671,9 @@ def test_single_joint_valve_updates_match_a_full_rebuild():
 
 def test_per_line_flows_match_the_vectorised_flows(monkeypatch):
     """The few flowing lines are computed one by one: to the bit what the arrays give."""
-    from exo_pneumatic.plant import plant_model
+    from exo_pneumatic.plant import orifice_bank
     trace, pl = run_commanded(5)
-    monkeypatch.setattr(plant_model, '_SCALAR_LINES', -1)
+    monkeypatch.setattr(orifice_bank, 'SCALAR_LINES', -1)
     vector_trace, vector = run_commanded(5)
     np.testing.assert_array_equal(trace, vector_trace)
     np.testing.assert_array_equal(pl.air_used_kg, vector.air_used_kg)

@@ -15,11 +15,11 @@ import time
 import xml.etree.ElementTree as ET
 
 from exo_pneumatic.model.joints import JOINT_NAMES
-from exo_pneumatic.ros.qos import LATCHED_QOS
 from exo_pneumatic.ros.robot_description import default_urdf_file
 from exo_pneumatic.ros.robot_description import ROBOT_DESCRIPTION
 from exo_pneumatic.ros.robot_description import RobotDescriptionPublisher
-from exo_pneumatic.ros.spinning import make_executor
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.runtime.spinning import make_executor
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -143,6 +143,7 @@ def _check_urdf():
     return local if os.access(local, os.X_OK) else shutil.which('check_urdf')
 
 
+@pytest.mark.slow
 def test_urdfdom_parses_it():
     tool = _check_urdf()
     if tool is None:

@@ -2,19 +2,24 @@
 The main job, ``session``: its timeline, its metrics, and the command end to end.
 
 The end-to-end run is the real command in a subprocess (``python -m exo_pneumatic session
---duration 26 --arms right``, about 25-35 s on two cores); its bag is read back with rosbags.
+--duration 26 --arms right --subject P017``, about 25-35 s on two cores); its bag is read back
+with rosbags and the package's bag tools (simulated time, ``/diagnostics``, the setup, the
+per-joint tables against the summary), its ``report.html`` rendered in headless Chromium, and
+``session --from-bag`` re-runs it (another 25-35 s) and must find the same session.
 """
 
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.model.joints import default_spec
+from exo_pneumatic.plant import hardware
 from exo_pneumatic.session import cli
-from exo_pneumatic.session import session_report
+from exo_pneumatic.session import report as session_report
 from exo_pneumatic.session.data import SessionData
 from exo_pneumatic.session.scenario import Scenario
 import numpy as np
@@ -25,8 +30,13 @@ ROBOT = 'robot_in_charge'
 ASSIST = 'assist_as_needed'
 DURATION_S = 26.0
 TRANSPARENCY_RMS_NM = 0.19
+MAX_SWITCH_EXCURSION_RAD = 0.07
+"""How far a joint may move within the window after a mode switch of the session, rad."""
 """The interaction torque RMS the patient may feel on a moving joint in patient_in_charge."""
 PLOTS = ('positions', 'pressures', 'effort', 'stiffness', 'interaction_torque')
+CYCLE_S = 0.005
+SUBJECT = 'P017'
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 # -- the timeline and the metrics (no ROS) ------------------------------------------------------
@@ -191,6 +201,53 @@ def test_user_parameters_override_the_package_parameter_file():
         rclpy.try_shutdown(context=context)
 
 
+@pytest.mark.parametrize('name', sorted(hardware.PROFILES))
+def test_hardware_option_loads_the_profile_into_the_sessions_plant(name):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from exo_pneumatic.ros.plant_node import SimPlant
+    args = cli.ros_args(
+        ['--hardware', name, '--ros-args', '-p', 'hardware.pressure_noise_std_pa:=0.0'])
+    files = [args[i + 1] for i, a in enumerate(args) if a == '--params-file']
+    assert [os.path.basename(f) for f in files] == ['exo_pneumatic.yaml', name + '.yaml']
+    context = Context()
+    rclpy.init(args=args, context=context)
+    try:
+        plant = SimPlant(context=context, parameter_overrides=[
+            Parameter('joint_names', value=['right_j5'])])
+        try:
+            # the profile's figures, and the user's -p after it wins
+            expected = hardware.PROFILES[name].parameters()
+            expected['pressure_noise_std_pa'] = 0.0
+            assert plant.plant.hardware.parameters() == expected
+        finally:
+            plant.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_hardware_option_takes_a_file_and_refuses_what_is_not_a_profile(tmp_path, capsys):
+    own = tmp_path / 'our_valves.yaml'
+    own.write_text('sim_plant:\n  ros__parameters:\n    hardware:\n'
+                   '      valve_open_dead_time_s: 0.008\n')
+    args = cli.ros_args(['--hardware', str(own)])
+    assert args[args.index(str(own)) - 1] == '--params-file'
+    with pytest.raises(ValueError, match='ideal, lab, slow_lab'):
+        cli.ros_args(['--hardware', 'fast_lab'])
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('sim_plant:\n  ros__parameters:\n    hardware:\n'
+                   '      valve_open_dead_time: 0.008\n')
+    for value, message in (('fast_lab', 'neither a hardware profile'),
+                           (str(bad), 'valve_open_dead_time')):
+        with pytest.raises(SystemExit) as exit_info:
+            cli.main(['--hardware', value, '--out', str(tmp_path / 'out')])
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.slow
 def test_realtime_session_without_bag_writes_csv_in_process(ros_context, tmp_path):
     import csv
     out = tmp_path / 'rt'
@@ -216,12 +273,14 @@ def test_realtime_session_without_bag_writes_csv_in_process(ros_context, tmp_pat
 # -- the command end to end ---------------------------------------------------------------------
 
 
+SESSION_ARGS = ['--duration', str(DURATION_S), '--arms', 'right', '--subject', SUBJECT]
+
+
 @pytest.fixture(scope='module')
 def session_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('session') / 'out'
     proc = subprocess.run(
-        [sys.executable, '-m', 'exo_pneumatic', 'session', '--duration', str(DURATION_S),
-         '--arms', 'right', '--out', str(out)],
+        [sys.executable, '-m', 'exo_pneumatic', 'session'] + SESSION_ARGS + ['--out', str(out)],
         capture_output=True, text=True, timeout=300)
     summary = None
     if (out / 'summary.json').is_file():
@@ -229,6 +288,7 @@ def session_run(tmp_path_factory):
     return proc, out, summary
 
 
+@pytest.mark.slow
 def test_session_command_succeeds_and_prints_progress_and_summary(session_run):
     proc, out, summary = session_run
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -248,6 +308,7 @@ def test_session_command_succeeds_and_prints_progress_and_summary(session_run):
     assert summary is not None
 
 
+@pytest.mark.slow
 def test_session_writes_summary_plots_and_bag(session_run):
     _, out, summary = session_run
     assert summary['joints'] == list(arm_joints(['right']))
@@ -261,6 +322,7 @@ def test_session_writes_summary_plots_and_bag(session_run):
         assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10000, name
 
 
+@pytest.mark.slow
 def test_session_summary_numbers_are_sane(session_run):
     _, _, summary = session_run
     patient = summary['modes'][PATIENT]['joints']
@@ -289,9 +351,12 @@ def test_session_summary_numbers_are_sane(session_run):
     assert [s['to'] for s in summary['switches']] == [ASSIST, ROBOT, PATIENT]
     for switch in summary['switches']:
         assert switch['max_torque_step_nm'] <= 0.6
+        # the lab plant's bound (docs/session.md, the figures on the lab profile)
+        assert switch['max_excursion_rad'] <= MAX_SWITCH_EXCURSION_RAD, switch
     assert [m['mode'] for m in summary['mode_changes']] == [PATIENT, ASSIST, ROBOT, PATIENT]
 
 
+@pytest.mark.slow
 def test_session_assist_phase_stiffens_for_a_passive_patient_and_relaxes_for_an_active_one(
         session_run):
     _, _, summary = session_run
@@ -316,6 +381,7 @@ def test_session_assist_phase_stiffens_for_a_passive_patient_and_relaxes_for_an_
         assert phases['assist_passive'][joint]['stiffness_max_nm_per_rad'] < 2.5, joint
 
 
+@pytest.mark.slow
 def test_patient_in_charge_is_transparent_in_both_patient_phases(session_run):
     # The default scenario (30 s, seed 0), measured in the plant: /exo/interaction_torque.
     _, _, summary = session_run
@@ -333,6 +399,7 @@ def test_patient_in_charge_is_transparent_in_both_patient_phases(session_run):
             assert 0.0 < m['impedance_nm_per_rad'] < bare, (phase['phase'], joint)
 
 
+@pytest.mark.slow
 def test_session_bag_holds_the_session(session_run):
     highlevel = pytest.importorskip('rosbags.highlevel')
     typesys = pytest.importorskip('rosbags.typesys')
@@ -469,3 +536,276 @@ def test_session_with_a_foreign_bag_folder_exits_2_and_deletes_nothing(tmp_path,
     err = capsys.readouterr().err
     assert str(out / 'bag') in err and 'not deleted' in err, err
     assert os.listdir(out / 'bag') == ['patient_042.csv']
+
+
+# -- the bag of the session: simulated time, every topic, the setup, the tables -----------------
+
+
+def bag_messages(bag, topics):
+    """Return ``{topic: [(log_time_s, decoded message), ...]}`` through the package's reader."""
+    from exo_pneumatic.bag.reader import iter_messages
+    found = {topic: [] for topic in topics}
+    for topic, _, log_time, msg in iter_messages(str(bag), topics):
+        found[topic].append((log_time * 1e-9, msg))
+    return found
+
+
+def test_session_bag_is_on_simulated_time_and_its_times_are_the_summarys(session_run):
+    from exo_pneumatic.bag.reader import bag_summary
+    _, out, summary = session_run
+    info = bag_summary(str(out / 'bag'))
+    assert info['custom_data']['time_base'] == 'simulated'
+    # the simulated duration within one cycle, whatever the wall time it took
+    assert info['start_ns'] == 0
+    assert abs(info['duration_ns'] * 1e-9 - DURATION_S) <= CYCLE_S + 1e-9, info['duration_ns']
+    assert summary['wall_time_s'] > 0.0
+    found = bag_messages(out / 'bag', ['/exo/mode_request', '/exo/mode', '/joint_states'])
+    requests = summary['scenario']['mode_requests']
+    assert [m.data for _, m in found['/exo/mode_request']] == [r['mode'] for r in requests]
+    for (t, _), request in zip(found['/exo/mode_request'], requests):
+        assert abs(t - request['time_s']) <= CYCLE_S + 1e-6, (t, request)
+    changes = summary['mode_changes']
+    assert [m.data for _, m in found['/exo/mode']] == [c['mode'] for c in changes]
+    for (t, _), change in zip(found['/exo/mode'], changes):
+        assert abs(t - change['time_s']) <= CYCLE_S + 1e-6, (t, change)
+    # every cycle's /joint_states carries the tick before its own, at most one cycle early
+    lags = [stamp.header.stamp.sec + 1e-9 * stamp.header.stamp.nanosec - t
+            for t, stamp in found['/joint_states']]
+    assert -1e-9 <= min(lags) and max(lags) <= CYCLE_S + 1e-9
+
+
+def test_session_bag_holds_the_diagnostics_of_every_drive(session_run):
+    _, out, _ = session_run
+    found = bag_messages(out / 'bag', ['/diagnostics'])['/diagnostics']
+    per_joint = {}
+    for t, msg in found:
+        for status in msg.status:
+            per_joint.setdefault(status.hardware_id, []).append((t, status))
+    assert sorted(per_joint) == list(arm_joints(['right']))
+    for joint, statuses in per_joint.items():
+        # each drive reports about once a second of simulated time
+        assert len(statuses) >= DURATION_S - 2, joint
+        assert statuses[-1][1].name == 'exo_pneumatic/{}'.format(joint)
+        level = statuses[-1][1].level  # an rclpy byte
+        assert level in (0, b'\x00'), (joint, level, statuses[-1][1].message)
+        assert statuses[-1][0] > DURATION_S - 1.5
+
+
+def test_session_bag_records_the_setup(session_run):
+    import hashlib
+
+    from exo_pneumatic.bag import cli as bag_cli
+    from exo_pneumatic.bag.provenance import read_setup
+    from exo_pneumatic.bag.reader import bag_summary
+    _, out, summary = session_run
+    custom = bag_summary(str(out / 'bag'))['custom_data']
+    assert custom['subject_id'] == SUBJECT
+    setup = read_setup(custom)
+    assert setup['program'] == 'session'
+    assert setup['argv'] == SESSION_ARGS + ['--out', str(out)]
+    assert setup['seed'] == 0 and setup['options']['duration'] == DURATION_S
+    assert setup['recorder_parameters']['use_sim_time'] is True
+    package_file = os.path.join(REPO, 'config', 'exo_pneumatic.yaml')
+    with open(package_file, 'rb') as stream:
+        data = stream.read()
+    [params] = setup['params_files']
+    assert params['role'] == 'package' and params['path'] == package_file
+    assert params['sha256'] == hashlib.sha256(data).hexdigest()
+    assert params['contents'] == data.decode()
+    if os.path.exists(os.path.join(REPO, '.git')) and shutil.which('git'):
+        head = subprocess.run(['git', '-C', REPO, 'rev-parse', 'HEAD'], capture_output=True,
+                              text=True).stdout.strip()
+        assert setup['package']['git_commit'] == head
+    assert json.loads(custom['session_phases']) == summary['scenario']['phases']
+    assert summary['setup']['params_files'][0]['sha256'] == params['sha256']
+    assert 'contents' not in summary['setup']['params_files'][0]
+    text = bag_cli.info_text(str(out / 'bag'))
+    assert 'Time base:         simulated' in text
+    assert 'params file (package): {} sha256 {}'.format(
+        package_file, params['sha256'][:16]) in text
+    assert 're-run: session --from-bag {} --out DIR'.format(out / 'bag') in text
+
+
+def test_session_tables_agree_with_the_summary(session_run):
+    from exo_pneumatic.bag.tables import joint_tables
+    _, out, summary = session_run
+    j5 = joint_tables(str(out / 'bag'), ['right_j5'])['right_j5']
+    assert len(j5['time_s']) == summary['cycles']
+    assert j5['time_s'][-1] == pytest.approx(DURATION_S, abs=1e-9)
+    assert np.allclose(np.diff(j5['time_s']), CYCLE_S)
+    phases = [p['name'] for p in summary['scenario']['phases']]
+    assert [p for i, p in enumerate(j5['phase']) if i == 0 or j5['phase'][i - 1] != p] == phases
+    t = np.array(j5['time_s'])
+    for phase in summary['patient_phases']:
+        # the summary's figure (the script's data) from the bag's table
+        rows = (t >= phase['start_s'] - 1e-9) & (t <= phase['end_s'] + 1e-9)
+        q_h = np.array(j5['interaction_nm'])[rows]
+        assert np.sqrt(np.mean(q_h ** 2)) == pytest.approx(
+            phase['joints']['right_j5']['interaction_rms_nm'], abs=2e-4)
+    for column in ('position_rad', 'pressure_a_pa', 'pressure_b_pa', 'effort_nm',
+                   'stiffness_nm_per_rad', 'interaction_nm', 'valve_a', 'mode'):
+        # from the drives' start (they wait for their inputs) to the last cycle but one (the
+        # session ends before the drives and the plant's torque report answer the last one)
+        assert all(v is not None for v in j5[column][30:-1]), column
+
+
+# -- the report page, rendered in headless Chromium ---------------------------------------------
+
+
+CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
+                  '--disable-component-update', '--disable-sync', '--no-first-run']
+PROBE = """<script>
+window.addEventListener('load', function () {
+  var loaded = Array.prototype.filter.call(document.images, function (img) {
+    return img.complete && img.naturalWidth > 500; });
+  document.body.setAttribute('data-images-loaded', String(loaded.length));
+});
+</script>"""
+
+
+def chromium():
+    """Return the Chromium executable, or skip."""
+    for name in ('chromium', 'chromium-browser', 'google-chrome'):
+        path = shutil.which(name)
+        if path:
+            return path
+    pytest.skip('Chromium is not installed (Debian: apt-get install chromium); .ci/run '
+                'installs it')
+
+
+def test_session_report_renders_in_headless_chromium(session_run, tmp_path):
+    browser = chromium()
+    _, out, summary = session_run
+    assert summary['report'] == str(out / 'report.html')
+    page = (out / 'report.html').read_text()
+    assert '<script' not in page and 'http' not in page  # self-contained, no resource
+    # the probe reports which inlined plots the browser decoded; the page itself has no script
+    probed = tmp_path / 'report.html'
+    probed.write_text(page.replace('</body>', PROBE + '</body>'))
+    run = subprocess.run([browser] + CHROMIUM_FLAGS + [
+        '--user-data-dir={}'.format(tmp_path / 'profile'), '--virtual-time-budget=5000',
+        '--dump-dom', probed.as_uri()], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    import html.parser
+
+    class Text(html.parser.HTMLParser):
+
+        def __init__(self):
+            super().__init__()
+            self.text = []
+            self.body = {}
+
+        def handle_starttag(self, tag, attrs):
+            if tag == 'body':
+                self.body = dict(attrs)
+
+        def handle_data(self, data):
+            self.text.append(data)
+
+    parser = Text()
+    parser.feed(run.stdout)
+    text = ' '.join(' '.join(parser.text).split())
+    assert parser.body.get('data-images-loaded') == str(len(PLOTS)), parser.body
+    assert 'Session report: subject {}, exercise (the default reach)'.format(SUBJECT) in text
+    assert 'config/exo_pneumatic.yaml' in text and 'seed 0' in text
+    assert 'session ' + ' '.join(SESSION_ARGS) in text
+    for phase in summary['scenario']['phases']:
+        assert '{} {} {:.2f} {:.2f}'.format(phase['name'], phase['mode'], phase['start_s'],
+                                            phase['end_s']) in text
+    for phase in summary['patient_phases']:
+        m = phase['joints']['right_j5']
+        assert '{} right_j5 {:.3f} {:.3f}'.format(phase['phase'], m['interaction_rms_nm'],
+                                                  m['interaction_max_nm']) in text
+    for switch in summary['switches']:
+        assert '{} {:.2f} {:.3f}'.format(switch['to'], switch['time_s'],
+                                         switch['max_torque_step_nm']) in text
+    robot = summary['modes'][ROBOT]['joints']['right_j5']
+    assert 'right_j5 {:.4f} {:.4f}'.format(robot['tracking_rms_rad'],
+                                           robot['tracking_max_rad']) in text
+    for title in ('Transparency (patient in charge)', 'Tracking', 'Stiffness',
+                  'Mode switches: torque steps and excursions', 'Plots (simulated time)'):
+        assert title in text
+
+
+# -- session --from-bag ---------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_session_from_bag_reruns_the_recorded_session(session_run, tmp_path):
+    _, out, summary = session_run
+    rerun_out = tmp_path / 'rerun'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'exo_pneumatic', 'session', '--from-bag', str(out / 'bag'),
+         '--out', str(rerun_out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert 're-running {} as: session --out {} {}'.format(
+        out / 'bag', rerun_out, ' '.join(SESSION_ARGS)) in proc.stdout
+    again = json.loads((rerun_out / 'summary.json').read_text())
+    assert again['setup']['rerun_of'] == str(out / 'bag')
+    assert again['setup']['argv'] == ['--out', str(rerun_out)] + SESSION_ARGS
+    # lockstep: the same session
+    assert again['cycles'] == summary['cycles'] and again['subject_id'] == SUBJECT
+    assert again['mode_changes'] == summary['mode_changes']
+    for key in ('patient_phases', 'switches', 'stiffness_by_phase', 'transparency_ratio'):
+        assert again[key] == summary[key], key
+
+
+def recorded_bag(path, setup):
+    """Write a small finalised bag with ``setup`` recorded; return its path."""
+    from exo_pneumatic.bag.provenance import setup_json
+    from exo_pneumatic.bag.writer import BagWriter
+    custom = {} if setup is None else {'setup': setup_json(setup)}
+    with BagWriter(str(path), custom_data=custom) as writer:
+        writer.add_topic('/exo/mode', 'std_msgs/msg/String')
+        writer.write('/exo/mode', bytes(4) + b'\x01\x00\x00\x00\x00', 1)
+    return str(path)
+
+
+def session_setup(tmp_path, params_text='/**:\n  ros__parameters:\n    seed: 0\n'):
+    """Return a session's setup with a user parameter file of ``params_text``."""
+    from exo_pneumatic.bag import provenance
+    params = tmp_path / 'mine.yaml'
+    params.write_text(params_text)
+    argv = ['--duration', '8', '--ros-args', '--params-file', str(params)]
+    return provenance.make_setup('session', argv, cli.ros_args(argv),
+                                 options={'duration': 8.0}), params
+
+
+@pytest.mark.parametrize('case, message', [
+    ('changed', 'changed since the recording'),
+    ('missing', 'No such file or directory'),
+    ('no-setup', 'holds no recorded setup'),
+    ('record', "was recorded by 'record', not by a session"),
+    ('api', 'ran through the Python API'),
+    ('options', 'only --out DIR may be given with --from-bag, not --duration 9'),
+    ('own-bag', 'the re-run would overwrite the bag it re-runs'),
+    ('not-a-bag', 'does not exist'),
+])
+def test_session_from_bag_refuses_what_it_cannot_rerun_as_recorded(
+        tmp_path, capsys, case, message):
+    setup, params = session_setup(tmp_path)
+    out = tmp_path / 'out'
+    bag = tmp_path / 'recorded' / 'bag'
+    extra = []
+    if case == 'changed':
+        params.write_text('/**:\n  ros__parameters:\n    seed: 1\n')
+    elif case == 'missing':
+        os.remove(params)
+    elif case == 'no-setup':
+        setup = None
+    elif case == 'record':
+        setup['program'] = 'record'
+    elif case == 'api':
+        setup['argv'] = setup['rclpy_args'] = None
+    elif case == 'options':
+        extra = ['--duration', '9']
+    elif case == 'own-bag':
+        out = bag.parent
+    path = recorded_bag(bag, setup) if case != 'not-a-bag' else str(bag)
+    status = cli.main(['--from-bag', path, '--out', str(out)] + extra)
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert err.startswith('session: --from-bag: ') and message in err, err
+    assert not out.exists() or case == 'own-bag'
+    if case == 'changed':
+        assert '-    seed: 0' in err and '+    seed: 1' in err

@@ -95,17 +95,13 @@ def test_the_trajectory_message_is_the_exercise_unrolled_at_rest():
     assert message.points[0].time_from_start.nanosec == 500_000_000
 
 
-def test_an_assist_as_needed_file_is_played_only_when_the_drives_have_the_mode(tmp_path):
+def test_an_assist_as_needed_file_is_loaded_in_its_mode(tmp_path):
+    # The session plays every mode a file may name: they are all modes of the drives.
+    assert set(exercise_file.EXERCISE_MODES) <= set(MODES)
     path = tmp_path / 'aan.yaml'
     path.write_text(open(SHOULDER).read().replace('mode: robot_in_charge',
                                                   'mode: assist_as_needed'))
-    assert exercise_file.load_exercise(path).mode == ASSIST_AS_NEEDED
-    if ASSIST_AS_NEEDED in MODES:
-        assert exercise_play.load(path).mode == ASSIST_AS_NEEDED
-    else:
-        with pytest.raises(exercise_file.ExerciseError,
-                           match='mode: assist_as_needed is not a mode of the drives'):
-            exercise_play.load(path)
+    assert exercise_play.load(path).mode == ASSIST_AS_NEEDED
 
 
 # -- the command line ---------------------------------------------------------------------------
@@ -237,6 +233,7 @@ def exercise_session(tmp_path_factory):
     return summary, out, lines
 
 
+@pytest.mark.slow
 def test_the_session_plays_the_exercise_and_the_joint_follows(exercise_session):
     summary, out, lines = exercise_session
     ex = summary['exercise']
@@ -259,6 +256,7 @@ def test_the_session_plays_the_exercise_and_the_joint_follows(exercise_session):
     assert json.loads((out / 'summary.json').read_text())['exercise'] == ex
 
 
+@pytest.mark.slow
 def test_the_subject_and_exercise_are_in_the_summary_and_the_bag(exercise_session):
     from mcap.reader import make_reader
     summary, out, lines = exercise_session
@@ -281,7 +279,7 @@ def test_the_subject_and_exercise_are_in_the_summary_and_the_bag(exercise_sessio
     counts = {channels[k]: v
               for k, v in summary_section.statistics.channel_message_counts.items()}
     assert counts['/exo/joint_trajectory'] == 1
-    from exo_pneumatic.bag.bag_cli import info_text
+    from exo_pneumatic.bag.cli import info_text
     text = info_text(str(bag))
     assert 'Custom data:       exercise: Shoulder flexion' in text
     assert 'subject_id: P017' in text

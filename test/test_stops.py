@@ -13,10 +13,10 @@ import subprocess
 import sys
 import time
 
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.drive_node import JointDrive
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.wire import topics
 from probe import Probe
 import pytest
 import rclpy
@@ -75,11 +75,12 @@ def ros_env():
     return env
 
 
+@pytest.mark.slow
 def test_discovery_defaults_to_localhost_in_a_fresh_process():
     env = ros_env()
     env.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
     code = ('import os, rclpy; from rclpy.context import Context; '
-            'from exo_pneumatic.ros import spinning; c = Context(); spinning.init(args=[], '
+            'from exo_pneumatic.runtime import spinning; c = Context(); spinning.init(args=[], '
             'context=c); print(os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]); '
             'rclpy.shutdown(context=c)')
     out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,

@@ -14,10 +14,10 @@ from builtin_interfaces.msg import Duration
 from exo_pneumatic.control import trajectory
 from exo_pneumatic.control.drive_control import DriveSettings
 from exo_pneumatic.model.joints import default_spec
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.trajectory_node import TrajectoryFollower
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.wire import topics
 import numpy as np
 from probe import Probe
 import pytest
@@ -155,6 +155,7 @@ def test_robot_follows_a_trajectory_on_right_j5(ros_context):
     assert rms <= 0.5 * bound
 
 
+@pytest.mark.slow
 def test_robot_follows_a_trajectory_on_two_joints(ros_context):
     joints = ['right_j3', 'right_j5']
     points = [(2.5, [0.4, -0.4]), (5.0, [0.0, 0.3])]

@@ -14,6 +14,7 @@ import math
 from exo_pneumatic.control.drive_control import DriveSettings
 from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.control.fault_monitor import FaultConfig
+from exo_pneumatic.plant.hardware import LAB
 from exo_pneumatic.sim.loop import ClosedLoop
 import numpy as np
 import pytest
@@ -24,6 +25,8 @@ AMPLITUDE_RAD = {'right_j3': 0.3, 'right_j5': 0.4}
 at 0.3 Hz."""
 FREQUENCY_HZ = {'right_j3': 0.25, 'right_j5': 0.3}
 TRANSPARENCY_RMS_NM = 0.19
+LATE_TRANSPARENCY_RMS_NM = 0.25
+"""Interaction torque RMS on a command path up to 40 ms late, N m (the issue's bound)."""
 HELD_RAD = 0.02
 """How far a relaxed arm may move at rest, across a hold and its resume, rad."""
 RELEASED_RAD = 0.05
@@ -87,7 +90,8 @@ def test_the_servo_makes_a_moving_joint_transparent_and_lets_go_at_rest(joint):
     # The control: the same motion with a servo that never engages (the trapped air's spring
     # and the joint's whole friction and inertia).
     never = dataclasses.replace(DriveSettings(control_period_s=1.0 / RATE_HZ),
-                                patient_servo_engage_velocity_rad_s=100.0)
+                                patient_servo_engage_velocity_rad_s=100.0,
+                                patient_servo_creep_rad=10.0)
     trapped = settle(joint, never)
     rms_trapped = move(trapped, joint, 9.0)
     print('{}: interaction RMS {:.3f} N m with the servo, {:.3f} N m without'.format(
@@ -173,6 +177,40 @@ def test_the_servo_stays_transparent_with_commands_15_ms_late(joint):
     assert later == [0, 0]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize('delay_s, echo', [(0.0, True), (0.010, True), (0.020, True),
+                                           (0.030, True), (0.040, True), (0.020, False)],
+                         ids=['0 ms', '10 ms', '20 ms', '30 ms', '40 ms', '20 ms, no echo'])
+def test_a_late_path_keeps_the_patient_in_charge_or_turns_the_servo_off(delay_s, echo):
+    # The lab plant, every valve command delay_s +- 5 ms late, the drive told nothing.  Up to
+    # what the servo serves (patient_servo_max_latency_s, 30 ms, over the path's upper bound)
+    # it acts; beyond, or before the path is measured, it stays off and says why (the trapped
+    # air holds the joint): no limit cycle either way, no fault, the patient's torque bounded.
+    joint = 'right_j3'
+    hardware = LAB.replace(command_delay_s=delay_s, command_jitter_s=0.005 if delay_s else 0.0)
+    loop = ClosedLoop([joint], startup_brake_s=1.0, supervised=True, hardware=hardware,
+                      echo=echo)
+    loop.run(4.0)
+    rms = move(loop, joint, 9.0)
+    blocked = loop.controllers[0].servo_blocked
+    changes, moved = release_and_watch(loop, 4.0)
+    estimate = loop.monitors[0].path.estimate
+    print('{:.0f} ms, {}: interaction RMS {:.3f} N m, servo {}, path {} {:.1f}..{:.1f} ms, at '
+          'rest {} valve changes, moved {:.4f} rad'.format(
+              1e3 * delay_s, 'echo' if echo else 'no echo', rms, blocked or 'on',
+              estimate.source, 1e3 * estimate.low_s, 1e3 * estimate.high_s, changes, moved))
+    assert list(loop.monitors[0].events) == []
+    assert rms <= LATE_TRANSPARENCY_RMS_NM
+    if not echo:
+        # The servo off keeps the valves at rest: the response has little to measure.
+        assert blocked == 'the command path is not measured yet' or estimate.measured
+    elif estimate.high_s <= loop.controllers[0].settings.patient_servo_max_latency_s:
+        assert blocked is None and rms <= TRANSPARENCY_RMS_NM
+    else:
+        assert delay_s >= 0.030 and blocked.startswith('the command path takes up to')
+    assert changes == [0, 0] and moved < RELEASED_RAD
+
+
 def test_short_holds_on_a_late_command_path_raise_no_fault():
     # Commands three cycles late (the monitor told 20 ms), the patient moving both joints, and
     # forty one-cycle holds (as stale input gives): a command given in a hold is dated by the
@@ -228,3 +266,27 @@ def test_robot_in_charge_entered_while_the_patient_moves_holds_where_the_joint_i
     print('robot goal {:.4f} rad, joint {:.4f} rad, set position {:.4f} rad'.format(
         controller.robot_goal_rad, q, controller.set_position_rad))
     assert abs(controller.robot_goal_rad - q) < 0.01
+
+
+@pytest.mark.slow
+def test_a_switch_to_patient_in_charge_on_a_late_path_keeps_the_arm():
+    # From robot_in_charge the lines ramp down to the patient's pressures over seconds; the
+    # torque line follows the falling other line a command path behind.  A servo engaged by
+    # the motion that starts would follow it off (0.7-0.9 rad in 6 s at 20 ms before the
+    # servo waited for the ramp's end); the trapped reference holds the arm instead.
+    joints = ['right_j4', 'left_j6']
+    late = LAB.replace(command_delay_s=0.02, command_jitter_s=0.005)
+    worst = 0.0
+    for seed in (0, 1):
+        loop = ClosedLoop(joints, supervised=True, hardware=late, plant_kwargs={'seed': seed},
+                          startup_brake_s=3.0)
+        loop.run(5.0)
+        start = np.array(loop.plant.positions_rad)
+        loop.set_mode(ROBOT_IN_CHARGE)
+        loop.run(4.0)
+        loop.set_mode('patient_in_charge')
+        trace = loop.trace(6.0)
+        worst = max(worst, float(np.abs(trace['positions_rad'] - start).max()))
+        assert not any(m.faults for m in loop.monitors)
+    print('largest excursion after the switch: {:.3f} rad'.format(worst))
+    assert worst < 0.1

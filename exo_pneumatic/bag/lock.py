@@ -26,12 +26,14 @@ open file description: two writers in one process exclude each other too. Linux 
 system with ``flock``) only; on a network file system the lock is only as good as the server's.
 """
 
+from collections.abc import Mapping
 import errno
 import fcntl
 import os
 import socket
 import sys
 import time
+from typing import Any
 
 LOCK_FILE = 'recording.lock'
 
@@ -44,7 +46,7 @@ class BagLockedError(Exception):
     :param info: the lock file's fields (``pid``, ``holder``, ``started`` ...), maybe empty.
     """
 
-    def __init__(self, bag_dir, info):
+    def __init__(self, bag_dir: str, info: Mapping[str, Any]) -> None:
         self.bag_dir = bag_dir
         self.info = dict(info)
         self.pid = info.get('pid')
@@ -61,18 +63,18 @@ class BagLockedError(Exception):
         super().__init__(text.format(bag_dir, who, where))
 
 
-def lock_path(bag_dir):
+def lock_path(bag_dir: str) -> str:
     """Return the path of the lock file of ``bag_dir``."""
     return os.path.join(bag_dir, LOCK_FILE)
 
 
-def parse(text):
+def parse(text: str) -> dict[str, Any]:
     """
     Return the fields of a lock file's text as a dict (``pid`` and ``started_ns`` as ints).
 
     :param text: the file's content; malformed lines are ignored.
     """
-    info = {}
+    info: dict[str, Any] = {}  # str values, but for the ints
     for line in text.splitlines():
         key, sep, value = line.partition(':')
         if sep and key.strip():
@@ -85,7 +87,7 @@ def parse(text):
     return info
 
 
-def _content(holder):
+def _content(holder: str) -> str:
     now_ns = time.time_ns()
     return ''.join('{}: {}\n'.format(key, value) for key, value in (
         ('pid', os.getpid()),
@@ -97,7 +99,7 @@ def _content(holder):
     ))
 
 
-def _read_text(fd):
+def _read_text(fd: int) -> str:
     os.lseek(fd, 0, os.SEEK_SET)
     chunks = []
     while True:
@@ -108,17 +110,17 @@ def _read_text(fd):
     return b''.join(chunks).decode('utf-8', 'replace')
 
 
-def _read_fd(fd):
+def _read_fd(fd: int) -> dict[str, Any]:
     return parse(_read_text(fd))
 
 
-def _write_fd(fd, text):
+def _write_fd(fd: int, text: str) -> None:
     os.ftruncate(fd, 0)
     os.lseek(fd, 0, os.SEEK_SET)
     os.write(fd, text.encode('utf-8'))
 
 
-def _try_flock(fd):
+def _try_flock(fd: int) -> bool:
     """Return True if the exclusive lock was taken, False if another holder has it."""
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -141,23 +143,25 @@ class BagLock:
     :param created: whether this lock created the lock file (a bag that had none).
     """
 
-    def __init__(self, bag_dir, fd, previous=None, created=True):
+    def __init__(self, bag_dir: str, fd: int, previous: Mapping[str, Any] | None = None,
+                 created: bool = True) -> None:
         self.bag_dir = bag_dir
         self.path = lock_path(bag_dir)
         self.previous = dict(previous or {})
         self.created = created
-        self._fd = fd
-        self._previous_text = None
+        self._fd: int | None = fd
+        self._previous_text: str | None = None
 
     @property
-    def held(self):
+    def held(self) -> bool:
         """Return whether this object still holds the lock."""
         return self._fd is not None
 
-    def _write(self, text):
+    def _write(self, text: str) -> None:
+        assert self._fd is not None  # written only while held (at construction)
         _write_fd(self._fd, text)
 
-    def release(self, remove=True):
+    def release(self, remove: bool = True) -> None:
         """
         Give the lock up; idempotent.
 
@@ -183,7 +187,7 @@ class BagLock:
             os.close(fd)  # unlocks; after the unlink, so nobody locks a file still in use
 
 
-def create(bag_dir, holder='recording'):
+def create(bag_dir: str, holder: str = 'recording') -> BagLock:
     """
     Create and lock ``bag_dir/recording.lock`` (a bag being started: the file must not exist).
 
@@ -217,7 +221,7 @@ def create(bag_dir, holder='recording'):
     return lock
 
 
-def probe(bag_dir):
+def probe(bag_dir: str) -> dict[str, Any] | None:
     """
     Return the state of the lock of ``bag_dir`` without taking it.
 
@@ -241,7 +245,7 @@ def probe(bag_dir):
     return info
 
 
-def take(bag_dir, holder='recovering'):
+def take(bag_dir: str, holder: str = 'recovering') -> BagLock:
     """
     Lock an existing bag directory for a tool that rewrites it (``bag recover``).
 

@@ -16,10 +16,32 @@ id and log time are read back from the record headers), the chunk is compressed,
 and its message indexes are handed to the stream at once.
 """
 
+from collections.abc import Callable
+from collections.abc import Mapping
+from collections.abc import Sequence
 import struct
+from typing import Any
+from typing import Protocol
+from typing import TypeAlias
 import zlib
 
 import numpy as np
+import numpy.typing as npt
+
+BytesLike: TypeAlias = bytes | bytearray | memoryview
+"""Record fields and message data: ``bytes``, ``bytearray`` or ``memoryview``."""
+
+ChannelIndex: TypeAlias = tuple[int, npt.NDArray[np.uint64], npt.NDArray[np.uint64]]
+"""One channel's message index of a chunk: (channel id, log times, offsets), see
+:func:`chunk_message_indexes`."""
+
+
+class BinaryStream(Protocol):
+    """What :class:`McapWriter` writes to: ``write(bytes-like)`` (``flush()`` if it has one)."""
+
+    def write(self, data: BytesLike, /) -> object:
+        """Write ``data``."""
+
 
 MAGIC = b'\x89MCAP0\r\n'
 COMPRESSIONS = ('zstd', 'lz4', 'none')
@@ -66,7 +88,7 @@ _LOG_TIME_BYTES = np.arange(15, 23)
 
 
 # -- record encoding ----------------------------------------------------------------------------
-def string(text):
+def string(text: str) -> bytes:
     """
     Return an MCAP string field: uint32 byte length, then the UTF-8 bytes.
 
@@ -76,7 +98,7 @@ def string(text):
     return _U32.pack(len(data)) + data
 
 
-def string_map(mapping):
+def string_map(mapping: Mapping[str, str]) -> bytes:
     """
     Return an MCAP ``Map<string, string>`` field, in the mapping's iteration order.
 
@@ -86,7 +108,7 @@ def string_map(mapping):
     return _U32.pack(len(body)) + body
 
 
-def record(opcode, payload):
+def record(opcode: int, payload: BytesLike) -> bytes:
     """
     Return a whole record: opcode byte, uint64 payload length, payload.
 
@@ -96,45 +118,47 @@ def record(opcode, payload):
     return _RECORD.pack(opcode, len(payload)) + payload
 
 
-def header_record(profile, library):
+def header_record(profile: str, library: str) -> bytes:
     """Return a Header record."""
     return record(OP_HEADER, string(profile) + string(library))
 
 
-def schema_record(schema_id, name, encoding, data):
+def schema_record(schema_id: int, name: str, encoding: str, data: BytesLike) -> bytes:
     """Return a Schema record (``data``: the schema bytes)."""
     return record(OP_SCHEMA, _U16.pack(schema_id) + string(name) + string(encoding)
                   + _U32.pack(len(data)) + bytes(data))
 
 
-def channel_record(channel_id, schema_id, topic, message_encoding, metadata):
+def channel_record(channel_id: int, schema_id: int, topic: str, message_encoding: str,
+                   metadata: Mapping[str, str]) -> bytes:
     """Return a Channel record (``metadata``: a ``str`` -> ``str`` mapping)."""
     return record(OP_CHANNEL, _CHANNEL_IDS.pack(channel_id, schema_id) + string(topic)
                   + string(message_encoding) + string_map(metadata))
 
 
-def message_record(channel_id, sequence, log_time, publish_time, data):
+def message_record(channel_id: int, sequence: int, log_time: int, publish_time: int,
+                   data: BytesLike) -> bytes:
     """Return a Message record (what :meth:`McapWriter.add_message` appends to the chunk)."""
     return _pack_message(OP_MESSAGE, MESSAGE_HEADER_SIZE - 9 + len(data), channel_id, sequence,
                          log_time, publish_time) + bytes(data)
 
 
-def metadata_record(name, metadata):
+def metadata_record(name: str, metadata: Mapping[str, str]) -> bytes:
     """Return a Metadata record (``metadata``: a ``str`` -> ``str`` mapping)."""
     return record(OP_METADATA, string(name) + string_map(metadata))
 
 
-def metadata_index_record(offset, length, name):
+def metadata_index_record(offset: int, length: int, name: str) -> bytes:
     """Return a Metadata Index record."""
     return record(OP_METADATA_INDEX, _U64_PAIR.pack(offset, length) + string(name))
 
 
-def summary_offset_record(group_opcode, group_start, group_length):
+def summary_offset_record(group_opcode: int, group_start: int, group_length: int) -> bytes:
     """Return a Summary Offset record."""
     return _SUMMARY_OFFSET.pack(OP_SUMMARY_OFFSET, 17, group_opcode, group_start, group_length)
 
 
-def compressor(compression):
+def compressor(compression: str) -> tuple[str, Callable[[BytesLike], bytes] | None]:
     """
     Return (chunk ``compression`` field, function bytes-like -> bytes, or None for none).
 
@@ -157,7 +181,7 @@ def compressor(compression):
     return '', None
 
 
-def chunk_message_indexes(chunk, offsets):
+def chunk_message_indexes(chunk: BytesLike, offsets: Sequence[int]) -> list[ChannelIndex]:
     """
     Return a chunk's message index entries, read back from its Message records.
 
@@ -168,7 +192,7 @@ def chunk_message_indexes(chunk, offsets):
     """
     if not len(offsets):
         return []
-    starts = np.asarray(offsets, dtype=np.int64)
+    starts: npt.NDArray[Any] = np.asarray(offsets, dtype=np.int64)  # uint64 once read
     raw = np.frombuffer(chunk, dtype=np.uint8)
     # Fancy indexing copies: nothing below keeps a view of ``chunk`` (which may grow later).
     channels = raw[starts + _CHANNEL_ID_AT].astype(np.uint16)
@@ -192,7 +216,8 @@ def chunk_message_indexes(chunk, offsets):
     return groups
 
 
-def message_index_payload(times, offsets):
+def message_index_payload(times: npt.NDArray[np.uint64],
+                          offsets: npt.NDArray[np.uint64]) -> bytes:
     """Return the (log time, offset) uint64 pairs of a Message Index record, encoded."""
     entries = np.empty((len(times), 2), dtype='<u8')
     entries[:, 0] = times
@@ -214,7 +239,8 @@ class McapWriter:
     :raises ValueError: for an unknown or unavailable compression.
     """
 
-    def __init__(self, stream, chunk_size=1024 * 1024, compression='zstd'):
+    def __init__(self, stream: BinaryStream, chunk_size: int = 1024 * 1024,
+                 compression: str = 'zstd') -> None:
         self._stream = stream
         self._write = stream.write
         self._compression, self._compress = compressor(compression)
@@ -222,12 +248,12 @@ class McapWriter:
         self.chunk_size = int(chunk_size)
         self.position = 0
         self._chunk = bytearray()
-        self._offsets = []  # where each Message record of the chunk starts
-        self._schemas = []
-        self._channels = []
-        self._chunk_indexes = []
-        self._metadata_indexes = []
-        self._counts = {}  # channel id -> messages in finished chunks
+        self._offsets: list[int] = []  # where each Message record of the chunk starts
+        self._schemas: list[bytes] = []
+        self._channels: list[bytes] = []
+        self._chunk_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self._counts: dict[int, int] = {}  # channel id -> messages in finished chunks
         self._message_count = 0
         self._start = 0
         self._end = 0
@@ -237,34 +263,34 @@ class McapWriter:
 
     # -- statistics (the chunk being filled included) ---------------------------------------
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         """Return the number of messages added."""
         return self._message_count + len(self._offsets)
 
     @property
-    def message_start_time(self):
+    def message_start_time(self) -> int:
         """Return the earliest log time added, 0 when none."""
         start, _ = self._times()
         return start
 
     @property
-    def message_end_time(self):
+    def message_end_time(self) -> int:
         """Return the latest log time added, 0 when none."""
         _, end = self._times()
         return end
 
     @property
-    def channel_message_counts(self):
+    def channel_message_counts(self) -> dict[int, int]:
         """Return {channel id: messages added}, in order of each channel's first message."""
         counts = dict(self._counts)
         for channel_id, times, _ in self._pending():
             counts[channel_id] = counts.get(channel_id, 0) + len(times)
         return counts
 
-    def _pending(self):
+    def _pending(self) -> list[ChannelIndex]:
         return chunk_message_indexes(bytes(self._chunk), self._offsets)
 
-    def _times(self):
+    def _times(self) -> tuple[int, int]:
         if not self._offsets:
             return self._start, self._end
         start, end = _chunk_times(self._pending())
@@ -273,11 +299,11 @@ class McapWriter:
         return start, end
 
     # -- records ----------------------------------------------------------------------------
-    def _emit(self, data):
+    def _emit(self, data: BytesLike) -> None:
         self._write(data)
         self.position += len(data)
 
-    def start(self, profile='', library='exo_pneumatic'):
+    def start(self, profile: str = '', library: str = 'exo_pneumatic') -> None:
         """
         Write the magic and the Header record.
 
@@ -287,7 +313,7 @@ class McapWriter:
         self._emit(MAGIC)
         self._emit(header_record(profile, library))
 
-    def register_schema(self, name, encoding, data):
+    def register_schema(self, name: str, encoding: str, data: BytesLike) -> int:
         """
         Add a Schema record (to the chunk being filled); return its id (1, 2, ...).
 
@@ -301,7 +327,8 @@ class McapWriter:
         self._add_to_chunk(encoded)
         return schema_id
 
-    def register_channel(self, topic, message_encoding, schema_id, metadata=None):
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: Mapping[str, str] | None = None) -> int:
         """
         Add a Channel record (to the chunk being filled); return its id (1, 2, ...).
 
@@ -316,12 +343,13 @@ class McapWriter:
         self._add_to_chunk(encoded)
         return channel_id
 
-    def _add_to_chunk(self, encoded):
+    def _add_to_chunk(self, encoded: bytes) -> None:
         self._chunk += encoded
         if len(self._chunk) > self.chunk_size:
             self._finish_chunk()
 
-    def add_message(self, channel_id, log_time, data, publish_time, sequence=0):
+    def add_message(self, channel_id: int, log_time: int, data: BytesLike, publish_time: int,
+                    sequence: int = 0) -> bool:
         """
         Append a Message record to the chunk being filled; close the chunk when it is full.
 
@@ -347,7 +375,7 @@ class McapWriter:
             return self._finish_chunk()
         return False
 
-    def _finish_chunk(self):
+    def _finish_chunk(self) -> bool:
         """Write the chunk being filled and its message indexes; return whether it held any."""
         if not self._offsets:
             return False
@@ -394,14 +422,14 @@ class McapWriter:
         self._offsets = []
         return True
 
-    def flush(self):
+    def flush(self) -> None:
         """Write the chunk being filled if it holds a message, and flush the stream."""
         self._finish_chunk()
         flush = getattr(self._stream, 'flush', None)
         if flush is not None:
             flush()
 
-    def add_metadata(self, name, data):
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """
         Write a Metadata record now (outside chunks; the chunk being filled stays open).
 
@@ -413,7 +441,7 @@ class McapWriter:
         self.metadata_count += 1
         self._emit(encoded)
 
-    def finish(self):
+    def finish(self) -> None:
         """Write the last chunk, data end, the summary section, footer and magic."""
         self._finish_chunk()
         self._emit(_DATA_END.pack(OP_DATA_END, 4, 0))
@@ -447,7 +475,7 @@ class McapWriter:
         self.finished = True
 
 
-def _chunk_times(index):
+def _chunk_times(index: Sequence[ChannelIndex]) -> tuple[int, int]:
     """Return (min, max) log time of :func:`chunk_message_indexes` entries, as ints."""
     return (min(int(times.min()) for _, times, _ in index),
             max(int(times.max()) for _, times, _ in index))

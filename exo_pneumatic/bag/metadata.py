@@ -20,9 +20,11 @@ or anything with the same attributes)::
   ``offered_qos_profiles`` to a list of dicts.
 """
 
-import json
 import os
 import re
+from typing import Any
+from typing import Iterable
+from typing import Mapping
 
 import yaml
 
@@ -44,14 +46,21 @@ SESSION_RECORD = 'exo_pneumatic'
 """Name of the MCAP metadata record that holds the bag's ``custom_data`` in every file."""
 SUBJECT_KEY = 'subject_id'
 EXERCISE_KEY = 'exercise'
+TIME_BASE_KEY = 'time_base'
+"""``custom_data`` key: the clock of the log times, :data:`SIMULATED_TIME` or :data:`WALL_TIME`."""
+SIMULATED_TIME = 'simulated'
+"""Log times are the ``/clock`` time at reception (a graph with ``use_sim_time``), ns."""
+WALL_TIME = 'wall'
+"""Log times are the system clock at reception, ns since the Unix epoch."""
+SETUP_KEY = 'setup'
+"""``custom_data`` key: the setup that made the bag, JSON (:mod:`exo_pneumatic.bag.provenance`)."""
+PHASES_KEY = 'session_phases'
+"""``custom_data`` key: a session's timeline, JSON ``[{name, mode, start_s, end_s}, ...]``."""
 MAX_SUBJECT_ID_LENGTH = 64
 _SUBJECT_ID = re.compile(r'[A-Za-z0-9][A-Za-z0-9._-]*')
 
-_PLAIN = re.compile(r'^[A-Za-z_/][A-Za-z0-9_/.\-]*$')
-_RESERVED = frozenset(('true', 'false', 'yes', 'no', 'on', 'off', 'null', 'y', 'n', '~'))
 
-
-def validate_subject_id(subject_id):
+def validate_subject_id(subject_id: Any) -> str:
     """
     Return ``subject_id`` if it is a valid patient or subject id.
 
@@ -84,7 +93,7 @@ def validate_subject_id(subject_id):
     return subject_id
 
 
-def validate_metadata_text(text, what, max_length=200):
+def validate_metadata_text(text: Any, what: str, max_length: int = 200) -> str:
     """
     Return ``text`` if it may go into a bag's metadata as a value (an exercise's name).
 
@@ -107,20 +116,20 @@ def validate_metadata_text(text, what, max_length=200):
     return text
 
 
-def _policy_name(value, names):
+def _policy_name(value: Any, names: Mapping[int, str]) -> str:
     if isinstance(value, str):
         return value
     return names.get(int(getattr(value, 'value', value)), 'unknown')
 
 
-def _time_dict(value):
+def _time_dict(value: Any) -> dict[str, int]:
     if isinstance(value, dict):
         return {'sec': int(value['sec']), 'nsec': int(value['nsec'])}
     nanoseconds = int(getattr(value, 'nanoseconds', value))
     return {'sec': nanoseconds // 1000000000, 'nsec': nanoseconds % 1000000000}
 
 
-def qos_dict(profile):
+def qos_dict(profile: Any) -> dict[str, Any]:
     """
     Return the rosbag2 (version 9) dict of one QoS profile.
 
@@ -132,7 +141,7 @@ def qos_dict(profile):
         lambda key: getattr(profile, key))
     return {
         'history': _policy_name(get('history'), HISTORY_NAMES),
-        'depth': int(get('depth')),
+        'depth': int(get('depth') or 0),
         'reliability': _policy_name(get('reliability'), RELIABILITY_NAMES),
         'durability': _policy_name(get('durability'), DURABILITY_NAMES),
         'deadline': _time_dict(get('deadline')),
@@ -143,55 +152,43 @@ def qos_dict(profile):
     }
 
 
-def scalar(value):
-    """Return one YAML scalar as yaml-cpp writes it (plain when safe, else double-quoted)."""
-    if value is None:
-        return '~'
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, int):
-        return str(value)
-    text = str(value)
-    if _PLAIN.match(text) and text.lower() not in _RESERVED:
-        return text
-    return json.dumps(text)
+class _Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper; a text of several lines is written as a literal block."""
 
 
-def _emit(value, indent, lines):
-    pad = ' ' * indent
-    if isinstance(value, dict):
-        for key, item in value.items():
-            if isinstance(item, dict) and item:
-                lines.append('{}{}:'.format(pad, key))
-                _emit(item, indent + 2, lines)
-            elif isinstance(item, list) and item:
-                lines.append('{}{}:'.format(pad, key))
-                _emit(item, indent + 2, lines)
-            elif isinstance(item, (dict, list)):
-                lines.append('{}{}: {}'.format(pad, key, '~' if isinstance(item, dict) else '[]'))
-            else:
-                lines.append('{}{}: {}'.format(pad, key, scalar(item)))
-    elif isinstance(value, list):
-        for item in value:
-            if isinstance(item, (dict, list)) and item:
-                sub = []
-                _emit(item, indent + 2, sub)
-                sub[0] = pad + '- ' + sub[0][indent + 2:]
-                lines.extend(sub)
-            else:
-                lines.append('{}- {}'.format(pad, scalar(item)))
+def _represent_text(dumper: yaml.SafeDumper, text: str) -> yaml.ScalarNode:
+    # A literal block keeps a parameter file's contents readable in metadata.yaml; PyYAML
+    # falls back to a quoted style by itself where a block cannot hold the text exactly.
+    style = '|' if '\n' in text else None
+    return dumper.represent_scalar('tag:yaml.org,2002:str', text, style=style)
 
 
-def dump(value, indent=0):
-    """Return block-style YAML text (no trailing newline) of nested dicts/lists/scalars."""
-    if isinstance(value, list) and not value:
-        return '[]'
-    lines = []
-    _emit(value, indent, lines)
-    return '\n'.join(lines)
+_Dumper.add_representer(str, _represent_text)
+
+_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML has it (a bag's QoS texts, parsed per channel, take
+seconds with the pure-Python one), else PyYAML's own."""
 
 
-def qos_yaml(profiles):
+def load(text: Any) -> Any:
+    """Return the data of a YAML text or stream (``yaml.safe_load``, with libyaml if there)."""
+    return yaml.load(text, Loader=_LOADER)
+
+
+def dump(value: Any) -> str:
+    """
+    Return block-style YAML text (no trailing newline) of nested dicts, lists and scalars.
+
+    ``yaml.safe_dump`` with the keys in their order (rosbag2's), no line folding, and texts of
+    several lines as literal blocks; yaml-cpp (rosbag2's reader) and PyYAML read it
+    (docs/recording.md, test/test_bag_metadata.py).
+    """
+    text = yaml.dump(value, Dumper=_Dumper, sort_keys=False, default_flow_style=False,
+                     allow_unicode=True, width=1 << 30)
+    return text[:-1] if text.endswith('\n') else text
+
+
+def qos_yaml(profiles: Iterable[Any]) -> str:
     """
     Return the YAML text of a list of QoS profiles, as rosbag2 stores ``offered_qos_profiles``.
 
@@ -200,7 +197,7 @@ def qos_yaml(profiles):
     return dump([qos_dict(profile) for profile in profiles])
 
 
-def parse_qos(value):
+def parse_qos(value: Any) -> list[Any]:
     """
     Return ``offered_qos_profiles`` as a list of dicts.
 
@@ -210,11 +207,11 @@ def parse_qos(value):
     if not value:
         return []
     if isinstance(value, str):
-        value = yaml.safe_load(value) or []
+        value = load(value) or []
     return list(value)
 
 
-def metadata_yaml(info):
+def metadata_yaml(info: Mapping[str, Any]) -> str:
     """
     Return the ``metadata.yaml`` text of a bag.
 
@@ -224,7 +221,7 @@ def metadata_yaml(info):
     return dump({'rosbag2_bagfile_information': info}) + '\n'
 
 
-def write_metadata(bag_dir, info):
+def write_metadata(bag_dir: str, info: Mapping[str, Any]) -> None:
     """Write ``bag_dir/metadata.yaml`` atomically (temporary file, fsync, then rename)."""
     path = os.path.join(bag_dir, METADATA_FILE)
     temporary = path + '.tmp'
@@ -242,7 +239,7 @@ def write_metadata(bag_dir, info):
         raise
 
 
-def read_metadata(bag_dir):
+def read_metadata(bag_dir: str) -> dict[str, Any]:
     """
     Load ``bag_dir/metadata.yaml``.
 
@@ -253,7 +250,7 @@ def read_metadata(bag_dir):
     """
     path = os.path.join(bag_dir, METADATA_FILE)
     with open(path, encoding='utf-8') as stream:
-        document = yaml.safe_load(stream)
+        document = load(stream)
     if not isinstance(document, dict) or 'rosbag2_bagfile_information' not in document:
         raise ValueError('{} has no rosbag2_bagfile_information'.format(path))
     info = document['rosbag2_bagfile_information']

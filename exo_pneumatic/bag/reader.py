@@ -15,6 +15,12 @@ import glob
 import heapq
 import importlib
 import os
+from typing import Any
+from typing import Collection
+from typing import Iterable
+from typing import Iterator
+from typing import Mapping
+from typing import Optional
 
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag.recovery import file_order
@@ -25,7 +31,7 @@ class BagError(Exception):
     """The path is not a readable rosbag2 MCAP bag, or a requested topic is not in it."""
 
 
-def bag_files(path):
+def bag_files(path: str) -> list[str]:
     """
     Return the MCAP file paths of a bag, in order.
 
@@ -62,7 +68,7 @@ def bag_files(path):
     return files
 
 
-def _live_recording(path):
+def _live_recording(path: str) -> Optional[BagError]:
     """Return a BagError if a live process is writing the bag of file ``path``, else None."""
     from exo_pneumatic.bag import lock as bag_lock
     bag_dir = os.path.dirname(os.path.abspath(path))
@@ -76,7 +82,7 @@ def _live_recording(path):
         path, bag_lock.BagLockedError(bag_dir, info)))
 
 
-def _summary(path):
+def _summary(path: str) -> Any:
     from exo_pneumatic.bag.recovery import corrupt_errors
     from exo_pneumatic.bag.recovery import MIN_FINISHED_SIZE
     from exo_pneumatic.bag.recovery import seeking_reader
@@ -91,7 +97,7 @@ def _summary(path):
     except OSError as error:
         raise BagError('cannot read {}: {}'.format(path, error.strerror or error))
     except corrupt_errors() as error:
-        damage = error
+        damage = str(error)
     if summary is None:
         live = _live_recording(path)
         if live is not None:
@@ -105,7 +111,7 @@ def _summary(path):
     return summary
 
 
-def bag_summary(path):
+def bag_summary(path: str) -> dict[str, Any]:
     """
     Summarise a bag from its MCAP summary sections.
 
@@ -118,7 +124,7 @@ def bag_summary(path):
     :raises BagError: when the bag is unreadable.
     """
     files = bag_files(path)
-    topics = {}
+    topics: dict[str, dict[str, Any]] = {}
     starts = []
     ends = []
     total = 0
@@ -170,7 +176,32 @@ def bag_summary(path):
     return {}
 
 
-def message_class(type_name):
+def simulated_time(summary: Mapping[str, Any]) -> bool:
+    """Return whether the bag's log times are simulated time (recorded with use_sim_time)."""
+    return (summary.get('custom_data') or {}).get(
+        bag_metadata.TIME_BASE_KEY) == bag_metadata.SIMULATED_TIME
+
+
+def time_origin_ns(summary: Mapping[str, Any]) -> int:
+    """Return the log time that is 0 s: 0 on simulated time, else the bag's first message."""
+    return 0 if simulated_time(summary) else int(summary['start_ns'])
+
+
+def require_clock(summary: Mapping[str, Any], path: str) -> None:
+    """
+    Refuse a bag recorded on simulated time that holds no clock (every log time 0).
+
+    :raises BagError: for such a bag.
+    """
+    if (simulated_time(summary)
+            and summary.get('message_count', 0) > 1 and summary.get('duration_ns', 0) == 0):
+        raise BagError(
+            'bag {} has no clock: it was recorded with use_sim_time, but no /clock message '
+            'reached the recorder, so every message is stamped 0 and the bag has no time axis '
+            '(record beside a graph that publishes /clock, or without use_sim_time)'.format(path))
+
+
+def message_class(type_name: str) -> Any:
     """
     Import the Python class of an installed message type.
 
@@ -189,15 +220,19 @@ def message_class(type_name):
                           name=parts[0])
 
 
-def _file_messages(path, topics):
+def _file_messages(path: str, topics: Optional[list[str]], raw_types: Collection[str] = (),
+                   log_time_order: bool = True) -> Iterator[tuple[int, str, str, Any]]:
     from mcap.reader import make_reader
     from rclpy.serialization import deserialize_message
-    classes = {}
+    classes: dict[str, Any] = {}
     with open(path, 'rb') as stream:
         reader = make_reader(stream)
         for schema, channel, message in reader.iter_messages(
-                topics=topics, log_time_order=True):
+                topics=topics, log_time_order=log_time_order):
             type_name = schema.name if schema else ''
+            if type_name in raw_types:
+                yield message.log_time, channel.topic, type_name, message.data
+                continue
             cls = classes.get(type_name)
             if cls is None:
                 try:
@@ -209,27 +244,43 @@ def _file_messages(path, topics):
                    deserialize_message(message.data, cls))
 
 
-def iter_messages(path, topics=None):
+def iter_messages(path: str, topics: Optional[Iterable[str]] = None,
+                  raw_types: Collection[str] = (), summary: Optional[Mapping[str, Any]] = None,
+                  written_order: bool = False) -> Iterator[tuple[str, str, int, Any]]:
     """
     Yield ``(topic, type_name, log_time_ns, decoded message)`` in log-time order.
 
+    Messages of the same log time come in the order they were written (the recorder's order
+    of reception).
+
     :param path: a bag directory or one ``.mcap`` file.
     :param topics: topic names to read; all when ``None``.
+    :param raw_types: types (``pkg/msg/Type``) yielded as their CDR bytes, undecoded.
+    :param summary: the bag's :func:`bag_summary`, if the caller has it already.
+    :param written_order: yield the messages in the order they were written (the recorder's
+        order of reception, file after file) instead: no sort, several times faster.
     :raises BagError: when the bag is unreadable or a requested topic is not in it.
     """
-    summary = bag_summary(path)
+    if summary is None:
+        summary = bag_summary(path)
     if topics is not None:
         topics = list(topics)
         unknown = [name for name in topics if name not in summary['topics']]
         if unknown:
             raise BagError('topic(s) not in bag {}: {} (topics: {})'.format(
                 path, ', '.join(unknown), ', '.join(sorted(summary['topics']))))
-    streams = [_file_messages(name, topics) for name in summary['files']]
+    streams = [_file_messages(name, topics, raw_types, not written_order)
+               for name in summary['files']]
+    if written_order:
+        for stream in streams:
+            for log_time, topic, type_name, decoded in stream:
+                yield topic, type_name, log_time, decoded
+        return
     for log_time, topic, type_name, decoded in heapq.merge(*streams, key=lambda t: t[0]):
         yield topic, type_name, log_time, decoded
 
 
-def field_names(msg):
+def field_names(msg: Any) -> Optional[list[str]]:
     """Return the field names of a decoded message object, or ``None`` for a non-message."""
     fields = getattr(msg, 'get_fields_and_field_types', None)
     if fields is not None:
@@ -240,13 +291,13 @@ def field_names(msg):
     return None
 
 
-def _is_sequence(value):
+def _is_sequence(value: Any) -> bool:
     if isinstance(value, (str, bytes, bytearray)):
         return isinstance(value, (bytes, bytearray))
     return hasattr(value, '__len__') and hasattr(value, '__getitem__')
 
 
-def _flatten(value, prefix, out):
+def _flatten(value: Any, prefix: str, out: dict[str, Any]) -> None:
     names = field_names(value)
     if names is not None:
         for name in names:
@@ -262,7 +313,7 @@ def _flatten(value, prefix, out):
         out[prefix] = value
 
 
-def flatten(msg, type_name=''):
+def flatten(msg: Any, type_name: str = '') -> dict[str, Any]:
     """
     Flatten a decoded message into ``{column: scalar}``.
 
@@ -275,7 +326,7 @@ def flatten(msg, type_name=''):
         e.g. one decoded by ``mcap_ros2``).
     :param type_name: its type, ``pkg/msg/Type``.
     """
-    out = {}
+    out: dict[str, Any] = {}
     if type_name in ('sensor_msgs/msg/JointState', 'sensor_msgs/JointState'):
         _flatten(msg.header, 'header', out)
         joint_names = list(msg.name)

@@ -40,35 +40,60 @@ Parameters (keyword overrides of the constructor, or ``--ros-args -p``):
   (:func:`exo_pneumatic.bag.metadata.validate_subject_id`) and the exercise name
   (:func:`exo_pneumatic.bag.metadata.validate_metadata_text`), written into the bag's
   ``custom_data`` and its MCAP metadata record ``exo_pneumatic``.
+- ``use_sim_time`` (rclpy's own, default false): on a graph with simulated time, each message
+  is stamped with the ``/clock`` time at which it was received, as ``ros2 bag record
+  --use-sim-time`` does (0 before the first ``/clock``); else with the system clock.
+
+The bag's ``custom_data`` also holds ``time_base`` (``simulated`` or ``wall``) and ``setup``:
+the process's setup as JSON (:mod:`exo_pneumatic.bag.provenance`: package version and git
+commit, command, rclpy arguments, every parameter file with its digest and contents, the
+recorder's parameters); the ``record`` executable records its own, a session passes its
+(``setup=``).
 
 Topics are subscribed as they appear (``raw=True``: the bytes written are those that came off the
 wire), with the QoS their publishers offer: reliable if every publisher is reliable (else best
 effort), transient-local if every publisher is (so latched topics such as ``/exo/mode`` are
-recorded), like ``ros2 bag record``. A message's log time is the time the recorder received it.
+recorded), like ``ros2 bag record``. A message's log time is the time the recorder received it
+(``/clock`` time with ``use_sim_time``, else system time).
 A subscription is not changed when publishers with other QoS appear later.
 """
 
 import argparse
 import fnmatch
 import re
+import struct
 import sys
 import textwrap
 import time
+from typing import Any
+from typing import Callable
+from typing import Mapping
+from typing import Optional
+from typing import Sequence
 
 from exo_pneumatic.bag import metadata as bag_metadata
+from exo_pneumatic.bag import provenance
 from exo_pneumatic.bag.reader import message_class
 from exo_pneumatic.bag.writer import BagWriter
 from exo_pneumatic.bag.writer import COMPRESSIONS
 from exo_pneumatic.bag.writer import DEFAULT_CHUNK_SIZE_BYTES
-from exo_pneumatic.ros import spinning
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.package_data import package_file
+from exo_pneumatic.wire import topics as topic_names
 import rclpy
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
+from rclpy.context import Context
 import rclpy.exceptions
+from rclpy.executors import Executor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMessage
 
 DEFAULT_TOPICS = ['/joint_states', '/exo/*', '/diagnostics']
 
@@ -105,8 +130,16 @@ PARAMETER_HELP = {
     'exercise': "string: the exercise name, into the bag's metadata; empty = none",
 }
 
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+"""The recorder's own ``/clock`` subscription: matches any publisher; deep, so that no tick
+is skipped while the recorder is busy (the stamps follow every tick in order)."""
+_CLOCK_LE = struct.Struct('<iI')
+_CLOCK_BE = struct.Struct('>iI')
 
-def build_parser():
+
+def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``record`` (it takes no options but ``-h``)."""
     width = max(len(name) for name in PARAMETERS) + 4
     lines = ['ROS parameters (--ros-args -p NAME:=VALUE):']
@@ -114,6 +147,11 @@ def build_parser():
         lines.append(textwrap.fill(
             '{} (default {!r})'.format(PARAMETER_HELP[name], default), 79,
             initial_indent='  ' + name.ljust(width - 2), subsequent_indent=' ' * width))
+    lines.append(textwrap.fill(
+        '{} (default False): stamp each message with the /clock time at which it is received '
+        '(a graph with simulated time), as ros2 bag record --use-sim-time'.format(
+            'use_sim_time'.ljust(width - 2)), 79, initial_indent='  ',
+        subsequent_indent=' ' * width))
     lines += [
         '',
         'examples:',
@@ -123,6 +161,7 @@ def build_parser():
         '      -p exercise:="Shoulder flexion"',
         '  ros2 run exo_pneumatic record --ros-args -p compression:=lz4 \\',
         '      -p max_bag_duration_s:=600.0',
+        '  exo-pneumatic record --ros-args -p use_sim_time:=true   # beside bringup --fast',
         '',
         textwrap.fill(
             'While recording, <output>/recording.lock holds the PID of the recorder, and `bag '
@@ -137,15 +176,15 @@ def build_parser():
         epilog='\n'.join(lines), formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
-def compile_patterns(patterns):
+def compile_patterns(patterns: Sequence[str]) -> Callable[[str], bool]:
     """
     Return a predicate ``topic name -> bool`` for a list of names / patterns.
 
     :param patterns: exact names, fnmatch patterns, or ``re:<regex>`` entries.
     :raises ValueError: for an invalid regular expression.
     """
-    exact = set()
-    matchers = []
+    exact: set[str] = set()
+    matchers: list[Callable[[str], Any]] = []
     for pattern in patterns:
         if pattern.startswith('re:'):
             try:
@@ -159,7 +198,7 @@ def compile_patterns(patterns):
     return lambda name: name in exact or any(match(name) for match in matchers)
 
 
-def subscription_qos(offered, depth):
+def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
     """
     Return the QoS to subscribe with, compatible with every offered publisher QoS.
 
@@ -183,30 +222,46 @@ class Recorder(Node):
     :param node_name: the node's name.
     :param context: rclpy context (default: the global one).
     :param namespace: node namespace.
+    :param use_sim_time: stamp with the ``/clock`` time (None: the ``use_sim_time``
+        parameter of ``--ros-args``, default false).
+    :param setup: the setup that makes the bag (:func:`exo_pneumatic.bag.provenance.
+        make_setup`; None: this process's, from ``sys.argv``); the recorder adds its
+        parameters (``recorder_parameters``) and stores it as ``custom_data['setup']``.
+    :param custom_data: more ``custom_data`` entries (text values), e.g. a session's phases.
     :param overrides: parameter values by name (``output='/tmp/x'``, ``topics=[...]`` ...),
         applied over the defaults and under ``--ros-args`` values of the same context.
     :raises ValueError: for an unknown parameter or an invalid value.
     :raises FileExistsError: when ``output`` exists and is not empty.
     """
 
-    def __init__(self, node_name='recorder', *, context=None, namespace=None, **overrides):
+    def __init__(self, node_name: str = 'recorder', *, context: Optional[Context] = None,
+                 namespace: Optional[str] = None, use_sim_time: Optional[bool] = None,
+                 setup: Optional[Mapping[str, Any]] = None,
+                 custom_data: Optional[Mapping[str, str]] = None, **overrides: Any) -> None:
         unknown = sorted(set(overrides) - set(PARAMETERS))
         if unknown:
             raise ValueError('unknown Recorder parameter(s): {}'.format(', '.join(unknown)))
-        super().__init__(node_name, context=context, namespace=namespace)
+        sim = [] if use_sim_time is None else [Parameter('use_sim_time', value=use_sim_time)]
+        super().__init__(node_name, context=context, namespace=namespace,
+                         parameter_overrides=sim)
         self._closed = True  # until the writer exists
-        self.writer = None
-        self._subscriptions_by_topic = {}
-        self._skipped = set()
+        self.writer: Optional[BagWriter] = None
+        self._subscriptions_by_topic: dict[str, Any] = {}
+        self._skipped: set[Any] = set()
+        self.clock_messages = 0
+        """``/clock`` messages received (with ``use_sim_time``)."""
+        self._clock_ns = 0
+        self._warned_no_clock = False
         try:
-            self._configure(overrides)
+            self._configure(overrides, setup, custom_data)
         except (ValueError, TypeError, OSError, rclpy.exceptions.ParameterException):
             super().destroy_node()
             raise
         self.discover()
 
-    def _configure(self, overrides):
-        values = {}
+    def _configure(self, overrides: Mapping[str, Any], setup: Optional[Mapping[str, Any]],
+                   extra_custom_data: Optional[Mapping[str, str]]) -> None:
+        values: dict[str, Any] = {}
         for name, default in PARAMETERS.items():
             value = overrides.get(name, default)
             if name in ('chunk_max_age_s', 'max_bag_duration_s', 'discovery_period_s'):
@@ -224,13 +279,25 @@ class Recorder(Node):
         if values['queue_depth'] < 1:
             raise ValueError('queue_depth must be >= 1, got {}'.format(values['queue_depth']))
         self._queue_depth = int(values['queue_depth'])
-        custom_data = {'recorder': 'exo_pneumatic.bag.record_node'}
+        self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        custom_data = {'recorder': 'exo_pneumatic.bag.record_node',
+                       bag_metadata.TIME_BASE_KEY: (bag_metadata.SIMULATED_TIME
+                                                    if self.use_sim_time
+                                                    else bag_metadata.WALL_TIME)}
         if values['subject_id']:
             custom_data[bag_metadata.SUBJECT_KEY] = bag_metadata.validate_subject_id(
                 values['subject_id'])
         if values['exercise']:
             custom_data[bag_metadata.EXERCISE_KEY] = bag_metadata.validate_metadata_text(
                 values['exercise'], 'exercise')
+        if setup is None:
+            setup = provenance.make_setup(
+                'record', sys.argv[1:], sys.argv,
+                package_params_file=package_file('config', 'exo_pneumatic.yaml'))
+        setup = dict(setup, recorder_parameters=dict(values, use_sim_time=self.use_sim_time))
+        custom_data[bag_metadata.SETUP_KEY] = provenance.setup_json(setup)
+        for key, text in (extra_custom_data or {}).items():
+            custom_data[str(key)] = str(text)
         output = values['output'] or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
         self.writer = BagWriter(
             output, compression=values['compression'],
@@ -242,26 +309,56 @@ class Recorder(Node):
         self._closed = False
         self.output = output
         self.context.on_shutdown(self.close)
-        self.get_logger().info('Recording to {} ({})'.format(output, values['compression']))
-        self._discovery_timer = self.create_timer(values['discovery_period_s'], self.discover)
+        if self.use_sim_time:
+            # Its own subscription, before any topic's: every tick is taken in order, and a
+            # message is stamped with the last tick received before it.
+            self.create_subscription(ClockMessage, topic_names.CLOCK, self._on_clock, CLOCK_QOS,
+                                     raw=True)
+        self.get_logger().info('Recording to {} ({}, {} time)'.format(
+            output, values['compression'], custom_data[bag_metadata.TIME_BASE_KEY]))
+        # Steady timers: on simulated time they would stop with the clock (or never start).
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._discovery_timer = self.create_timer(values['discovery_period_s'], self.discover,
+                                                  clock=steady)
+        self._started = time.monotonic()
         if values['chunk_max_age_s'] > 0:
             self._flush_timer = self.create_timer(
-                min(values['chunk_max_age_s'], 1.0) / 2, self.writer.flush_stale)
+                min(values['chunk_max_age_s'], 1.0) / 2, self._flush_stale, clock=steady)
+
+    def _on_clock(self, data: bytes) -> None:
+        unpack = _CLOCK_LE if data[1:2] == b'\x01' else _CLOCK_BE
+        sec, nanosec = unpack.unpack_from(data, 4)
+        self._clock_ns = sec * 1000000000 + nanosec
+        self.clock_messages += 1
+
+    def now_ns(self) -> int:
+        """Return the time a message received now is stamped with, ns."""
+        return self._clock_ns if self.use_sim_time else time.time_ns()
+
+    def _flush_stale(self) -> None:
+        if self.writer is not None:
+            self.writer.flush_stale(self.now_ns())
 
     @property
-    def message_counts(self):
+    def message_counts(self) -> dict[str, int]:
         """Return a dict: topic name -> number of messages recorded so far."""
         return self.writer.message_counts if self.writer is not None else {}
 
     @property
-    def recorded_topics(self):
+    def recorded_topics(self) -> list[str]:
         """Sorted names of the topics subscribed so far."""
         return sorted(self._subscriptions_by_topic)
 
-    def discover(self):
+    def discover(self) -> None:
         """Subscribe to every matching topic that has a publisher and no subscription yet."""
         if self._closed:
             return
+        if (self.use_sim_time and not self.clock_messages and not self._warned_no_clock
+                and time.monotonic() - self._started > 2.0):
+            self._warned_no_clock = True
+            self.get_logger().warning(
+                'use_sim_time, but no {} received yet: messages are stamped 0 until one '
+                'is'.format(topic_names.CLOCK))
         own = set(self._subscriptions_by_topic)
         for name, types in self.get_topic_names_and_types():
             if name in own or not self._topic_filter(name):
@@ -271,7 +368,9 @@ class Recorder(Node):
                 continue
             self._subscribe(name, types, offered)
 
-    def _subscribe(self, name, types, offered):
+    def _subscribe(self, name: str, types: Sequence[str], offered: Sequence[Any]) -> None:
+        writer = self.writer
+        assert writer is not None
         type_name = types[0]
         if len(types) > 1 and (name, 'types') not in self._skipped:
             self._skipped.add((name, 'types'))
@@ -292,22 +391,23 @@ class Recorder(Node):
                 type_hash = str(info.topic_type_hash)
                 break
         try:
-            self.writer.add_topic(name, type_name, bag_metadata.qos_yaml(profiles),
-                                  type_hash=type_hash or None)
+            writer.add_topic(name, type_name, bag_metadata.qos_yaml(profiles),
+                             type_hash=type_hash or None)
         except (LookupError, ValueError) as error:
             if name not in self._skipped:
                 self._skipped.add(name)
                 self.get_logger().warning('not recording {}: {}'.format(name, error))
             return
-        write = self.writer.write
+        write = writer.write
+        stamp = self.now_ns
 
-        def on_message(data, topic=name):
+        def on_message(data: bytes, topic: str = name) -> None:
             if self._closed:
                 return
             try:
-                write(topic, data, time.time_ns())
+                write(topic, data, stamp())
             except ValueError:
-                if not self.writer.closed:  # not a race with close() on another thread
+                if not writer.closed:  # not a race with close() on another thread
                     raise
 
         self._subscriptions_by_topic[name] = self.create_subscription(
@@ -315,9 +415,9 @@ class Recorder(Node):
             raw=True)
         self.get_logger().info('Subscribed to {} ({})'.format(name, type_name))
 
-    def close(self):
+    def close(self) -> None:
         """Stop recording and finalise the bag (summary and ``metadata.yaml``); idempotent."""
-        if self._closed:
+        if self._closed or self.writer is None:
             return
         self._closed = True
         self.writer.close()
@@ -325,13 +425,13 @@ class Recorder(Node):
         self.get_logger().info('Closed {}: {} messages on {} topics'.format(
             self.output, sum(counts.values()), len(counts)))
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Close the bag, then destroy the node."""
         self.close()
-        return super().destroy_node()
+        super().destroy_node()
 
 
-def drain(executor, recorder, timeout_s=2.0):
+def drain(executor: Executor, recorder: Recorder, timeout_s: float = 2.0) -> None:
     """
     Spin until a pass records nothing more (or ``timeout_s``), to write what was received.
 
@@ -349,7 +449,7 @@ def drain(executor, recorder, timeout_s=2.0):
         executor.spin_once(timeout_sec=0.05)
 
 
-def main(args=None, restore_signals=False):
+def main(args: Optional[Sequence[str]] = None, restore_signals: bool = False) -> int:
     """
     Run the recorder until SIGINT / SIGTERM / SIGHUP / shutdown, then finalise the bag.
 
@@ -368,18 +468,20 @@ def main(args=None, restore_signals=False):
         return exit_.code if isinstance(exit_.code, int) else 2
     # Installed before anything else (spinning.init): from here on, every stop signal ends in a
     # finalised bag. The stop comes from the spin loop, never from inside a write.
-    recorder = None
-    executor = None
+    recorder: Optional[Recorder] = None
+    executor: Optional[Executor] = None
     status = 0
-    previous = {}
+    previous: Any = {}
     try:
         previous = spinning.init(args=argv)
         spinning.check_stop()
-        recorder = Recorder()
+        recorder = Recorder(setup=provenance.make_setup(
+            'record', argv[1:], argv,
+            package_params_file=package_file('config', 'exo_pneumatic.yaml')))
         executor = spinning.make_executor([recorder])
         spinning.spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
-        if recorder is not None and rclpy.ok():
+        if recorder is not None and executor is not None and rclpy.ok():
             drain(executor, recorder)
     except (OSError, ValueError, TypeError, rclpy.exceptions.ParameterException) as error:
         status = 2

@@ -13,20 +13,29 @@ directory and nothing else.
     recover('/tmp/run1')                                   # after a SIGKILL of the recorder
 """
 
+from __future__ import annotations
+
+from collections.abc import Mapping
 import os
 import shutil
+from typing import Any
+from typing import BinaryIO
+from typing import TYPE_CHECKING
 
 from exo_pneumatic.bag import lock as bag_lock
 from exo_pneumatic.bag import mcap_records
 from exo_pneumatic.bag import metadata as bag_metadata
 from exo_pneumatic.bag import writer
 
+if TYPE_CHECKING:  # the annotations only (mcap is imported where it is used)
+    from mcap.reader import SeekingReader
+
 
 class RecoveryError(Exception):
     """:func:`recover` could not repair a bag; the message says what, and nothing was replaced."""
 
 
-def corrupt_errors():
+def corrupt_errors() -> tuple[type[Exception], ...]:
     """Return the exceptions by which mcap's readers report damaged (not unreadable) data."""
     import struct
 
@@ -45,13 +54,13 @@ def corrupt_errors():
 MIN_FINISHED_SIZE = 2 * len(mcap_records.MAGIC) + 9 + 4 + 13 + 29
 
 
-def seeking_reader(stream, size):
+def seeking_reader(stream: BinaryIO, size: int) -> SeekingReader:
     from mcap.reader import SeekingReader
     # No record is larger than the file: a garbage length is an error, never a huge read.
     return SeekingReader(stream, validate_crcs=True, record_size_limit=max(size, 1))
 
 
-def session_record(path):
+def session_record(path: str) -> dict[str, str]:
     """
     Return the ``exo_pneumatic`` metadata record of one MCAP file, or ``{}``.
 
@@ -75,7 +84,7 @@ def session_record(path):
     return {}
 
 
-def _file_state(path):
+def _file_state(path: str) -> str:
     """
     Return ``'intact'`` (readable summary section) or ``'damaged'`` (truncated or corrupt).
 
@@ -97,7 +106,7 @@ def _file_state(path):
     return 'intact' if summary is not None else 'damaged'
 
 
-def has_summary(path):
+def has_summary(path: str) -> bool:
     """
     Return whether the MCAP file at ``path`` ends with a readable summary section.
 
@@ -109,12 +118,12 @@ def has_summary(path):
         return False
 
 
-def _cannot(what, name, error):
+def _cannot(what: str, name: str, error: OSError) -> RecoveryError:
     return RecoveryError('cannot {} {}: {}; nothing was rewritten'.format(
         what, name, error.strerror or error))
 
 
-def _salvage(path, temporary):
+def _salvage(path: str, temporary: str) -> int:
     """
     Write the intact records of a damaged MCAP file to ``temporary``; return messages kept.
 
@@ -140,7 +149,7 @@ def _salvage(path, temporary):
     return kept
 
 
-def _copy_records(path, source, target):
+def _copy_records(path: str, source: BinaryIO, target: BinaryIO) -> int:
     from mcap.records import Channel
     from mcap.records import Chunk
     from mcap.records import Header
@@ -154,9 +163,9 @@ def _copy_records(path, source, target):
     kept = 0
     try:
         size = os.fstat(source.fileno()).st_size
-        writer = None
-        schema_ids = {}
-        channel_ids = {}
+        writer: mcap_records.McapWriter | None = None
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
         records = StreamReader(source, emit_chunks=True, record_size_limit=max(size, 1)).records
     except OSError as error:
         raise _cannot('read', path, error) from error
@@ -203,7 +212,7 @@ def _copy_records(path, source, target):
     return kept
 
 
-def _verify(temporary, kept):
+def _verify(temporary: str, kept: int) -> None:
     """
     Read a rewrite back completely with mcap's own reader; raise unless it holds ``kept``.
 
@@ -224,7 +233,7 @@ def _verify(temporary, kept):
             count, summary.statistics.message_count, kept))
 
 
-def _fsync_directory(path):
+def _fsync_directory(path: str) -> None:
     fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
     try:
         os.fsync(fd)
@@ -232,13 +241,20 @@ def _fsync_directory(path):
         os.close(fd)
 
 
-def _file_contents(path):
-    """Return (file info dict, {topic: (topic_metadata, count)}) from an intact MCAP file."""
+def _file_contents(path: str) -> tuple[dict[str, Any], dict[str, tuple[dict[str, Any], int]]]:
+    """
+    Return (file info dict, {topic: (topic_metadata, count)}) from an intact MCAP file.
+
+    :raises RecoveryError: when the file has no summary section after all.
+    """
     from mcap.reader import make_reader
     with open(path, 'rb') as stream:
         summary = make_reader(stream).get_summary()
+    if summary is None:  # it had one when its state was read: changed meanwhile
+        raise RecoveryError('{} has no summary section (changed while recovering?); nothing '
+                            'was rewritten'.format(path))
     stats = summary.statistics
-    topics = {}
+    topics: dict[str, tuple[dict[str, Any], int]] = {}
     for channel in summary.channels.values():
         schema = summary.schemas.get(channel.schema_id)
         count = stats.channel_message_counts.get(channel.id, 0) if stats else 0
@@ -255,19 +271,19 @@ def _file_contents(path):
     info = {
         'path': os.path.basename(path),
         'starting_time': {'nanoseconds_since_epoch': start},
-        'duration': {'nanoseconds': (stats.message_end_time - start) if count else 0},
+        'duration': {'nanoseconds': (stats.message_end_time - start) if stats and count else 0},
         'message_count': count,
     }
     return info, topics
 
 
-def file_order(name):
+def file_order(name: str) -> tuple[str, int]:
     stem = name[:-len('.mcap')]
     head, _, tail = stem.rpartition('_')
     return (head, int(tail)) if tail.isdigit() else (stem, -1)
 
 
-def _listed_files(bag_dir):
+def _listed_files(bag_dir: str) -> tuple[Mapping[str, str], list[str] | None]:
     """Return (custom_data, listed file names) of a bag's metadata.yaml, or ({}, None)."""
     import yaml
     try:
@@ -286,7 +302,7 @@ def _listed_files(bag_dir):
     return info.get('custom_data') or {}, list(info.get('relative_file_paths') or [])
 
 
-def recover(bag_dir, custom_data=None):
+def recover(bag_dir: str, custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
     """
     Make a bag directory readable after a hard kill, and (re)write its ``metadata.yaml``.
 
@@ -333,7 +349,7 @@ def recover(bag_dir, custom_data=None):
     return result
 
 
-def _recover_locked(bag_dir, custom_data):
+def _recover_locked(bag_dir: str, custom_data: Mapping[str, str] | None) -> dict[str, Any]:
     names = sorted((n for n in os.listdir(bag_dir) if n.endswith('.mcap')), key=file_order)
     if not names:
         raise FileNotFoundError('no .mcap file in {}'.format(bag_dir))
@@ -346,16 +362,16 @@ def _recover_locked(bag_dir, custom_data):
                 bag_dir, ', '.join(missing)))
     if custom_data is None:
         custom_data = old_custom_data
-    states = {}
+    states: dict[str, str] = {}
     for name in names:
         path = os.path.join(bag_dir, name)
         try:
             states[name] = _file_state(path)
         except OSError as error:
             raise _cannot('read', path, error) from error
-    rewrites = {}
-    files = []
-    topics = {}
+    rewrites: dict[str, str] = {}
+    files: list[dict[str, Any]] = []
+    topics: dict[str, tuple[dict[str, Any], int]] = {}
     try:
         for name in names:
             path = os.path.join(bag_dir, name)
@@ -386,7 +402,7 @@ def _recover_locked(bag_dir, custom_data):
             except OSError:
                 pass
         raise
-    replaced = []
+    replaced: list[str] = []
     try:
         for name, temporary in rewrites.items():
             os.replace(temporary, os.path.join(bag_dir, name))
@@ -417,7 +433,7 @@ class NotABagError(ValueError):
     """The directory is not recognisably a finalised rosbag2 MCAP bag; nothing was deleted."""
 
 
-def check_bag_dir(bag_dir):
+def check_bag_dir(bag_dir: str) -> list[str]:
     """
     Check that ``bag_dir`` is a finalised rosbag2 MCAP bag and nothing more.
 
@@ -432,7 +448,7 @@ def check_bag_dir(bag_dir):
     """
     import yaml
 
-    def refuse(why):
+    def refuse(why: str) -> NotABagError:
         return NotABagError('{} is not a finalised rosbag2 MCAP bag ({}); not deleted'.format(
             bag_dir, why))
 
@@ -471,7 +487,7 @@ def check_bag_dir(bag_dir):
     return entries
 
 
-def remove_bag(bag_dir):
+def remove_bag(bag_dir: str) -> bool:
     """
     Delete the finalised bag ``bag_dir`` (see :func:`check_bag_dir`); an empty one stays.
 

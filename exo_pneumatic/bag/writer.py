@@ -16,7 +16,7 @@ The directory holds ``<name>_0.mcap`` (``_1``, ``_2`` ... when split by
 (:mod:`exo_pneumatic.bag.lock`), and ``metadata.yaml``
 (``rosbag2_bagfile_information`` version 9, ``storage_identifier: mcap``). Each MCAP file has
 profile ``ros2``, one schema per type (encoding ``ros2msg``, the full definition text rosbag2
-writes, see :mod:`exo_pneumatic.ros.msgdefs`), one channel per topic (message encoding ``cdr``,
+writes, see :mod:`exo_pneumatic.wire.msgdefs`), one channel per topic (message encoding ``cdr``,
 metadata ``offered_qos_profiles`` and ``topic_type_hash``), chunks compressed with zstd (default),
 lz4 or none, chunk and message indexes, statistics and a ``rosbag2`` metadata record, so
 ``ros2 bag info``, Foxglove, PlotJuggler, ``rosbags`` and ``mcap`` read it.
@@ -31,15 +31,19 @@ hard-killed writer (SIGKILL, power kept) loses at most the chunk it was filling:
 :func:`exo_pneumatic.bag.recovery.recover` rewrites such a file from its intact chunks.
 """
 
+from collections.abc import Iterable
+from collections.abc import Mapping
+from collections.abc import Sequence
 import os
 import threading
 import time
+from typing import Any
 
 from exo_pneumatic import __version__
 from exo_pneumatic.bag import lock as bag_lock
 from exo_pneumatic.bag import mcap_records
 from exo_pneumatic.bag import metadata as bag_metadata
-from exo_pneumatic.ros import msgdefs
+from exo_pneumatic.wire import msgdefs
 
 COMPRESSIONS = mcap_records.COMPRESSIONS
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
@@ -49,11 +53,11 @@ LIBRARY = 'exo_pneumatic {}'.format(__version__)
 class _UnbufferedFile:
     """A write-through file: every write reaches the OS before it returns."""
 
-    def __init__(self, path):
+    def __init__(self, path: str) -> None:
         self._file = open(path, 'xb', buffering=0)
         self._position = 0
 
-    def write(self, data):
+    def write(self, data: mcap_records.BytesLike) -> int:
         view = memoryview(data)
         while view:
             written = self._file.write(view)
@@ -61,13 +65,13 @@ class _UnbufferedFile:
             self._position += written
         return len(data)
 
-    def tell(self):
+    def tell(self) -> int:
         return self._position
 
-    def flush(self):
+    def flush(self) -> None:
         pass
 
-    def close(self):
+    def close(self) -> None:
         self._file.close()
 
 
@@ -75,16 +79,17 @@ class _Topic:
     __slots__ = ('name', 'type_name', 'qos_profiles_yaml', 'type_hash', 'definition',
                  'count', 'channel_id')
 
-    def __init__(self, name, type_name, qos_profiles_yaml, type_hash, definition):
+    def __init__(self, name: str, type_name: str, qos_profiles_yaml: str, type_hash: str,
+                 definition: str) -> None:
         self.name = name
         self.type_name = type_name
         self.qos_profiles_yaml = qos_profiles_yaml
         self.type_hash = type_hash
         self.definition = definition
         self.count = 0
-        self.channel_id = None
+        self.channel_id = 0  # set by _File.add_topic (MCAP channel ids start at 1)
 
-    def topic_metadata(self):
+    def topic_metadata(self) -> dict[str, Any]:
         return {
             'name': self.name,
             'type': self.type_name,
@@ -97,7 +102,7 @@ class _Topic:
 class _File:
     """One MCAP file of the bag being written."""
 
-    def __init__(self, path, compression, chunk_size_bytes):
+    def __init__(self, path: str, compression: str, chunk_size_bytes: int) -> None:
         self.path = path
         self.stream = _UnbufferedFile(path)
         try:
@@ -107,17 +112,18 @@ class _File:
         except BaseException:
             self.stream.close()
             raise
-        self.schema_ids = {}
-        self.channel_ids = {}
-        self.start_ns = None  # earliest log time, kept only when the bag splits
-        self.chunk_start_ns = None  # log time of the first message of the chunk being filled
+        self.schema_ids: dict[str, int] = {}
+        self.channel_ids: dict[str, int] = {}
+        self.start_ns: int | None = None  # earliest log time, kept only when the bag splits
+        # log time of the first message of the chunk being filled
+        self.chunk_start_ns: int | None = None
 
-    def flush(self):
+    def flush(self) -> None:
         """Write the chunk being filled, if it holds a message."""
         self.writer.flush()
         self.chunk_start_ns = None
 
-    def add_topic(self, topic):
+    def add_topic(self, topic: _Topic) -> None:
         schema_id = self.schema_ids.get(topic.type_name)
         if schema_id is None:
             schema_id = self.writer.register_schema(
@@ -131,7 +137,7 @@ class _File:
         self.channel_ids[topic.name] = channel_id
         topic.channel_id = channel_id  # every topic is registered in each new file
 
-    def info(self):
+    def info(self) -> dict[str, Any]:
         writer = self.writer
         count = writer.message_count
         start = writer.message_start_time if count else 0
@@ -143,7 +149,9 @@ class _File:
         }
 
 
-def bag_information(files, topics, custom_data):
+def bag_information(files: Sequence[Mapping[str, Any]],
+                    topics: Iterable[tuple[Mapping[str, Any], int]],
+                    custom_data: Mapping[str, str] | None) -> dict[str, Any]:
     starts = [f['starting_time']['nanoseconds_since_epoch'] for f in files if f['message_count']]
     ends = [f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
             for f in files if f['message_count']]
@@ -193,9 +201,10 @@ class BagWriter:
     :mod:`exo_pneumatic.bag.lock`); :meth:`close` removes it once the bag is finalised.
     """
 
-    def __init__(self, bag_dir, compression='zstd', chunk_size_bytes=DEFAULT_CHUNK_SIZE_BYTES,
-                 max_bag_size_bytes=0, max_bag_duration_s=0.0, chunk_max_age_s=1.0,
-                 custom_data=None):
+    def __init__(self, bag_dir: str, compression: str = 'zstd',
+                 chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES, max_bag_size_bytes: int = 0,
+                 max_bag_duration_s: float = 0.0, chunk_max_age_s: float = 1.0,
+                 custom_data: Mapping[str, str] | None = None) -> None:
         mcap_records.compressor(compression)
         if int(chunk_size_bytes) <= 0:
             raise ValueError('chunk_size_bytes must be > 0, got {}'.format(chunk_size_bytes))
@@ -223,9 +232,9 @@ class BagWriter:
         self.custom_data = dict(custom_data or {})
         self._name = os.path.basename(os.path.normpath(os.path.abspath(bag_dir)))
         self._lock = threading.Lock()
-        self._topics = {}
-        self._closed_files = []
-        self._file = None
+        self._topics: dict[str, _Topic] = {}
+        self._closed_files: list[dict[str, Any]] = []
+        self._file: _File | None = None
         self._closed = False
         # Marks the bag as in progress until close(): `bag recover` and `session` leave it be.
         self._lock_file = bag_lock.create(bag_dir)
@@ -237,29 +246,30 @@ class BagWriter:
 
     # -- public API -------------------------------------------------------------------------
     @property
-    def closed(self):
+    def closed(self) -> bool:
         """Return True once :meth:`close` has run."""
         return self._closed
 
     @property
-    def message_counts(self):
+    def message_counts(self) -> dict[str, int]:
         """Return a dict: topic name -> number of messages written so far."""
         with self._lock:
             return {name: topic.count for name, topic in self._topics.items()}
 
     @property
-    def paths(self):
+    def paths(self) -> list[str]:
         """Paths of the bag's MCAP files so far (the last one still open unless closed)."""
         with self._lock:
             return [f['path'] for f in self._closed_files] + (
                 [os.path.basename(self._file.path)] if self._file else [])
 
-    def has_topic(self, name):
+    def has_topic(self, name: str) -> bool:
         """Return whether topic ``name`` has been added."""
         with self._lock:
             return name in self._topics
 
-    def add_topic(self, name, type_name, qos_profiles_yaml='', type_hash=None, definition=None):
+    def add_topic(self, name: str, type_name: str, qos_profiles_yaml: str | Iterable[Any] = '',
+                  type_hash: str | None = None, definition: str | None = None) -> None:
         """
         Declare a topic (an MCAP channel, with its type's schema).
 
@@ -273,7 +283,7 @@ class BagWriter:
         :param definition: full ``ros2msg`` text; built from the installed ``.msg`` when
             ``None``.
         :raises ValueError: when the topic exists with another type, or the type is malformed.
-        :raises exo_pneumatic.ros.msgdefs.DefinitionNotFoundError: type not installed and no
+        :raises exo_pneumatic.wire.msgdefs.DefinitionNotFoundError: type not installed and no
             ``definition`` given.
         """
         type_name = msgdefs.full_type_name(type_name)
@@ -293,9 +303,10 @@ class BagWriter:
                 type_hash = msgdefs.type_hash(type_name)
             topic = _Topic(name, type_name, qos_profiles_yaml or '', type_hash, definition)
             self._topics[name] = topic
-            self._file.add_topic(topic)
+            self._current().add_topic(topic)
 
-    def write(self, topic, cdr_bytes, log_time_ns, publish_time_ns=None):
+    def write(self, topic: str, cdr_bytes: mcap_records.BytesLike, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
         """
         Append one serialized message.
 
@@ -317,7 +328,7 @@ class BagWriter:
             if self._closed:
                 self._check_open()
             entry = self._topics[topic]
-            current = self._file
+            current = self._current()
             if self._splits:
                 if current.start_ns is not None and (
                         (self.max_bag_size_bytes
@@ -326,7 +337,7 @@ class BagWriter:
                             and log_time_ns - current.start_ns >= self.max_bag_duration_ns)):
                     # Split before this message, so that the last file is never empty.
                     self._split()
-                    current = self._file
+                    current = self._current()
             chunk_start = current.chunk_start_ns
             if (chunk_start is not None and self.chunk_max_age_ns
                     and log_time_ns - chunk_start >= self.chunk_max_age_ns):
@@ -341,7 +352,7 @@ class BagWriter:
             if self._splits and (current.start_ns is None or log_time_ns < current.start_ns):
                 current.start_ns = log_time_ns
 
-    def flush_stale(self, now_ns=None):
+    def flush_stale(self, now_ns: int | None = None) -> None:
         """
         Write the chunk being filled if its first message is older than ``chunk_max_age_s``.
 
@@ -353,17 +364,18 @@ class BagWriter:
         with self._lock:
             if self._closed or not self.chunk_max_age_ns:
                 return
-            start = self._file.chunk_start_ns
+            current = self._current()
+            start = current.chunk_start_ns
             if start is not None and now_ns - start >= self.chunk_max_age_ns:
-                self._file.flush()
+                current.flush()
 
-    def flush(self):
+    def flush(self) -> None:
         """Write the chunk being filled now (costs compression ratio if done often)."""
         with self._lock:
             if not self._closed:
-                self._file.flush()
+                self._current().flush()
 
-    def close(self):
+    def close(self) -> None:
         """
         Finish the current file (summary section), write ``metadata.yaml``, drop the lock.
 
@@ -383,25 +395,33 @@ class BagWriter:
                 # that it needs `bag recover`.
                 self._lock_file.release(remove=finalised)
 
-    def __enter__(self):
+    def __enter__(self) -> 'BagWriter':
         """Return the writer (context manager use)."""
         return self
 
-    def __exit__(self, *exc_info):
+    def __exit__(self, *exc_info: object) -> None:
         """Close the writer."""
         self.close()
 
     # -- internals --------------------------------------------------------------------------
-    def _check_open(self):
+    def _check_open(self) -> None:
         if self._closed:
             raise ValueError('bag writer for {} is closed'.format(self.bag_dir))
 
-    def _info(self):
+    def _current(self) -> _File:
+        # The file being written: none only after a split that failed (finishing a file or
+        # opening the next raised), when nothing more can be written.
+        if self._file is None:
+            raise ValueError('bag writer for {}: no file open (a split failed); the bag '
+                             'needs `bag recover`'.format(self.bag_dir))
+        return self._file
+
+    def _info(self) -> dict[str, Any]:
         files = list(self._closed_files)
         topics = [(t.topic_metadata(), t.count) for t in self._topics.values()]
         return bag_information(files, topics, self.custom_data)
 
-    def _open_file(self):
+    def _open_file(self) -> None:
         index = len(self._closed_files)
         path = os.path.join(self.bag_dir, '{}_{}.mcap'.format(self._name, index))
         self._file = _File(path, self.compression, self.chunk_size_bytes)
@@ -411,8 +431,8 @@ class BagWriter:
         for topic in self._topics.values():
             self._file.add_topic(topic)
 
-    def _finish_file(self):
-        current = self._file
+    def _finish_file(self) -> None:
+        current = self._current()
         self._file = None
         self._closed_files.append(current.info())
         info = self._info()
@@ -422,7 +442,7 @@ class BagWriter:
         current.writer.finish()
         current.stream.close()
 
-    def _split(self):
+    def _split(self) -> None:
         self._finish_file()
         self._open_file()
 

@@ -12,24 +12,33 @@ has reached the command) and its ``drive_state``.  The settle detection and the 
 own in ``calibrate``; the stack's in the tests), one thread, bounded waits.
 """
 
+from collections.abc import Callable
+from collections.abc import Mapping
 import dataclasses
+import functools
 import math
 import time
+from typing import Any
 
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.control.gravity_calibration import approach_sequence
 from exo_pneumatic.control.gravity_calibration import CalibrationError
 from exo_pneumatic.control.gravity_calibration import fit_gravity
+from exo_pneumatic.control.gravity_calibration import GravityFit
+from exo_pneumatic.control.gravity_calibration import RestSample
 from exo_pneumatic.control.gravity_calibration import set_points
 from exo_pneumatic.control.gravity_calibration import SettleConfig
 from exo_pneumatic.control.gravity_calibration import SettleDetector
 from exo_pneumatic.model.chamber import torque_at_pressures_nm
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.qos import COMMAND_QOS
-from exo_pneumatic.ros.qos import LATCHED_QOS
-from exo_pneumatic.ros.qos import SENSOR_QOS
+from exo_pneumatic.model.geometry import DriveGeometry
+from exo_pneumatic.model.joints import JointSpec
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.qos import COMMAND_QOS
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.runtime.qos import SENSOR_QOS
+from exo_pneumatic.wire import topics
+from rclpy.executors import Executor
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
@@ -48,6 +57,20 @@ COMMAND_REPEAT_S = 0.5
 
 SET_POSITION_REACHED_RAD = 1e-4
 """The drive's set position counts as at the command within this distance, rad."""
+
+TRANSIENT_HOLD_S = 2.0
+"""A drive that holds on its inputs (stale, the valve link settling) resumes by itself: the
+calibrator waits this long (measurement time) for it, restarting the set point's settle,
+before it gives up, s.  A fault, a degradation or a conflict ends the calibration at once."""
+
+TRANSIENT_HOLD_WORDS = ('stale', 'settling', 'retrying', 'waiting')
+"""Hold reasons a drive leaves by itself: a busy PC or a lossy link, not a fault."""
+
+
+def transient_hold(state: str) -> bool:
+    """Return True if ``state`` is a hold the drive leaves by itself (see above)."""
+    return (state.startswith('hold: ') and not state.startswith('hold: fault')
+            and 'conflict' not in state and any(w in state for w in TRANSIENT_HOLD_WORDS))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,8 +110,8 @@ class JointResult:
     """
 
     joint: str
-    samples: list = dataclasses.field(default_factory=list)
-    fit: object = None
+    samples: list[tuple[float, float, RestSample]] = dataclasses.field(default_factory=list)
+    fit: GravityFit | None = None
     sim_s: float = 0.0
     wall_s: float = 0.0
 
@@ -105,22 +128,26 @@ class Calibrator(Node):
     :param kwargs: passed to :class:`rclpy.node.Node` (``context``).
     """
 
-    def __init__(self, specs, geometries, plan=CalibrationPlan(), log=print, **kwargs):
+    def __init__(self, specs: Mapping[str, JointSpec], geometries: Mapping[str, DriveGeometry],
+                 plan: CalibrationPlan = CalibrationPlan(),
+                 log: Callable[[str], object] = print, **kwargs: Any) -> None:
         super().__init__('exo_calibrate', **kwargs)
         self.specs = dict(specs)
         self.geometries = dict(geometries)
         self.plan = plan
         self.log = log
-        self.executor = None
-        self.mode = None
-        self.time_s = None
-        self._js_wall = None
-        self.position = {}
-        self.torque = {}
-        self._pressure = {joint: [None, None] for joint in self.specs}
-        self.set_position = {}
-        self.drive_state = {}
-        self._detector = None
+        # self.executor is rclpy's Node.executor (None until run() sets it)
+        self.mode: str | None = None
+        self.time_s: float | None = None  # the last /joint_states stamp, s
+        self._js_wall: float | None = None
+        self.position: dict[str, float] = {}
+        self.torque: dict[str, float] = {}
+        self._pressure: dict[str, list[float | None]] = {
+            joint: [None, None] for joint in self.specs}
+        self.set_position: dict[str, float] = {}
+        self.drive_state: dict[str, str] = {}
+        # while a joint is held: (joint, its target, rad, the detector of its rest)
+        self._detector: tuple[str, float, SettleDetector] | None = None
         self._pub_command = self.create_publisher(JointState, topics.JOINT_COMMAND, COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
                                  SENSOR_QOS)
@@ -129,29 +156,32 @@ class Calibrator(Node):
             for line in (0, 1):
                 self.create_subscription(
                     FluidPressure, topics.joint_topic(joint, 'pressure_' + 'ab'[line]),
-                    lambda msg, joint=joint, line=line: self._on_pressure(joint, line, msg),
-                    SENSOR_QOS)
+                    functools.partial(self._on_pressure, joint, line), SENSOR_QOS)
             self.create_subscription(
                 Float64, topics.joint_topic(joint, 'set_position'),
-                lambda msg, joint=joint: self.set_position.__setitem__(joint, msg.data),
-                SENSOR_QOS)
+                functools.partial(self._on_set_position, joint), SENSOR_QOS)
             self.create_subscription(
                 String, topics.joint_topic(joint, 'drive_state'),
-                lambda msg, joint=joint: self.drive_state.__setitem__(joint, msg.data),
-                LATCHED_QOS)
+                functools.partial(self._on_drive_state, joint), LATCHED_QOS)
         self._mode_clients = {
             mode: self.create_client(Trigger, topics.set_mode_service(mode))
             for mode in (PATIENT_IN_CHARGE, ROBOT_IN_CHARGE)}
 
     # -- inputs -----------------------------------------------------------------------------
 
-    def _on_mode(self, msg):
+    def _on_mode(self, msg: String) -> None:
         self.mode = msg.data
 
-    def _on_pressure(self, joint, line, msg):
+    def _on_set_position(self, joint: str, msg: Float64) -> None:
+        self.set_position[joint] = msg.data
+
+    def _on_drive_state(self, joint: str, msg: String) -> None:
+        self.drive_state[joint] = msg.data
+
+    def _on_pressure(self, joint: str, line: int, msg: FluidPressure) -> None:
         self._pressure[joint][line] = msg.fluid_pressure
 
-    def _on_joint_states(self, msg):
+    def _on_joint_states(self, msg: JointState) -> None:
         stamp = msg.header.stamp
         self.time_s = stamp.sec + 1e-9 * stamp.nanosec
         self._js_wall = time.monotonic()
@@ -171,7 +201,8 @@ class Calibrator(Node):
             if self._detector is not None and self._detector[0] == joint:
                 self._feed(joint)
 
-    def _feed(self, joint):
+    def _feed(self, joint: str) -> None:
+        assert self._detector is not None and self.time_s is not None  # fed while held
         _, target, detector = self._detector
         reached = abs(self.set_position.get(joint, math.nan) - target) <= (
             SET_POSITION_REACHED_RAD)
@@ -180,7 +211,7 @@ class Calibrator(Node):
 
     # -- waiting ----------------------------------------------------------------------------
 
-    def spin_until(self, predicate, timeout_s, what):
+    def spin_until(self, predicate: Callable[[], object], timeout_s: float, what: str) -> bool:
         """
         Spin the executor until ``predicate()`` holds.
 
@@ -199,17 +230,19 @@ class Calibrator(Node):
             if self._js_wall is not None and now - self._js_wall > STREAM_GAP_S:
                 raise CalibrationError('no /joint_states for {:.1f} s while waiting for '
                                        '{}'.format(STREAM_GAP_S, what))
+            assert self.executor is not None  # set by run()
             self.executor.spin_once(timeout_sec=0.05)
         return True
 
-    def wait_for_graph(self):
+    def wait_for_graph(self) -> None:
         """
         Wait for the joint states, the pressures, the mode and the mode manager's services.
 
         :raises CalibrationError: naming what is missing.
         """
         for joint in self.specs:
-            self.spin_until(lambda joint=joint: joint in self.torque, self.plan.graph_wait_s,
+            self.spin_until(functools.partial(self.torque.__contains__, joint),
+                            self.plan.graph_wait_s,
                             'the /joint_states and the pressures of {}'.format(joint))
         self.spin_until(lambda: self.mode is not None, self.plan.graph_wait_s,
                         'the active mode on {} (is the mode manager running?)'.format(
@@ -218,7 +251,7 @@ class Calibrator(Node):
             self.spin_until(client.service_is_ready, self.plan.graph_wait_s,
                             'the service {}'.format(topics.set_mode_service(mode)))
 
-    def switch_mode(self, mode):
+    def switch_mode(self, mode: str) -> None:
         """
         Ask the mode manager for ``mode`` and wait until it is active.
 
@@ -236,15 +269,18 @@ class Calibrator(Node):
         if mode == ROBOT_IN_CHARGE:
             for joint in self.specs:
                 self.spin_until(
-                    lambda joint=joint: self.drive_state.get(joint) == 'ok: ' + mode,
+                    functools.partial(self._drive_is, joint, 'ok: ' + mode),
                     self.plan.graph_wait_s, 'the drive of {} to be "ok: {}" (it is "{}")'.format(
                         joint, mode, self.drive_state.get(joint, 'unknown')))
 
-    def command(self, joint, position_rad):
+    def _drive_is(self, joint: str, state: str) -> bool:
+        return self.drive_state.get(joint) == state
+
+    def command(self, joint: str, position_rad: float) -> None:
         """Publish the robot_in_charge position of ``joint``, rad."""
         self._pub_command.publish(JointState(name=[joint], position=[float(position_rad)]))
 
-    def hold_at(self, joint, target_rad):
+    def hold_at(self, joint: str, target_rad: float) -> RestSample:
         """
         Command ``joint`` to ``target_rad`` and wait until it is at rest there.
 
@@ -260,13 +296,29 @@ class Calibrator(Node):
         target = self.specs[joint].clamp(target_rad)
         self._detector = (joint, target, detector)
         start_s = self.time_s
-        sent = [None]
+        assert start_s is not None  # after wait_for_graph
+        sent: list[float | None] = [None]
+        held_since: list[float | None] = [None]
 
-        def done():
+        def done() -> bool:
+            nonlocal detector
+            assert self.time_s is not None
             state = self.drive_state.get(joint, '')
             if state and state != 'ok: ' + ROBOT_IN_CHARGE:
-                raise CalibrationError('{}: the drive is "{}" (not ok: {})'.format(
-                    joint, state, ROBOT_IN_CHARGE))
+                if not transient_hold(state):
+                    raise CalibrationError('{}: the drive is "{}" (not ok: {})'.format(
+                        joint, state, ROBOT_IN_CHARGE))
+                if held_since[0] is None:
+                    held_since[0] = self.time_s
+                elif self.time_s - held_since[0] > TRANSIENT_HOLD_S:
+                    raise CalibrationError('{}: the drive has been "{}" for {:.1f} s (not ok: '
+                                           '{})'.format(joint, state, TRANSIENT_HOLD_S,
+                                                        ROBOT_IN_CHARGE))
+                # Held: the rest so far is not the drive's; settle afresh once it runs.
+                detector = SettleDetector(config)
+                self._detector = (joint, target, detector)
+                return False
+            held_since[0] = None
             if sent[0] is None or self.time_s - sent[0] >= COMMAND_REPEAT_S:
                 self.command(joint, target)
                 sent[0] = self.time_s
@@ -290,11 +342,12 @@ class Calibrator(Node):
                             '{} to settle at {:.3f} rad'.format(joint, target))
         finally:
             self._detector = None
+        assert detector.rest is not None  # spin_until returned: done() saw it
         return detector.rest
 
     # -- the procedure ----------------------------------------------------------------------
 
-    def calibrate_joint(self, joint):
+    def calibrate_joint(self, joint: str) -> JointResult:
         """
         Sample one joint at its set points, from both sides, and fit it.
 
@@ -317,6 +370,7 @@ class Calibrator(Node):
             self.log('calibrate: {} set {:+.3f} rad from {:+.3f}: at {:+.4f} rad, {:+.4f} N m '
                      '(settled in {:.1f} s)'.format(joint, point, via, rest.position_rad,
                                                     rest.torque_nm, rest.settle_time_s))
+        assert self.time_s is not None and start_s is not None
         result.sim_s = self.time_s - start_s
         result.wall_s = time.monotonic() - wall
         result.fit = fit_gravity([s[2].position_rad for s in result.samples],
@@ -324,7 +378,7 @@ class Calibrator(Node):
                                  max_residual_nm=plan.max_residual_nm)
         return result
 
-    def run(self, executor):
+    def run(self, executor: Executor) -> dict[str, JointResult]:
         """
         Calibrate every joint, then put the arm back where it was, in the mode it was in.
 
@@ -336,7 +390,7 @@ class Calibrator(Node):
         self.wait_for_graph()
         start_mode = self.mode
         start = {joint: self.position[joint] for joint in self.specs}
-        results = {}
+        results: dict[str, JointResult] = {}
         try:
             self.switch_mode(ROBOT_IN_CHARGE)
             for joint in self.specs:
@@ -351,7 +405,7 @@ class Calibrator(Node):
         self.restore(start, start_mode)
         return results
 
-    def restore(self, start, mode, move=True):
+    def restore(self, start: Mapping[str, float], mode: str | None, move: bool = True) -> None:
         """
         Command every joint back to its start position, then ask for the start mode.
 

@@ -41,9 +41,12 @@ from __future__ import annotations
 from collections.abc import Iterable
 import dataclasses
 import math
+from typing import NamedTuple
 
 from exo_pneumatic.control.assist import adapt_stiffness
 from exo_pneumatic.control.assist import AssistSettings
+from exo_pneumatic.control.command_path import CommandPath
+from exo_pneumatic.control.command_path import PathSettings
 from exo_pneumatic.model.chamber import closed_pressure_a_pa
 from exo_pneumatic.model.chamber import closed_pressure_b_pa
 from exo_pneumatic.model.chamber import stiffness_at_pressures_nm_per_rad
@@ -68,6 +71,22 @@ COMMANDED_MODES = (ROBOT_IN_CHARGE, ASSIST_AS_NEEDED)
 """The modes whose set position follows the commanded position (the drives move the arm)."""
 ATMOSPHERE_MARGIN_PA = 10e3
 """Atmosphere fills or vents a line only this far from p_atm; beyond: supply or vacuum, Pa."""
+FINEST_TOLERANCE = 0.3
+"""The line that regulates the torque is trimmed to within this share of its tolerance where
+a pulse of the valve that corrects it moves it little enough (see ``_predicted_valve``)."""
+NOISE_TOLERANCE = 6.0
+"""No line is trimmed closer than this many residual noise deviations of its readings."""
+PLANNED_SHARE = 0.5
+"""On an unmeasured path a pulse is planned to take back this share of the error ..."""
+PLANNED_MAX_CYCLES = 20
+"""... for at most this many cycles, at the prior flow (then it waits for its effect)."""
+IN_FLIGHT_FACTOR = 2.0
+"""On an unmeasured path, a line moves at most this many times its prior flow."""
+
+
+SWITCH_RAMP_MAX_LOSS = 0.05
+"""On a link that loses more of the samples than this the torque servo waits for the end of a
+switch ramp (:meth:`DriveController._waits_for_switch_ramp`)."""
 
 
 def _clamp(value: float, low: float, high: float) -> float:
@@ -129,8 +148,21 @@ class DriveSettings:
         transitions move it more slowly), rad/s ...
     :param patient_servo_release_velocity_rad_s: ... stays engaged while it moves faster than
         this ...
+    :param patient_servo_creep_rad: ... or when it has crept this far from the set position
+        (where its chambers were trapped: the trapped air's least stiffness lets a torque
+        within the trims' tolerance move a resting arm), rad ...
+    :param patient_servo_still_rad: ... or while it moves more than this within a linger ...
     :param patient_servo_linger_s: ... and lets go this long after; then the chambers are
         re-trapped where the joint is and the trapped air holds it, valves closed, s.
+    :param velocity_filter_s: the drive filters the measured velocity through a first-order
+        low-pass filter of this time constant before it uses it (a driver's velocity is the
+        difference of quantised, noisy encoder positions), s (0: as measured).
+    :param patient_servo_max_latency_s: the torque servo acts only while every valve command
+        is known to act within this (the command path's upper bound): on a slower path it
+        would limit-cycle, and patient_in_charge holds with the trapped air alone, s.
+    :param patient_servo_switch_latency_s: after a switch from another mode, on a path whose
+        upper bound exceeds this, the servo waits until the lines have ramped down to the
+        patient's reference (the trapped reference holds the arm through the ramp), s.
     """
 
     geometry: DriveGeometry = PAPER_GEOMETRY
@@ -157,9 +189,14 @@ class DriveSettings:
     patient_tolerance_pa: float = 1.5e3
     patient_hold_stiffness_nm_per_rad: float = 3.0
     patient_hold_band_rad: float = 0.02
-    patient_servo_engage_velocity_rad_s: float = 0.05
-    patient_servo_release_velocity_rad_s: float = 0.02
+    patient_servo_engage_velocity_rad_s: float = 0.08
+    patient_servo_release_velocity_rad_s: float = 0.04
+    patient_servo_still_rad: float = 0.005
+    patient_servo_creep_rad: float = 0.03
     patient_servo_linger_s: float = 0.3
+    patient_servo_max_latency_s: float = 0.03
+    patient_servo_switch_latency_s: float = 0.01
+    velocity_filter_s: float = 0.02
 
     def __post_init__(self) -> None:
         if not isinstance(self.geometry, DriveGeometry):
@@ -232,6 +269,22 @@ class DriveOutput:
     reference_torque_nm: float
 
 
+class _Targets(NamedTuple):
+    """The line targets of one cycle, as the mode's own function decided them."""
+
+    reference: LineReference
+    deviation_m: float
+    ref_pa_pa: float
+    ref_pb_pa: float
+    a_open: bool
+    b_open: bool
+    target_pa_pa: float
+    target_pb_pa: float
+    servo_line: int | None
+    band_pa: float
+    torque_line: int | None = None
+
+
 class DriveController:
     """
     One joint's drive: call :meth:`step` every control cycle with fresh, valid measurements.
@@ -267,8 +320,6 @@ class DriveController:
         self._torque_range = (0.0, 0.0)
         self._torque_range_key: tuple[float, float, float, float] | None = None
         self._valves = [CLOSED, CLOSED]
-        self._last_pressure: list[float | None] = [None, None]
-        self._last_valves = [CLOSED, CLOSED]
         self._last_time_s: float | None = None
         self.lost_lines: frozenset[int] = frozenset()
         self.degraded_hold_rad: float | None = None
@@ -278,8 +329,30 @@ class DriveController:
         self._servo_torque_nm: float | None = None
         self._last_velocity: float | None = None
         self._goal_at_resync = False
-        # the patient_in_charge torque servo is engaged until this time (None: disengaged)
+        # the patient_in_charge torque servo is engaged until this time (None: disengaged),
+        # and where the joint was when that time was last pushed on
         self._servo_until_s: float | None = None
+        self._servo_still_rad = 0.0
+        self._filtered_velocity: float | None = None
+        # per line: the direction of the last pulse (+1 filling, -1 emptying) and its end
+        self._pulse_direction = [0, 0]
+        self._pulse_end_s = [-math.inf, -math.inf]
+        self._planned_cycles = [0, 0]  # of a planned pulse, the cycles still to come
+        self._own_path = CommandPath(PathSettings(), settings.geometry.p_atm_pa,
+                                     settings.p_ceil_pa)
+        self.command_path = self._own_path
+        """The command path the valve decisions and the servo take into account: its latency
+        and the flows of the valves it learned.  The drive's own starts with the priors and no
+        latency (commands act when sent); a supervised drive's owner links its fault
+        monitor's, which measures them."""
+        self.servo_blocked: str | None = None
+        """Why the patient_in_charge torque servo may not act now (None: it may)."""
+        # patient_in_charge after another mode, until the reference has reached its target
+        self._switch_ramp = False
+        self.link_loss_share = 0.0
+        """The share of samples lost or incomplete on the link, as the owner measures it
+        (``DriveInputs.sample_loss_share`` of :mod:`exo_pneumatic.control.drive_inputs`)."""
+        self._time_s = 0.0
 
     # -- inputs -----------------------------------------------------------------------------
 
@@ -305,6 +378,8 @@ class DriveController:
             self.assist_stiffness_nm_per_rad = self._assist_bounds()[0]
         if mode == PATIENT_IN_CHARGE and self.mode != PATIENT_IN_CHARGE:
             self._release_servo()
+            # The lines ramp down from the other mode's pressures first (the switch ramp).
+            self._switch_ramp = self.reference is not None
         self.mode = mode
         if mode == PATIENT_IN_CHARGE:
             self.command_rad = None
@@ -345,9 +420,10 @@ class DriveController:
         self._release_servo()
         # The next step differentiates no velocity across the hold.
         self._last_velocity = None
+        self._filtered_velocity = None
         self.acceleration_rad_s2 = 0.0
         self._valves = [CLOSED, CLOSED]
-        self._last_pressure = [None, None]
+        self._planned_cycles = [0, 0]
         return CLOSED, CLOSED
 
     def set_lost_lines(self, lines: Iterable[int]) -> None:
@@ -376,6 +452,10 @@ class DriveController:
         """
         Run one control cycle on valid measurements and return a :class:`DriveOutput`.
 
+        The mode's own function decides the set position and the line targets
+        (:meth:`_patient_targets`, :meth:`_commanded_targets`); :meth:`_command` turns them
+        into valve codes.  With one line lost, :meth:`_step_degraded` runs instead.
+
         :param time_s: time of the measurement (the joint state's stamp), s.
         :param position_rad: joint angle, rad.
         :param velocity_rad_s: joint velocity, rad/s.
@@ -387,115 +467,192 @@ class DriveController:
         last = self._last_time_s
         if last is not None and time_s > last:
             dt = min(time_s - last, 10.0 * dt)
+        elif last is not None and time_s < last:
+            # A new time base (a restarted plant or driver): no pulse of the old one waits.
+            self._pulse_end_s = [-math.inf, -math.inf]
+            self._planned_cycles = [0, 0]
+            self._release_servo()
         self._last_time_s = time_s
+        self._time_s = time_s
+        velocity_rad_s = self._filter_velocity(velocity_rad_s, dt)
         self._filter_acceleration(velocity_rad_s, dt)
         if len(self.lost_lines) == 1:
             return self._step_degraded(position_rad, pa_pa, pb_pa)
-
-        mode = self.mode
-        servo_was_engaged = self._servo_until_s is not None
-        patient = mode == PATIENT_IN_CHARGE and self._servo_engaged(time_s, velocity_rad_s)
-        ref = self.reference
-        if ref is None:
-            ref = self._resync(position_rad, pa_pa, pb_pa)
-            if self._goal_at_resync:
-                self.robot_goal_rad = self.set_position_rad
-                self._goal_at_resync = False
-        elif mode == PATIENT_IN_CHARGE:
-            if (abs(position_rad - self.set_position_rad) > s.follow_threshold_rad
-                    or servo_was_engaged and not patient):
-                # Moved on, or the servo lets go: re-trap where the joint is (bumpless).
-                ref = self._resync(position_rad, pa_pa, pb_pa)
+        if self.mode == PATIENT_IN_CHARGE:
+            targets = self._patient_targets(time_s, position_rad, velocity_rad_s, pa_pa, pb_pa,
+                                            dt)
         else:
-            self._advance_set_position(dt)
-        if mode == ASSIST_AS_NEEDED:
-            error = 0.0 if self.command_rad is None else self.command_rad - position_rad
-            self.assist_stiffness_nm_per_rad = adapt_stiffness(
-                self.assist_stiffness_nm_per_rad, error, dt, s.assist, *self._assist_bounds())
+            targets = self._commanded_targets(position_rad, velocity_rad_s, pa_pa, pb_pa, dt)
+        return self._command(targets, time_s, position_rad, pa_pa, pb_pa)
 
+    def _reference_or_resync(self, position_rad: float, pa_pa: float,
+                             pb_pa: float) -> tuple[LineReference, bool]:
+        """Return the reference (re-trapped where the joint is if there is none) and if new."""
+        ref = self.reference
+        if ref is not None:
+            return ref, False
+        ref = self._resync(position_rad, pa_pa, pb_pa)
+        if self._goal_at_resync:
+            self.robot_goal_rad = self.set_position_rad
+            self._goal_at_resync = False
+        return ref, True
+
+    def _ramped(self, ref: LineReference, dt: float) -> LineReference:
+        """Return ``ref`` moved towards the mode's target reference by one cycle's ramp."""
         target = self._target_reference()
         if ref is not target:
             ref = self._ramp_reference(ref, target, dt)
+        return ref
 
-        geometry = s.geometry
-        set_position = self.set_position_rad
-        x = (position_rad - set_position) * geometry.reel_radius_m
-        geom = self._geometry_at_set
-        ref_a_open = ref.a_open
-        ref_b_open = ref.b_open
-        p_atm = geometry.p_atm_pa
-        tolerance = s.tolerance_pa
-        c = geom.torque_per_pa
+    def _patient_targets(self, time_s: float, position_rad: float, velocity_rad_s: float,
+                         pa_pa: float, pb_pa: float, dt: float) -> _Targets:
+        """
+        patient_in_charge: the least stiffness, gravity compensated; the torque servo.
+
+        The set position follows the patient (re-trapped beyond ``follow_threshold_rad``, or
+        when the servo lets go); while the joint moves, the higher line servoes the torque
+        of :meth:`transparent_torque_nm` against the measured lower line.
+        """
+        s = self.settings
+        servo_was_engaged = self._servo_until_s is not None
+        engaged = self._servo_engaged(time_s, position_rad, velocity_rad_s)
+        ref, fresh = self._reference_or_resync(position_rad, pa_pa, pb_pa)
+        if not fresh and (abs(position_rad - self.set_position_rad) > s.follow_threshold_rad
+                          or servo_was_engaged and not engaged):
+            # Moved on, or the servo lets go: re-trap where the joint is (bumpless).
+            ref = self._resync(position_rad, pa_pa, pb_pa)
+        ref = self._ramped(ref, dt)
+        lines = self._reference_lines(ref, position_rad, pa_pa, pb_pa, 0.0)
+        if not engaged:
+            return self._torque_first(lines, pa_pa, pb_pa, s.tolerance_pa)
+        c = self._geometry_at_set.torque_per_pa
+        servo = self._servo_torque(position_rad, velocity_rad_s, pa_pa, pb_pa, dt) / c
+        floor, ceil, tolerance = s.p_floor_pa, s.p_ceil_pa, s.tolerance_pa
+        target_pa, target_pb = lines.target_pa_pa, lines.target_pb_pa
         servo_line = None
-        servo = 0.0
-        if patient:
-            servo = self._servo_torque(position_rad, velocity_rad_s, pa_pa, pb_pa, dt) / c
-        floor = s.p_floor_pa
-        ceil = s.p_ceil_pa
-        damping_pa = 0.0
-        if mode == ROBOT_IN_CHARGE and s.robot_damping_nms_per_rad > 0.0:
-            damping_pa = 0.5 * s.robot_damping_nms_per_rad * velocity_rad_s / geom.torque_per_pa
-        # The reference pressures at the current deviation (eq. 6, 9); an open line: p_atm.
-        ref_pa = p_atm if ref_a_open else closed_pressure_a_pa(ref.pa0_pa, x, geom) + damping_pa
-        ref_pb = p_atm if ref_b_open else closed_pressure_b_pa(ref.pb0_pa, x, geom) - damping_pa
-        # A line due to open vents only once it has reached atmosphere: opening it earlier
-        # would step the torque while the other line still lags its target.
-        a_open = ref_a_open and (ref_b_open or abs(pa_pa - p_atm) <= tolerance)
-        b_open = ref_b_open and (ref_a_open or abs(pb_pa - p_atm) <= tolerance)
-        target_pa = math.nan if a_open else _clamp(ref_pa, floor, ceil)
-        target_pb = math.nan if b_open else _clamp(ref_pb, floor, ceil)
-        if not a_open and not b_open:
-            # Torque first: the higher line regulates the pressure difference (the torque,
-            # eq. 2) against the measured lower line, which alone follows its reference (the
-            # stiffness, the sum).  While a line lags (vacuum is slow near the floor) the
-            # torque still holds the arm; the stiffness arrives a little later.
-            difference = ref_pa - ref_pb
-            if patient:
-                # patient_in_charge: the higher line servoes the torque the joint needs to
-                # move freely where it is (gravity at q, friction, inertia), not the trapped
-                # air's torque at this deviation, whose spring the patient would feel.  When
-                # that torque has the other sign than the reference's (near a gravity zero,
-                # the lower line at the floor), the other line servoes it.
-                servo_line = 0 if difference >= 0.0 else 1
-                if servo_line == 0 and pb_pa + servo < floor + tolerance:
-                    servo_line = 1
-                elif servo_line == 1 and pa_pa - servo < floor + tolerance:
-                    servo_line = 0
-                if servo_line == 0:
-                    target_pa = _clamp(pb_pa + servo, floor, ceil)
-                else:
-                    target_pb = _clamp(pa_pa - servo, floor, ceil)
-            elif difference >= 0.0:
-                target_pa = _clamp(pb_pa + difference, floor, ceil)
+        if not lines.a_open and not lines.b_open:
+            # The higher line servoes the torque the joint needs to move freely where it is
+            # (gravity at q, friction, inertia), not the trapped air's torque at this
+            # deviation, whose spring the patient would feel.  When that torque has the other
+            # sign than the reference's (near a gravity zero, the lower line at the floor),
+            # the other line servoes it.
+            difference = lines.ref_pa_pa - lines.ref_pb_pa
+            servo_line = 0 if difference >= 0.0 else 1
+            if servo_line == 0 and pb_pa + servo < floor + tolerance:
+                servo_line = 1
+            elif servo_line == 1 and pa_pa - servo < floor + tolerance:
+                servo_line = 0
+            if servo_line == 0:
+                target_pa = _clamp(pb_pa + servo, floor, ceil)
             else:
-                target_pb = _clamp(pa_pa - difference, floor, ceil)
-        elif patient and a_open != b_open:
+                target_pb = _clamp(pa_pa - servo, floor, ceil)
+        elif lines.a_open != lines.b_open:
             # One line at atmosphere: the closed one servoes the torque against it.
-            if a_open:
+            if lines.a_open:
                 target_pb = _clamp(pa_pa - servo, floor, ceil)
             else:
                 target_pa = _clamp(pb_pa + servo, floor, ceil)
-        band = s.patient_tolerance_pa if patient else tolerance
-        valve_a = self._line_valve(0, a_open, target_pa, pa_pa, band)
-        valve_b = self._line_valve(1, b_open, target_pb, pb_pa, band)
-        if patient and servo_line is not None and valve_a != CLOSED and valve_b != CLOSED:
+        return lines._replace(target_pa_pa=target_pa, target_pb_pa=target_pb,
+                              servo_line=servo_line, band_pa=s.patient_tolerance_pa,
+                              torque_line=servo_line)
+
+    def _commanded_targets(self, position_rad: float, velocity_rad_s: float, pa_pa: float,
+                           pb_pa: float, dt: float) -> _Targets:
+        """
+        robot_in_charge and assist_as_needed: a stiff spring at a set position that moves.
+
+        The set position moves towards the commanded position at a bounded speed
+        (:meth:`_advance_set_position`); assist_as_needed adapts its stiffness to the
+        tracking error first; robot_in_charge adds its damping to the reference pressures.
+        """
+        s = self.settings
+        ref, fresh = self._reference_or_resync(position_rad, pa_pa, pb_pa)
+        if not fresh:
+            self._advance_set_position(dt)
+        if self.mode == ASSIST_AS_NEEDED:
+            error = 0.0 if self.command_rad is None else self.command_rad - position_rad
+            self.assist_stiffness_nm_per_rad = adapt_stiffness(
+                self.assist_stiffness_nm_per_rad, error, dt, s.assist, *self._assist_bounds())
+        ref = self._ramped(ref, dt)
+        damping_pa = 0.0
+        if self.mode == ROBOT_IN_CHARGE and s.robot_damping_nms_per_rad > 0.0:
+            damping_pa = (0.5 * s.robot_damping_nms_per_rad * velocity_rad_s
+                          / self._geometry_at_set.torque_per_pa)
+        lines = self._reference_lines(ref, position_rad, pa_pa, pb_pa, damping_pa)
+        return self._torque_first(lines, pa_pa, pb_pa, s.tolerance_pa)
+
+    def _reference_lines(self, ref: LineReference, position_rad: float, pa_pa: float,
+                         pb_pa: float, damping_pa: float) -> _Targets:
+        """Return the reference's pressures at the current deviation (eq. 6, 9) as targets."""
+        s = self.settings
+        geometry = s.geometry
+        x = (position_rad - self.set_position_rad) * geometry.reel_radius_m
+        geom = self._geometry_at_set
+        p_atm = geometry.p_atm_pa
+        tolerance = s.tolerance_pa
+        # The reference pressures at the current deviation (eq. 6, 9); an open line: p_atm.
+        ref_pa = p_atm if ref.a_open else closed_pressure_a_pa(ref.pa0_pa, x, geom) + damping_pa
+        ref_pb = p_atm if ref.b_open else closed_pressure_b_pa(ref.pb0_pa, x, geom) - damping_pa
+        # A line due to open vents only once it has reached atmosphere: opening it earlier
+        # would step the torque while the other line still lags its target.
+        a_open = ref.a_open and (ref.b_open or abs(pa_pa - p_atm) <= tolerance)
+        b_open = ref.b_open and (ref.a_open or abs(pb_pa - p_atm) <= tolerance)
+        floor, ceil = s.p_floor_pa, s.p_ceil_pa
+        target_pa = math.nan if a_open else _clamp(ref_pa, floor, ceil)
+        target_pb = math.nan if b_open else _clamp(ref_pb, floor, ceil)
+        return _Targets(ref, x, ref_pa, ref_pb, a_open, b_open, target_pa, target_pb, None,
+                        tolerance)
+
+    def _torque_first(self, lines: _Targets, pa_pa: float, pb_pa: float,
+                      band_pa: float) -> _Targets:
+        """
+        Torque first: the higher line regulates the pressure difference (the torque, eq. 2).
+
+        Against the measured lower line, which alone follows its reference (the stiffness,
+        the sum).  While a line lags (vacuum is slow near the floor) the torque still holds
+        the arm; the stiffness arrives a little later.
+        """
+        if lines.a_open or lines.b_open:
+            return lines._replace(band_pa=band_pa)
+        s = self.settings
+        floor, ceil = s.p_floor_pa, s.p_ceil_pa
+        difference = lines.ref_pa_pa - lines.ref_pb_pa
+        if difference >= 0.0:
+            return lines._replace(target_pa_pa=_clamp(pb_pa + difference, floor, ceil),
+                                  band_pa=band_pa, torque_line=0)
+        return lines._replace(target_pb_pa=_clamp(pa_pa - difference, floor, ceil),
+                              band_pa=band_pa, torque_line=1)
+
+    def _command(self, targets: _Targets, time_s: float, position_rad: float, pa_pa: float,
+                 pb_pa: float) -> DriveOutput:
+        """Return the valve codes that bring both lines to their targets, and the output."""
+        band = targets.band_pa
+        fine = targets.torque_line
+        valve_a = self._line_valve(0, targets.a_open, targets.target_pa_pa, pa_pa, band,
+                                   fine == 0)
+        valve_b = self._line_valve(1, targets.b_open, targets.target_pb_pa, pb_pa, band,
+                                   fine == 1)
+        servo_line = targets.servo_line
+        if servo_line is not None and valve_a != CLOSED and valve_b != CLOSED:
             # One pulse per cycle: the stiffness line waits while the torque line moves, else
             # two pulses in one cycle would add up to a torque step.
             if servo_line == 0:
                 valve_b = self._valves[1] = CLOSED
             else:
                 valve_a = self._valves[0] = CLOSED
-
+        geom = self._geometry_at_set
+        ref = targets.reference
         # torque_at_pressures_nm rejects negative pressures, so the stiffness below needs no
         # clamp at 0.
         effort = torque_at_pressures_nm(pa_pa, pb_pa, geom)
-        stiffness = stiffness_at_pressures_nm_per_rad(pa_pa, pb_pa, x, geom, a_open, b_open)
-        if mode != PATIENT_IN_CHARGE and self.command_rad is not None:
+        stiffness = stiffness_at_pressures_nm_per_rad(pa_pa, pb_pa, targets.deviation_m, geom,
+                                                      targets.a_open, targets.b_open)
+        if self.mode != PATIENT_IN_CHARGE and self.command_rad is not None:
             tracking = self.command_rad - position_rad
         else:
             tracking = math.nan
-        return DriveOutput(valve_a, valve_b, effort, stiffness, target_pa, target_pb,
-                           set_position, tracking,
+        return DriveOutput(valve_a, valve_b, effort, stiffness, targets.target_pa_pa,
+                           targets.target_pb_pa, self.set_position_rad, tracking,
                            (ref.pa0_pa - ref.pb0_pa) * geom.torque_per_pa)
 
     def _step_degraded(self, position_rad: float, pa_pa: float, pb_pa: float) -> DriveOutput:
@@ -583,33 +740,88 @@ class DriveController:
         self._servo_torque_nm = current
         return current
 
-    def _servo_engaged(self, time_s: float, velocity_rad_s: float) -> bool:
+    def _servo_engaged(self, time_s: float, position_rad: float,
+                       velocity_rad_s: float) -> bool:
         """
         Return whether the patient_in_charge torque servo acts this cycle.
 
-        It engages when the joint moves (``patient_servo_engage_velocity_rad_s``), stays
-        engaged while it moves (``patient_servo_release_velocity_rad_s``) and lets go
-        ``patient_servo_linger_s`` after the motion stopped; at rest the trapped air holds
-        the arm with the valves closed, which no delay or loss on the command path can
-        upset.  Engaging starts from the measured torque (:meth:`_servo_torque`).
+        It engages when the joint moves (``patient_servo_engage_velocity_rad_s``), or has
+        crept ``patient_servo_creep_rad`` from where its chambers were trapped, stays
+        engaged while it moves (faster than ``patient_servo_release_velocity_rad_s``, or by
+        more than ``patient_servo_still_rad`` within a linger: a slow creep the encoder's
+        noise would hide in the velocity) and lets go ``patient_servo_linger_s`` after the
+        joint stood still; at rest the trapped air holds the arm with the valves closed,
+        which no delay or loss on the command path can upset.  Engaging starts from the
+        measured torque (:meth:`_servo_torque`).
         """
         s = self.settings
+        self.servo_blocked = self._servo_blocked()
+        if self.servo_blocked is not None or self._waits_for_switch_ramp():
+            self._release_servo()
+            return False
         until = self._servo_until_s
         speed = abs(velocity_rad_s)
-        if speed > s.patient_servo_engage_velocity_rad_s or (
-                until is not None and speed > s.patient_servo_release_velocity_rad_s):
+        creep = until is None and (abs(position_rad - self.set_position_rad)
+                                   > s.patient_servo_creep_rad)
+        if speed > s.patient_servo_engage_velocity_rad_s or creep or until is not None and (
+                speed > s.patient_servo_release_velocity_rad_s
+                or abs(position_rad - self._servo_still_rad) > s.patient_servo_still_rad):
             self._servo_until_s = time_s + s.patient_servo_linger_s
+            self._servo_still_rad = position_rad
             return True
         if until is not None and time_s < until:
             return True
         self._release_servo()
         return False
 
+    def _waits_for_switch_ramp(self) -> bool:
+        """
+        Return whether the servo waits for the end of a switch ramp (a late or lossy path).
+
+        After a switch from another mode the lines fall at the ramp rate; on a path later than
+        ``patient_servo_switch_latency_s``, or a link that loses more than
+        :data:`SWITCH_RAMP_MAX_LOSS` of the samples, the torque line, a path behind the other,
+        errs one way all along, and a servo engaged by the motion that starts would follow it
+        off.
+        """
+        if not self._switch_ramp:
+            return False
+        if self.link_loss_share > SWITCH_RAMP_MAX_LOSS:
+            return True  # each lost sample holds a pulse a cycle longer: a late path too
+        path = self.command_path
+        return (path is not self._own_path
+                and path.estimate.high_s > self.settings.patient_servo_switch_latency_s)
+
+    def _servo_blocked(self) -> str | None:
+        """Return why the command path keeps the torque servo off, or None."""
+        path = self.command_path
+        if path is self._own_path:
+            return None  # nobody measures the path: the commands are taken to act when sent
+        estimate = path.estimate
+        limit = self.settings.patient_servo_max_latency_s
+        if estimate.high_s <= limit:
+            return None
+        if not estimate.measured and estimate.source != 'told':
+            return 'the command path is not measured yet'
+        return ('the command path takes up to {:.0f} ms (the torque servo serves {:.0f} ms): '
+                'the trapped air holds the joint'.format(1e3 * estimate.high_s, 1e3 * limit))
+
     def _release_servo(self) -> None:
         """Forget the torque servo's state: it engages afresh from the measured torque."""
         self._servo_until_s = None
         self._servo_torque_nm = None
         self.hold_anchor_rad = None
+
+    def _filter_velocity(self, velocity_rad_s: float, dt: float) -> float:
+        """Return the measured velocity through the drive's low-pass filter (if any)."""
+        tau = self.settings.velocity_filter_s
+        filtered = self._filtered_velocity
+        if tau <= 0.0 or filtered is None:
+            self._filtered_velocity = velocity_rad_s
+            return velocity_rad_s
+        filtered += dt / (tau + dt) * (velocity_rad_s - filtered)
+        self._filtered_velocity = filtered
+        return filtered
 
     def _filter_acceleration(self, velocity_rad_s: float, dt: float) -> None:
         """Differentiate the measured velocity through a first-order low-pass filter."""
@@ -699,6 +911,7 @@ class DriveController:
             allowed = min(allowed, largest * s.max_torque_step_nm / (c * abs(da - db)))
         if largest <= allowed:
             self.reference = target
+            self._switch_ramp = False
             return target
         f = allowed / largest
         pa0 = ref.pa0_pa + f * da
@@ -710,47 +923,146 @@ class DriveController:
                                        b_open, p_atm if b_open else pb0)
         return self.reference
 
-    def _line_valve(self, line: int, is_open: bool, target_pa: float, measured_pa: float,
-                    tolerance_pa: float) -> int:
-        """Return the valve code that brings ``line`` to its reference (bang-bang, trapping)."""
+    def _fill_empty(self, target_pa: float) -> tuple[int, int]:
+        """
+        Return the codes that fill and empty a line towards ``target_pa``.
+
+        Atmosphere is free air, but it fills a line only up to p_atm - margin and vents it only
+        down to p_atm + margin: beyond, supply or vacuum takes over at once.
+        """
+        p_atm = self.settings.geometry.p_atm_pa
+        margin = ATMOSPHERE_MARGIN_PA
+        return (ATMOSPHERE if target_pa < p_atm - margin else SUPPLY,
+                ATMOSPHERE if target_pa > p_atm + margin else VACUUM)
+
+    def _predicted_valve(self, line: int, is_open: bool, target_pa: float, measured_pa: float,
+                         tolerance_pa: float, path: CommandPath,
+                         fine: bool = False) -> tuple[int, float]:
+        """
+        Return the valve code of a line, and the pressure it was decided on.
+
+        The decision is taken on the pressure the line will have when this command acts: the
+        measured one plus what the commands in flight will still do.  A valve stays open
+        while one more cycle of it brings the line closer to its target (the error exceeds
+        half of what a cycle moves it), and opens when the error exceeds the tolerance; but
+        a pulse that would answer one the other way within the latency and two cycles also
+        has to bring the line closer (no limit cycle of opposite pulses, whatever the
+        latency), while an overshoot the other valve's smaller step can take back is allowed.
+        """
         s = self.settings
-        p_atm = s.geometry.p_atm_pa
-        current = self._valves[line]
-        last = self._last_pressure[line]
-        rate = 0.0
-        if last is not None and self._last_valves[line] == current:
-            rate = measured_pa - last
-        self._last_pressure[line] = measured_pa
-        self._last_valves[line] = current
+        pressure = measured_pa + path.in_flight_pa(line, self._time_s, measured_pa)
         if is_open:
-            code = ATMOSPHERE
+            return ATMOSPHERE, pressure
+        current = self._valves[line]
+        error = target_pa - pressure
+        # Trimming within the readings' noise only chatters (and hides a leak's drift from
+        # the monitor): no line is held closer than NOISE_TOLERANCE residual deviations.
+        noise = NOISE_TOLERANCE * path.noise_pa(line)
+        tolerance_pa = max(tolerance_pa, noise)
+        finest = max(FINEST_TOLERANCE * tolerance_pa, noise) if fine else tolerance_pa
+        if current == CLOSED and abs(error) <= finest:
+            return CLOSED, pressure  # on target: no valve to weigh
+        fill, empty = self._fill_empty(target_pa)
+        period = s.control_period_s
+        fill_step = max(path.rate_pa_s(line, fill, pressure), 0.0) * period
+        empty_step = max(-path.rate_pa_s(line, empty, pressure), 0.0) * period
+        # The tolerance the torque line can hold is what a pulse of the valve that corrects it
+        # moves the line: where that valve is gentle (a vacuum far below p_atm, the atmosphere
+        # near it), the line is held closer than tolerance_pa, never closer than
+        # FINEST_TOLERANCE of it nor than the noise allows.
+        if fine:
+            step = fill_step if error > 0.0 else empty_step
+            tolerance_pa = min(tolerance_pa, max(finest, 0.6 * step))
+        if path is not self._own_path and not path.estimate.measured:
+            return self._planned_pulse(line, error, tolerance_pa, fill, empty, fill_step,
+                                       empty_step, path.estimate.high_s), pressure
+        band = 0.25 * tolerance_pa
+        if current == fill:
+            if error > max(band, 0.5 * fill_step):
+                return fill, pressure
+        elif current == empty:
+            if -error > max(band, 0.5 * empty_step):
+                return empty, pressure
+        # A pulse the other way only once the last one has surely acted (the path's upper
+        # bound and a cycle): before, what looks like its overshoot may be the jitter of its
+        # timing, and answering it starts a limit cycle.
+        # The stiffness line opens only for a pulse that brings it closer (the error exceeds
+        # half of what a cycle moves it): it may rest a little further off; the torque line
+        # is held to its (finer) tolerance.
+        # (The drive's own path is nobody's measurement: its commands act in their cycle.)
+        high = 0.0 if path is self._own_path else path.estimate.high_s
+        settling = self._time_s - self._pulse_end_s[line] < high + period
+        last = self._pulse_direction[line]
+        if error > max(tolerance_pa, 0.0 if fine else 0.5 * fill_step) and not (
+                settling and last < 0):
+            return fill, pressure
+        if -error > max(tolerance_pa, 0.0 if fine else 0.5 * empty_step) and not (
+                settling and last > 0):
+            return empty, pressure
+        return CLOSED, pressure
+
+    def _planned_pulse(self, line: int, error_pa: float, tolerance_pa: float, fill: int,
+                       empty: int, fill_step_pa: float, empty_step_pa: float,
+                       latency_high_s: float) -> int:
+        """
+        Return the valve code of a line while the command path is not measured.
+
+        Nothing in the readings says yet when a command acts, so the line is not servoed on
+        them.  Further from its target than the commands in flight could move it (the prior
+        flow times :data:`IN_FLIGHT_FACTOR` for the longest latency), the valve stays open.
+        Closer, a pulse is planned from the prior flow to take back :data:`PLANNED_SHARE` of
+        the error (whole cycles, at least one, at most :data:`PLANNED_MAX_CYCLES`), then the
+        line waits for the longest latency before it is weighed again.  The error shrinks
+        by about that share each round, whatever the latency, and never overshoots by more
+        than a prior off by twice.
+        """
+        current = self._valves[line]
+        step = fill_step_pa if error_pa > 0.0 else empty_step_pa
+        # Far from the target a valve stays open: whatever the latency, the commands in flight
+        # cannot move the line further than twice its prior flow for the longest latency.
+        reach = IN_FLIGHT_FACTOR * step * latency_high_s / self.settings.control_period_s
+        if abs(error_pa) > reach + tolerance_pa and step > 0.0:
+            self._planned_cycles[line] = 0
+            return fill if error_pa > 0.0 else empty
+        if current != CLOSED and self._planned_cycles[line] > 0 and (
+                error_pa > 0.0) == (current == fill):
+            self._planned_cycles[line] -= 1
+            return current
+        self._planned_cycles[line] = 0
+        if current != CLOSED or self._time_s - self._pulse_end_s[line] < latency_high_s:
+            return CLOSED  # the pulse is over: wait for it to act
+        if error_pa > tolerance_pa:
+            code, step = fill, fill_step_pa
+        elif -error_pa > tolerance_pa:
+            code, step = empty, empty_step_pa
         else:
-            error = target_pa - measured_pa
-            band = 0.25 * tolerance_pa
-            # Atmosphere is free air, but it fills a line only up to p_atm - margin and vents
-            # it only down to p_atm + margin: beyond, supply or vacuum takes over at once.
-            margin = ATMOSPHERE_MARGIN_PA
-            fill = ATMOSPHERE if target_pa < p_atm - margin else SUPPLY
-            empty = ATMOSPHERE if target_pa > p_atm + margin else VACUUM
-            filling = current == SUPPLY or (
-                current == ATMOSPHERE and measured_pa < p_atm)
-            emptying = current == VACUUM or (
-                current == ATMOSPHERE and measured_pa > p_atm)
-            if filling:
-                # Close when on target, or when the next cycle would overshoot by more.
-                done = error <= band or error <= 0.5 * max(rate, 0.0)
-                code = CLOSED if done else fill
-            elif emptying:
-                done = error >= -band or -error <= 0.5 * max(-rate, 0.0)
-                code = CLOSED if done else empty
-            else:
-                code = CLOSED
-            if code == CLOSED and abs(error) > tolerance_pa:
-                code = fill if error > 0.0 else empty
-        # Hard limits: never feed supply above the ceiling, nor pull vacuum below the floor.
-        if code == SUPPLY and measured_pa >= s.p_ceil_pa:
+            return CLOSED
+        cycles = 1 if step <= 0.0 else int(PLANNED_SHARE * abs(error_pa) / step)
+        self._planned_cycles[line] = min(max(cycles, 1), PLANNED_MAX_CYCLES) - 1
+        return code
+
+    def _line_valve(self, line: int, is_open: bool, target_pa: float, measured_pa: float,
+                    tolerance_pa: float, fine: bool = False) -> int:
+        """
+        Return the valve code that brings ``line`` to its reference (bang-bang, trapping).
+
+        Decided on the pressure the line will have when the command acts, with the flows the
+        :attr:`command_path` has learned (:meth:`_predicted_valve`), then held to the hard
+        limits: never supply at or above the ceiling, never vacuum at or below the floor.
+
+        :param fine: the line that regulates the torque (torque first): held as close as its
+            correcting valve allows, below ``tolerance_pa``.
+        """
+        s = self.settings
+        code, pressure = self._predicted_valve(line, is_open, target_pa, measured_pa,
+                                               tolerance_pa, self.command_path, fine)
+        if code == SUPPLY and max(measured_pa, pressure) >= s.p_ceil_pa:
             code = CLOSED
-        elif code == VACUUM and measured_pa <= s.p_floor_pa:
+        elif code == VACUUM and min(measured_pa, pressure) <= s.p_floor_pa:
             code = CLOSED
+        if code != CLOSED:
+            self._pulse_direction[line] = 1 if (code == SUPPLY or (
+                code == ATMOSPHERE and pressure < s.geometry.p_atm_pa)) else -1
+            self._pulse_end_s[line] = self._time_s
         self._valves[line] = code
         return code

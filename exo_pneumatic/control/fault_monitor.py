@@ -2,15 +2,25 @@
 Per-drive fault detection from what a drive sees each cycle (no ROS).
 
 Every cycle the drive gives the monitor the joint angle and the two measured line pressures,
-and tells it the valve codes it commanded after that sample.  Between two samples the monitor
-knows what the physics allows for each line:
+and tells it the valve codes it commanded after that sample.  The monitor judges each interval
+between two samples by the code that was *in force at the valves* over the whole interval,
+which its :class:`~exo_pneumatic.control.command_path.CommandPath` knows from the plant's or
+driver's echo of the applied valves, or from the command path's measured latency (an interval
+in which the code may have changed is not judged).  What the physics allows for each line:
 
-* a line commanded closed (this cycle and the one before, so a late command does not count)
-  is a closed chamber: ``p V^n`` is constant (eq. 6, 9 generalised), so the model predicts
-  ``p_now = p_prev (V_prev / V_now)^n`` from the measured motion alone.  The *residual*
-  ``p_now - p_pred`` is zero for a tight chamber;
+* a line closed over the interval is a closed chamber: ``p V^n`` is constant (eq. 6, 9
+  generalised), so the model predicts ``p_now = p_prev (V_prev / V_now)^n`` from the measured
+  motion alone.  The *residual* ``p_now - p_pred`` is zero for a tight chamber;
 * a line with a valve open must move towards that valve's reservoir (supply up, vacuum down,
   atmosphere towards ``p_atm``), net of the gas-law change.
+
+A path slower than measured must not read as a fault: without the echo, a fault that the late
+effect of the line's previous command would also explain (a closed line still moving the way
+the valve it had open moves it, an opened valve not yet moving its line) is only reported once
+the line's command has stood ``max_command_latency_s``; with the echo the valves' state is
+known.  The thresholds of the drift and response checks rise with the residual noise measured
+on closed lines (``drift_pa`` to at least 5, ``response_min_pa`` to at least 4 noise standard
+deviations), so a noisier transducer does not read as a leak.
 
 Faults (``Fault.kind``), what they look like, their level and what the drive does
 (``Fault.action``):
@@ -27,9 +37,11 @@ Faults (``Fault.kind``), what they look like, their level and what the drive doe
   than ``response_min_pa`` (valve stuck closed, or its reservoir at the line pressure).
 * ``supply_lost`` / ``vacuum_lost`` (ERROR, degrade): with that valve open the line moved the
   wrong way, or slower than a working supply (vacuum) moves it.
-* ``frozen`` (ERROR, hold): the reading is exactly unchanged for ``freeze_samples`` samples
-  while the gas law predicts ``freeze_min_pa`` of change (the joint moves), or over a whole
-  response window with a valve open.
+* ``frozen`` (ERROR, hold): the reading of a closed line is exactly unchanged for
+  ``freeze_samples`` samples (more on a quantised transducer that repeats by chance, so that a
+  chance run is below :data:`FREEZE_CHANCE`) while the gas law predicts a net
+  ``freeze_min_pa`` of change (the joint moves: more than a few steps of the ADC), or over a
+  whole response window with a valve open.
 * ``jump`` (ERROR, hold): one sample's residual exceeds ``jump_pa`` (4 x that with a valve
   open): no valve moves a line that fast.
 * ``out_of_limits`` (ERROR, hold): a reading outside [floor - margin, ceiling + margin].
@@ -52,6 +64,10 @@ import dataclasses
 import math
 from typing import TYPE_CHECKING
 
+from exo_pneumatic.control.command_path import CommandPath
+from exo_pneumatic.control.command_path import flow_shape
+from exo_pneumatic.control.command_path import InForce
+from exo_pneumatic.control.command_path import PathSettings
 from exo_pneumatic.model import valve_codes as valves
 
 if TYPE_CHECKING:  # the annotations only (drive_control does not import this module)
@@ -73,6 +89,27 @@ reset after reset, must not grow a drive's memory; :attr:`FaultMonitor.event_cou
 _RESERVOIR = {valves.SUPPLY: 'supply', valves.VACUUM: 'vacuum', valves.ATMOSPHERE: 'atmosphere'}
 _LEAK_KEYS = tuple('leak_' + line for line in LINES)
 _NO_LINES: frozenset[int] = frozenset()
+_MAY_BE_ZERO = ('command_latency_s', 'latency_margin_s', 'valve_margin_s')
+REPEAT_PRIOR = 0.25
+"""How often a line's readings are taken to repeat until measured (a quantised transducer)."""
+REPEAT_SMOOTHING = 0.02
+"""Weight of a closed interval in a line's measured repeat rate (counted when a run ends)."""
+FREEZE_CHANCE = 1e-9
+"""A run of same readings this unlikely by chance is a frozen sensor."""
+RATE_SAMPLES_MAX = 10
+"""A closed segment's drift rate is taken over at most this many samples."""
+WINDOW_S = 0.5
+"""The last closed intervals of this last stretch are judged together too, s ..."""
+WINDOW_INTERVALS = 8
+"""... at most this many ..."""
+WINDOW_MIN_INTERVALS = 4
+"""... once there are this many of them ..."""
+WINDOW_SIGNIFICANCE = 6.0
+"""... when their summed residual exceeds this many noise deviations of the sum."""
+TRIM_HIT_PA = 300.0
+"""A closed segment a trim ended after this much drift towards p_atm counts for a leak, Pa."""
+JUMP_FLOW_FACTOR = 3.0
+"""An open line's one-sample residual may reach this many times its valve's expected flow."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,10 +138,15 @@ class FaultConfig:
     :param jump_pa: largest plausible residual of one sample, Pa.
     :param limit_margin_pa: tolerance of the [floor, ceiling] check of readings, Pa.
     :param max_gap_s: two samples further apart are not compared (a gap in the input), s.
-    :param command_latency_s: how much later than one sample a valve command may act (the
-        command path: DDS, a driver, a lab network): an interval between two samples is judged
-        by a line's command only if that command stood since the sample before the interval
-        began and for this long more, s (0: one sample, whatever the rate).
+    :param command_latency_s: a latency of the command path the user states (DDS, a driver, a
+        lab network): the bounds the monitor judges with never go below it, and the controller
+        assumes it until the path is measured, s (0: measured only, the default).
+    :param max_command_latency_s: the longest a valve command may take to act (the valve
+        watchdog of the plant or driver closes older ones): the bound while the command path
+        is unmeasured, and how long a fault that a late command could explain waits, s.
+    :param latency_margin_s: the measured latency bounds are widened by this, s.
+    :param valve_margin_s: with the echo, a code counts as in force this long after it was
+        applied (the valves' dead and switching time), s.
     """
 
     drift_pa: float = 1000.0
@@ -126,11 +168,14 @@ class FaultConfig:
     limit_margin_pa: float = 10e3
     max_gap_s: float = 0.1
     command_latency_s: float = 0.0
+    max_command_latency_s: float = 0.1
+    latency_margin_s: float = 0.003
+    valve_margin_s: float = 0.006
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            may_be_zero = field.name == 'command_latency_s'
+            may_be_zero = field.name in _MAY_BE_ZERO
             if (isinstance(value, bool) or not isinstance(value, (int, float))
                     or not math.isfinite(value) or value < 0 or (value == 0 and not may_be_zero)):
                 raise ValueError('{} must be a finite number > 0{}, got {!r}'.format(
@@ -165,26 +210,34 @@ class Fault:
         return '{}_{}'.format(self.kind, self.line)
 
 
+def recent_dt(line: _Line) -> float:
+    """Return the duration of a line's last interval, s (0 when none)."""
+    return line.recent[-1][0] if line.recent else 0.0
+
+
 class _Line:
     """What the monitor tracks of one line."""
 
     def __init__(self) -> None:
-        self.command = valves.CLOSED
-        self.command_before = valves.CLOSED
-        # the time of the sample after which ``command`` was first commanded (-inf: before the
-        # first sample, as the closed valves of a start or a reset)
-        self.command_since_s = -math.inf
         self.seg_drift = 0.0
         self.seg_time = 0.0
         self.beyond = 0
-        self.recent: collections.deque[tuple[float, float]] = collections.deque(maxlen=2)
+        self.recent: collections.deque[tuple[float, float]] = collections.deque(
+            maxlen=RATE_SAMPLES_MAX)
         self.same = 0
         self.same_predicted = 0.0
+        # how often two consecutive readings of this closed line are the same ADC count
+        # (a quantised transducer repeats by chance; an exact one never does)
+        self.repeat_rate = REPEAT_PRIOR
+        self.repeats_measured = False
         self.open_same = True
         self.open_time = 0.0
         self.open_moved = 0.0
         self.frozen = 0
         self.leak_hits: list[float] = []
+        # (time, duration, residual) of the closed intervals of the last WINDOW_S
+        self.window: collections.deque[tuple[float, float, float]] = collections.deque(
+            maxlen=WINDOW_INTERVALS)
         self.off_target_s = 0.0
 
 
@@ -215,6 +268,12 @@ class FaultMonitor:
         # the time of the last sample observed; unlike _prev it survives interrupt(), so a
         # command given during a hold is dated (-inf: no sample since the start or a reset)
         self._last_sample_s = -math.inf
+        self.path = CommandPath(PathSettings(
+            told_latency_s=config.command_latency_s,
+            max_latency_s=config.max_command_latency_s, margin_s=config.latency_margin_s,
+            valve_margin_s=config.valve_margin_s), settings.geometry.p_atm_pa,
+            settings.p_ceil_pa)
+        """The command path: what was in force at the valves, and its latency."""
         self._targets: tuple[float, ...] = (math.nan, math.nan)
         # DriveGeometry.volume_coefficients of the geometry and spec they were taken from
         self._volumes_of: tuple[DriveGeometry, JointSpec] | None = None
@@ -223,30 +282,60 @@ class FaultMonitor:
     # -- inputs -------------------------------------------------------------------------------
 
     def commanded(self, code_a: int, code_b: int,
-                  targets_pa: Iterable[float] = (math.nan, math.nan)) -> None:
+                  targets_pa: Iterable[float] = (math.nan, math.nan),
+                  time_s: float | None = None) -> None:
         """
-        Record the valve codes commanded after the last observed sample.
+        Record the valve codes commanded after a sample.
 
         :param targets_pa: the pressures the drive regulates the lines to (NaN: open or none).
+        :param time_s: the time of the sample they answer, s (default: the last sample
+            observed; a command given during a hold is dated by it).
         """
         self._targets = tuple(targets_pa)
-        now = self._last_sample_s
-        for line, code in zip(self._lines, (code_a, code_b)):
-            line.command_before = line.command
-            if code != line.command:
-                line.command = code
-                line.command_since_s = now
+        self.path.sent(self._last_sample_s if time_s is None else time_s, code_a, code_b)
+
+    def set_sensor(self, line: int, variance_pa2: float) -> None:
+        """
+        Take what a line's transducer states of itself (``FluidPressure.variance``), Pa^2.
+
+        Until measured, the residual noise is taken as a difference of two such readings, and
+        a transducer stating no variance as exact (it never repeats a reading by chance).
+
+        :param line: 0 (a) or 1 (b).
+        """
+        if not math.isfinite(variance_pa2) or variance_pa2 < 0.0:
+            return
+        self.path.set_noise_prior(line, math.sqrt(2.0 * variance_pa2))
+        state = self._lines[line]
+        if not state.repeats_measured:
+            state.repeat_rate = REPEAT_PRIOR if variance_pa2 > 0.0 else 0.0
 
     def interrupt(self) -> None:
         """Forget the last sample (the inputs were invalid or stale): no interval spans a gap."""
         self._prev = None
 
+    def restart(self) -> None:
+        """
+        Take the source as new (a restarted plant or driver: its stamps start again).
+
+        Every judgement in progress and the command path start over on the new time base;
+        the faults stay (they latch until :meth:`reset`), and so do the sensors' stated
+        figures.
+        """
+        priors = [(line.repeat_rate, line.repeats_measured) for line in self._lines]
+        self._lines = [_Line(), _Line()]
+        for line, (rate, measured) in zip(self._lines, priors):
+            if not measured:
+                line.repeat_rate = rate
+        self._prev = None
+        self._last_sample_s = -math.inf
+        self.path.reset()
+
     def reset(self) -> None:
-        """Clear every fault (an operator's reset) and start over."""
+        """Clear every fault (an operator's reset) and start over (the path's samples stay)."""
         self.faults = {}
         self._lines = [_Line(), _Line()]
         self._prev = None
-        self._last_sample_s = -math.inf
 
     # -- results ------------------------------------------------------------------------------
 
@@ -320,13 +409,17 @@ class FaultMonitor:
             dt = time_s - prev[0]
             n = g.polytropic_n
             prev_volumes, prev_pressures = prev[1], prev[2]
+            path = self.path
             for k in (0, 1):
                 if k in lost:
                     continue
                 p_prev = prev_pressures[k]
                 predicted = p_prev * (prev_volumes[k] / volumes[k]) ** n
+                in_force = path.in_force(k, prev[0], time_s)
                 new.extend(self._check_line(k, time_s, dt, p_prev, predicted, pressures[k],
-                                            self._targets[k]))
+                                            self._targets[k], in_force))
+                path.observe(k, prev[0], time_s, pressures[k] - predicted, p_prev,
+                             in_force.code)
         if self.faults:
             self._expire_leaks(time_s)
         for fault in new:
@@ -345,32 +438,57 @@ class FaultMonitor:
         return [Fault(kind, LINES[k], level, action, 'line {}: {}'.format(LINES[k], message),
                       time_s, rate)]
 
+    def _jump_limit_pa(self, k: int, time_s: float, dt: float, p_prev: float,
+                       code: int | None) -> float:
+        """
+        Return the largest residual one sample may show: more is a jump of the sensor.
+
+        A closed chamber follows the gas law (``jump_pa`` covers noise and a pushed joint); an
+        open line may also move by what its valve gives: :data:`JUMP_FLOW_FACTOR` times the
+        fastest flow of any code that may be in force over the interval (the learned flow
+        coefficient, the prior until learned), ``4 x jump_pa`` at most.
+        """
+        c = self.config
+        if code == valves.CLOSED:
+            return c.jump_pa
+        path = self.path
+        codes = {code} if code is not None else path.possible_codes(k, time_s - dt, time_s)
+        fastest = max((abs(path.rate_pa_s(k, one, p_prev)) for one in codes), default=0.0)
+        return min(4.0 * c.jump_pa, c.jump_pa + JUMP_FLOW_FACTOR * fastest * dt)
+
     def _check_line(self, k: int, time_s: float, dt: float, p_prev: float, predicted: float,
-                    p: float, target: float) -> list[Fault]:
+                    p: float, target: float, in_force: InForce) -> list[Fault]:
+        """Judge one line's interval by the code in force over it (none: it may have changed)."""
         c = self.config
         line = self._lines[k]
         residual = p - predicted
-        command = line.command
-        # The command of this interval has acted over all of it only if it stood since the
-        # sample before the interval began, and for the command latency more.
-        steady = command == line.command_before and (
-            c.command_latency_s == 0.0
-            or line.command_since_s <= time_s - dt - c.command_latency_s + 1e-9)
-        closed = command == valves.CLOSED and steady
-        # A closed chamber cannot change faster than a vent; an open one than a valve fills.
-        if abs(residual) > (c.jump_pa if closed else 4.0 * c.jump_pa):
+        code = in_force.code
+        closed = code == valves.CLOSED
+        if abs(residual) > self._jump_limit_pa(k, time_s, dt, p_prev, code):
             return self._fault('jump', k, ERROR, HOLD,
                                'reading jumped by {:.0f} Pa in one sample'.format(residual),
                                time_s)
         new: list[Fault] = []
-        if p == p_prev:
+        # Only a closed chamber follows the gas law: an open line (at its reservoir, or at
+        # p_atm) may read the same ADC count while the joint moves.  The prediction is the
+        # net one over the run of same readings: encoder noise alone adds up in the sum of
+        # each sample's change, not in the net.
+        if closed and p != p_prev:
+            # A run of same readings has ended: it counts for the repeat rate only now, so
+            # that a frozen sensor cannot raise the number of readings its own run needs.
+            keep = 1.0 - REPEAT_SMOOTHING
+            line.repeat_rate = (1.0 - (1.0 - line.repeat_rate) * keep ** line.same) * keep
+            line.repeats_measured = True
+        if p == p_prev and (closed or code is None):
             line.same += 1
-            line.same_predicted += abs(predicted - p_prev)
-            if line.same >= c.freeze_samples and line.same_predicted >= c.freeze_min_pa:
+            if closed:
+                line.same_predicted += predicted - p_prev
+            if (line.same >= self._freeze_samples(line)
+                    and abs(line.same_predicted) >= c.freeze_min_pa):
                 new.extend(self._fault(
                     'frozen', k, ERROR, HOLD,
                     'sensor frozen at {:.0f} Pa while the gas law predicts {:.0f} Pa of '
-                    'change'.format(p, line.same_predicted), time_s))
+                    'change'.format(p, abs(line.same_predicted)), time_s))
         else:
             line.same = 0
             line.same_predicted = 0.0
@@ -379,14 +497,20 @@ class FaultMonitor:
             line.seg_drift += residual
             line.seg_time += dt
             line.recent.append((dt, residual))
-            if abs(line.seg_drift) < c.drift_pa:
+            if abs(line.seg_drift) < self._drift_pa(k):
                 line.beyond = 0
             else:
-                new.extend(self._closed_drift(k, line, time_s, p_prev, p))
+                new.extend(self._closed_drift(k, line, time_s, p_prev, p, in_force))
+            if not new:
+                new.extend(self._closed_window(k, line, time_s, dt, residual, p_prev,
+                                               in_force))
         else:
+            if line.seg_time > 0.0:
+                new.extend(self._trimmed_segment(k, line, time_s, p_prev, in_force))
             self._end_segment(line)
-            if command != valves.CLOSED and steady:
-                new.extend(self._open_interval(k, line, time_s, dt, p_prev, p, residual))
+            if code is not None:
+                new.extend(self._open_interval(k, line, time_s, dt, p_prev, p, residual, code,
+                                               in_force))
             else:
                 line.open_time = line.open_moved = 0.0
         if self.faults:
@@ -395,24 +519,69 @@ class FaultMonitor:
             line.off_target_s = 0.0
         return new
 
+    def _freeze_samples(self, line: _Line) -> int:
+        """
+        Return how many same readings make a frozen sensor on ``line``.
+
+        ``freeze_samples``, or more for a quantised transducer that repeats its reading by
+        chance: so many that a chance run has a probability below :data:`FREEZE_CHANCE`.
+        """
+        rate = min(max(line.repeat_rate, 1e-12), 0.5)
+        return max(self.config.freeze_samples,
+                   math.ceil(math.log(FREEZE_CHANCE) / math.log(rate)))
+
     @staticmethod
     def _end_segment(line: _Line) -> None:
         line.seg_drift = line.seg_time = 0.0
         line.beyond = 0
         line.recent.clear()
 
+    def _rate_samples(self, k: int, dt: float) -> int:
+        """Return over how many samples a closed segment's rate is taken (noise averaged)."""
+        noise = self.path.noise_pa(k)
+        wanted = math.sqrt(2.0) * noise / (0.2 * self.config.vent_rate_pa_s * max(dt, 1e-6))
+        return min(RATE_SAMPLES_MAX, max(2, math.ceil(wanted)))
+
+    def _drift_pa(self, k: int) -> float:
+        """Return the drift threshold of line ``k``: ``drift_pa``, or 5 noise std if more."""
+        return max(self.config.drift_pa, 5.0 * self.path.noise_pa(k))
+
+    def _late_effect(self, time_s: float, direction: float, pressure_pa: float,
+                     in_force: InForce) -> bool:
+        """
+        Return True if a command path slower than measured could explain what a line does.
+
+        Without the echo, a line whose code in force was sent less than
+        ``max_command_latency_s`` ago may still be under the code before it: a closed line
+        still moving the way that code moves it (``direction`` > 0: up, < 0: down), or an
+        opened valve not acting yet (``direction`` 0).  Such a fault waits.
+        """
+        if in_force.known or time_s - in_force.since_s >= self.config.max_command_latency_s:
+            return False
+        if direction == 0.0:
+            return in_force.code != valves.CLOSED
+        flow = flow_shape(in_force.before, pressure_pa, self.settings.geometry.p_atm_pa,
+                          self.settings.p_ceil_pa)
+        return flow != 0.0 and (flow > 0.0) == (direction > 0.0)
+
     def _closed_drift(self, k: int, line: _Line, time_s: float, p_prev: float,
-                      p: float) -> list[Fault]:
+                      p: float, in_force: InForce) -> list[Fault]:
         """Judge a closed segment (summed into ``line``) that drifted ``drift_pa`` or more."""
         c = self.config
         p_atm = self.settings.geometry.p_atm_pa
         line.beyond += 1
+        drift_pa = self._drift_pa(k)
         # A drift must persist (two samples) or be large: sensor noise does neither.  An
         # unchanged reading is never a drift: a frozen sensor is caught above.
-        if p == p_prev or (line.beyond < 2 and abs(line.seg_drift) < 1.5 * c.drift_pa):
+        if p == p_prev or (line.beyond < 2 and abs(line.seg_drift) < 1.5 * drift_pa):
             return []
-        # The rate of the last two samples (a segment may have been tight for minutes).
-        rate = sum(r for _, r in line.recent) / sum(t for t, _ in line.recent)
+        if self._late_effect(time_s, line.seg_drift, p, in_force):
+            self._end_segment(line)  # the valve that was open may still be closing
+            return []
+        # The rate of the last samples (a segment may have been tight for minutes): two, or
+        # as many as keep the noise's share of it below a fifth of a vent's rate.
+        recent = list(line.recent)[-self._rate_samples(k, recent_dt(line)):]
+        rate = sum(r for _, r in recent) / sum(t for t, _ in recent)
         towards_atm = (line.seg_drift > 0.0) == (p_prev < p_atm)
         self._end_segment(line)
         if not towards_atm:
@@ -434,11 +603,89 @@ class FaultMonitor:
             'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
                 abs(rate)), time_s, rate)
 
+    def _closed_window(self, k: int, line: _Line, time_s: float, dt: float, residual: float,
+                       p_prev: float, in_force: InForce) -> list[Fault]:
+        """
+        Judge the last closed intervals of a line together, across the trims between.
+
+        A line the drive trims every few cycles (a gross leak it keeps up with, on a path
+        whose changes leave few intervals judged) shows its drift in no one segment; summed
+        over the window's closed intervals it stands out of the noise (by
+        :data:`WINDOW_SIGNIFICANCE` deviations of the sum) as clearly as a long segment's.
+        """
+        window = line.window
+        if residual == 0.0 or line.same:
+            return []  # an unchanged reading is never a drift (a frozen sensor is caught above)
+        window.append((time_s, dt, residual))
+        while window and window[0][0] <= time_s - WINDOW_S:
+            window.popleft()
+        if len(window) < WINDOW_MIN_INTERVALS:
+            return []
+        total = sum(r for _, _, r in window)
+        noise = self.path.noise_pa(k)
+        if abs(total) < max(self._drift_pa(k),
+                            WINDOW_SIGNIFICANCE * noise * math.sqrt(len(window))):
+            return []
+        # The rate of the latest of them (the window may hold the tight intervals before).
+        latest = list(window)[-self._rate_samples(k, dt):]
+        rate = sum(r for _, _, r in latest) / sum(d for _, d, _ in latest)
+        window.clear()
+        if self._late_effect(time_s, total, p_prev, in_force):
+            return []
+        c = self.config
+        towards_atm = (total > 0.0) == (p_prev < self.settings.geometry.p_atm_pa)
+        if not towards_atm:
+            return self._fault(
+                'stuck_open', k, ERROR, DEGRADE,
+                'moves away from p_atm at {:.0f} Pa/s while closed (valve stuck open to '
+                '{})'.format(abs(rate), 'supply' if rate > 0.0 else 'vacuum'), time_s, rate)
+        if abs(rate) >= c.vent_rate_pa_s:
+            return self._fault(
+                'vent', k, ERROR, DEGRADE,
+                'vents at {:.0f} Pa/s while closed (valve stuck open to atmosphere, or a gross '
+                'leak)'.format(abs(rate)), time_s, rate)
+        line.leak_hits = [t for t in line.leak_hits if time_s - t <= c.leak_window_s]
+        line.leak_hits.append(time_s)
+        if len(line.leak_hits) < c.leak_confirm:
+            return []
+        return self._fault(
+            'leak', k, WARN, COMPENSATE,
+            'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
+                abs(rate)), time_s, rate)
+
+    def _trimmed_segment(self, k: int, line: _Line, time_s: float, p_prev: float,
+                         in_force: InForce) -> list[Fault]:
+        """
+        Judge a closed segment that a trim (or a change of command) ended.
+
+        The drive re-trims a line once it is off its target by its tolerance, which may be
+        less than ``drift_pa`` (the torque line is held closer where its valve is gentle), or
+        just past it (no second sample beyond): a segment that drifted towards p_atm by
+        :data:`TRIM_HIT_PA` or more (and more than 5 noise deviations), slower than a vent,
+        is a leak's hit as a longer drift is.
+        """
+        drift = line.seg_drift
+        if abs(drift) < max(TRIM_HIT_PA, 5.0 * self.path.noise_pa(k)):
+            return []
+        towards_atm = (drift > 0.0) == (p_prev < self.settings.geometry.p_atm_pa)
+        rate = drift / line.seg_time
+        if not towards_atm or abs(rate) >= self.config.vent_rate_pa_s or self._late_effect(
+                time_s, drift, p_prev, in_force):
+            return []
+        c = self.config
+        line.leak_hits = [t for t in line.leak_hits if time_s - t <= c.leak_window_s]
+        line.leak_hits.append(time_s)
+        if len(line.leak_hits) < c.leak_confirm:
+            return []
+        return self._fault(
+            'leak', k, WARN, COMPENSATE,
+            'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
+                abs(rate)), time_s, rate)
+
     def _open_interval(self, k: int, line: _Line, time_s: float, dt: float, p_prev: float,
-                       p: float, residual: float) -> list[Fault]:
+                       p: float, residual: float, code: int, in_force: InForce) -> list[Fault]:
         c, s = self.config, self.settings
         p_atm = s.geometry.p_atm_pa
-        code = line.command
         # Near the floor (ceiling) vacuum (supply) is slow by nature: no expectation there.
         if code == valves.SUPPLY and p_prev < s.p_ceil_pa - c.slow_band_pa:
             direction = 1.0
@@ -460,15 +707,16 @@ class FaultMonitor:
         line.open_time = line.open_moved = 0.0
         # What a working valve gives at least: supply fills at a rate, vacuum empties
         # exponentially (a rate proportional to the pressure), the vent only has to move.
-        required = c.response_min_pa
+        response_min = max(c.response_min_pa, 4.0 * self.path.noise_pa(k))
+        required = response_min
         if code == valves.SUPPLY:
             required = max(required, c.supply_min_rate_pa_s * window)
         elif code == valves.VACUUM:
             required = max(required, c.vacuum_min_rate_per_s * p_prev * window)
-        if moved >= required:
+        if moved >= required or self._late_effect(time_s, 0.0, p, in_force):
             return []
         reservoir = _RESERVOIR[code]
-        if moved >= c.response_min_pa:
+        if moved >= response_min:
             return self._fault(
                 '{}_lost'.format(reservoir), k, ERROR, DEGRADE,
                 'moved only {:.0f} Pa in {:.2f} s with the {} valve open, a working {} moves '
@@ -479,7 +727,7 @@ class FaultMonitor:
                 'frozen', k, ERROR, HOLD,
                 'sensor frozen at {:.0f} Pa for {:.2f} s with the {} valve open'.format(
                     p, window, reservoir), time_s)
-        if moved <= -c.response_min_pa and code in (valves.SUPPLY, valves.VACUUM):
+        if moved <= -response_min and code in (valves.SUPPLY, valves.VACUUM):
             return self._fault(
                 '{}_lost'.format(reservoir), k, ERROR, DEGRADE,
                 'moved {:.0f} Pa the wrong way in {:.2f} s with the {} valve open ({} '
@@ -517,7 +765,7 @@ class FaultMonitor:
 
 def supervised_step(controller: DriveController, monitor: FaultMonitor, time_s: float,
                     position_rad: float, velocity_rad_s: float, pa_pa: float,
-                    pb_pa: float) -> tuple[DriveOutput | None, str | None]:
+                    pb_pa: float, observe: bool = True) -> tuple[DriveOutput | None, str | None]:
     """
     One control cycle of a drive under its fault monitor (the policy of the module table).
 
@@ -527,16 +775,20 @@ def supervised_step(controller: DriveController, monitor: FaultMonitor, time_s: 
 
     :param controller: the :class:`exo_pneumatic.control.drive_control.DriveController`.
     :param monitor: its :class:`FaultMonitor`.
+    :param observe: False when the pressures are not of this sample (one was lost): the
+        controller still runs on the freshest values, the monitor judges no interval.
     :returns: ``(output, hold_reason)``: the controller's :class:`DriveOutput` (None when
         holding) and the reason of a fault hold (None when running).
     """
-    monitor.observe(time_s, position_rad, pa_pa, pb_pa)
+    if observe:
+        monitor.observe(time_s, position_rad, pa_pa, pb_pa)
     reason = monitor.hold_reason
     if reason is not None:
         controller.hold()
-        monitor.commanded(valves.CLOSED, valves.CLOSED)
+        monitor.commanded(valves.CLOSED, valves.CLOSED, time_s=time_s)
         return None, reason
     controller.set_lost_lines(monitor.lost_lines)
     out = controller.step(time_s, position_rad, velocity_rad_s, pa_pa, pb_pa)
-    monitor.commanded(out.valve_a, out.valve_b, (out.target_pa_pa, out.target_pb_pa))
+    monitor.commanded(out.valve_a, out.valve_b, (out.target_pa_pa, out.target_pb_pa),
+                      time_s=time_s)
     return out, None

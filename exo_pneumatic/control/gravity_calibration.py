@@ -179,8 +179,10 @@ class SettleConfig:
     """
     When a joint counts as settled.
 
-    :param tolerance_rad: the position must stay within a band this wide, rad (> 0).
-    :param window_s: for this long (measurement time), s (> 0).
+    :param tolerance_rad: the position must stay within a band this wide, rad (> 0) ...
+    :param window_s: ... for this long (measurement time), s (> 0) ...
+    :param smoothing_s: ... the positions averaged over consecutive stretches this long (an
+        encoder's noise and steps are no motion), s (> 0).
     :param timeout_s: give up after this long without settling (from the first sample), s
         (> window).
     """
@@ -188,10 +190,11 @@ class SettleConfig:
     tolerance_rad: float = 0.003
     window_s: float = 1.0
     timeout_s: float = 15.0
+    smoothing_s: float = 0.05
 
     def __post_init__(self) -> None:
-        finite_fields(self, ('tolerance_rad', 'window_s', 'timeout_s'), minimum=0.0,
-                      open_min=True)
+        finite_fields(self, ('tolerance_rad', 'window_s', 'timeout_s', 'smoothing_s'),
+                      minimum=0.0, open_min=True)
         if not self.timeout_s > self.window_s:
             raise ValueError('timeout_s ({}) must be longer than window_s ({})'.format(
                 self.timeout_s, self.window_s))
@@ -218,9 +221,10 @@ class SettleDetector:
     """
     Feed it ``(time, position, torque)`` samples; it says when the joint is at rest.
 
-    The joint is at rest once its position has stayed within ``tolerance_rad`` (largest minus
-    smallest) over the last ``window_s`` of samples; it has timed out when ``timeout_s`` has
-    passed since the first sample without that.
+    The joint is at rest once its position, averaged over stretches of ``smoothing_s``, has
+    stayed within ``tolerance_rad`` (largest minus smallest average) over the last
+    ``window_s`` of samples; it has timed out when ``timeout_s`` has passed since the first
+    sample without that.
 
     :param config: the :class:`SettleConfig`.
     """
@@ -254,7 +258,7 @@ class SettleDetector:
         if time_s - samples[0][0] < window - 1e-9:
             return None
         positions = [s[1] for s in samples]
-        if max(positions) - min(positions) > self.config.tolerance_rad:
+        if self._band(samples) > self.config.tolerance_rad:
             return None
         torques = [s[2] for s in samples]
         self.rest = RestSample(position_rad=float(np.mean(positions)),
@@ -278,5 +282,12 @@ class SettleDetector:
         """Return the position band (largest minus smallest) of the current window, rad."""
         if not self._samples:
             return math.nan
-        positions = [s[1] for s in self._samples]
-        return max(positions) - min(positions)
+        return self._band(self._samples)
+
+    def _band(self, samples: deque[tuple[float, float, float]]) -> float:
+        """Return the band of the positions averaged over stretches of ``smoothing_s``."""
+        times = np.array([s[0] for s in samples])
+        positions = np.array([s[1] for s in samples])
+        stretch = np.floor((times - times[0]) / self.config.smoothing_s)
+        means = [float(np.mean(positions[stretch == k])) for k in np.unique(stretch)]
+        return max(means) - min(means)

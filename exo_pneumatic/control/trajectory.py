@@ -14,7 +14,7 @@ points:
   :class:`scipy.interpolate.CubicSpline`).
 
 A trajectory is refused, with a :class:`TrajectoryError` naming the reason (its ``cause`` is a
-short, stable key for :class:`exo_pneumatic.rejections.RejectionLog`), when its joints are
+short, stable key for :class:`exo_pneumatic.runtime.rejections.RejectionLog`), when its joints are
 unknown or repeated, its sizes do not match, a number is not finite, its times do not
 strictly increase from 0, a target or the interpolated path leaves a joint's range, it does
 not end at rest, or its peak velocity or acceleration exceeds what the drives do

@@ -5,13 +5,25 @@ The data functions are pure numpy; :func:`write_figures` imports matplotlib lazi
 canvas, no pyplot state) and raises ``ImportError`` when it is missing.
 """
 
+from collections.abc import Sequence
 import os
+from typing import TYPE_CHECKING
+from typing import TypedDict
 
 from exo_pneumatic.model import gravity as gravity_mod
 from exo_pneumatic.model import profiles as profiles_mod
 from exo_pneumatic.model import solver
+from exo_pneumatic.model.geometry import DriveGeometry
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
+from exo_pneumatic.model.gravity import GravityModel
+from exo_pneumatic.model.profiles import ProfilePoint
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:  # matplotlib is imported only when a figure is drawn
+    from matplotlib.axes import Axes
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
 DEVIATION_X_MAX_M = 0.014
 """Half-range of the piston deviation of Figure 7, m (``q`` about 0.436 rad)."""
@@ -30,12 +42,48 @@ FIGURE_FILES = (
 """The files :func:`write_figures` writes, in order."""
 
 
-def _point(name, number, geometry):
+class DeviationCurve(TypedDict):
+    """``Q_p(x)`` from one profile point (:func:`deviation_data`)."""
+
+    profile: str
+    point: int
+    torque_nm: npt.NDArray[np.float64]
+
+
+class DeviationData(TypedDict):
+    """Figure 7's data (:func:`deviation_data`)."""
+
+    x_m: npt.NDArray[np.float64]
+    q_rad: npt.NDArray[np.float64]
+    curves: list[DeviationCurve]
+
+
+class GravityCase(TypedDict):
+    """One (profile, point) case of Figures 8 and 9 (:func:`gravity_data`)."""
+
+    profile: str
+    point: int
+    config: ProfilePoint
+    torque_p_nm: npt.NDArray[np.float64]
+    torque_h_nm: npt.NDArray[np.float64]
+    transparency: dict[str, float]
+
+
+class GravityData(TypedDict):
+    """Figures 8 and 9's data (:func:`gravity_data`)."""
+
+    q_rad: npt.NDArray[np.float64]
+    torque_g_nm: npt.NDArray[np.float64]
+    cases: list[GravityCase]
+
+
+def _point(name: str, number: int, geometry: DriveGeometry) -> ProfilePoint:
     return profiles_mod.profile(name, geometry)[number - 1]
 
 
-def deviation_data(geometry=PAPER_GEOMETRY, points=DEVIATION_POINTS,
-                   x_max_m=DEVIATION_X_MAX_M, n_points=29):
+def deviation_data(geometry: DriveGeometry = PAPER_GEOMETRY,
+                   points: Sequence[int] = DEVIATION_POINTS,
+                   x_max_m: float = DEVIATION_X_MAX_M, n_points: int = 29) -> DeviationData:
     """
     Return ``Q_p(x)`` from the given points of every profile (Figure 7).
 
@@ -50,20 +98,22 @@ def deviation_data(geometry=PAPER_GEOMETRY, points=DEVIATION_POINTS,
     if isinstance(n_points, bool) or not isinstance(n_points, int) or n_points < 2:
         raise ValueError('n_points must be an integer >= 2, got {!r}'.format(n_points))
     x = np.linspace(-x_max_m, x_max_m, n_points)
-    curves = []
+    curves: list[DeviationCurve] = []
     for name in profiles_mod.PROFILE_NAMES:
         table = profiles_mod.profile(name, geometry)
         for number in points:
             if not 1 <= number <= len(table):
                 raise ValueError('points must be in 1..10, got {!r}'.format(number))
             curves.append({'profile': name, 'point': number,
-                           'torque_nm': table[number - 1].torque_at_nm(x, geometry)})
+                           'torque_nm': np.asarray(table[number - 1].torque_at_nm(x, geometry))})
     return {'x_m': x, 'q_rad': x / geometry.reel_radius_m, 'curves': curves}
 
 
-def gravity_data(geometry=PAPER_GEOMETRY, gravity=gravity_mod.DEFAULT_GRAVITY,
-                 cases=GRAVITY_CASES, q_max_rad=gravity_mod.TRANSPARENCY_Q_MAX_RAD,
-                 n_points=21, theta_set_rad=0.0):
+def gravity_data(geometry: DriveGeometry = PAPER_GEOMETRY,
+                 gravity: GravityModel = gravity_mod.DEFAULT_GRAVITY,
+                 cases: Sequence[tuple[str, int]] = GRAVITY_CASES,
+                 q_max_rad: float = gravity_mod.TRANSPARENCY_Q_MAX_RAD, n_points: int = 21,
+                 theta_set_rad: float = 0.0) -> GravityData:
     """
     Return ``Q_g``, ``Q_p`` and ``Q_h = Q_g + Q_p`` over q for the cases (Figures 8, 9).
 
@@ -81,20 +131,22 @@ def gravity_data(geometry=PAPER_GEOMETRY, gravity=gravity_mod.DEFAULT_GRAVITY,
     if isinstance(n_points, bool) or not isinstance(n_points, int) or n_points < 2:
         raise ValueError('n_points must be an integer >= 2, got {!r}'.format(n_points))
     q = np.linspace(-q_max_rad, q_max_rad, n_points)
-    out = {'q_rad': q, 'torque_g_nm': gravity.torque_nm(theta_set_rad + q), 'cases': []}
+    torque_g_nm = np.asarray(gravity.torque_nm(theta_set_rad + q))
+    out: GravityData = {'q_rad': q, 'torque_g_nm': torque_g_nm, 'cases': []}
     for name, number in cases:
         pt = _point(name, number, geometry)
         args = (pt.pa_pa, pt.pb_pa, theta_set_rad, geometry, pt.a_open, pt.b_open)
         out['cases'].append({
             'profile': name, 'point': number, 'config': pt,
-            'torque_p_nm': pt.torque_at_nm(q * geometry.reel_radius_m, geometry),
-            'torque_h_nm': gravity_mod.interaction_torque_nm(q, gravity, *args),
+            'torque_p_nm': np.asarray(pt.torque_at_nm(q * geometry.reel_radius_m, geometry)),
+            'torque_h_nm': np.asarray(gravity_mod.interaction_torque_nm(q, gravity, *args)),
             'transparency': gravity_mod.transparency(gravity, *args, q_max_rad=q_max_rad),
         })
     return out
 
 
-def _figure(matplotlib_parts, nrows=1):
+def _figure(matplotlib_parts: 'tuple[type[Figure], type[FigureCanvasAgg]]',
+            nrows: int = 1) -> 'tuple[Figure, list[Axes]]':
     figure_cls, canvas_cls = matplotlib_parts
     fig = figure_cls(figsize=(6.4, 4.2 if nrows == 1 else 6.4))
     canvas_cls(fig)
@@ -102,15 +154,17 @@ def _figure(matplotlib_parts, nrows=1):
     return fig, axes
 
 
-def _save(fig, out_dir, name):
+def _save(fig: 'Figure', out_dir: str, name: str) -> str:
     path = os.path.join(out_dir, name)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     return path
 
 
-def write_figures(out_dir, geometry=PAPER_GEOMETRY, gravity=gravity_mod.DEFAULT_GRAVITY,
-                  p_floor_pa=solver.DEFAULT_FLOOR_PA, p_ceil_pa=solver.DEFAULT_CEIL_PA):
+def write_figures(out_dir: str, geometry: DriveGeometry = PAPER_GEOMETRY,
+                  gravity: GravityModel = gravity_mod.DEFAULT_GRAVITY,
+                  p_floor_pa: float = solver.DEFAULT_FLOOR_PA,
+                  p_ceil_pa: float = solver.DEFAULT_CEIL_PA) -> list[str]:
     """
     Write PNG plots of Figures 3-9 and of the envelope into ``out_dir`` (created if needed).
 
@@ -128,7 +182,7 @@ def write_figures(out_dir, geometry=PAPER_GEOMETRY, gravity=gravity_mod.DEFAULT_
     os.makedirs(out_dir, exist_ok=True)
     tables = profiles_mod.all_profiles(geometry)
     numbers = np.arange(1, 11)
-    paths = []
+    paths: list[str] = []
 
     for (name, table), fname, fig_no in zip(tables.items(), FIGURE_FILES[:3], (3, 4, 5)):
         fig, (ax,) = _figure(parts)

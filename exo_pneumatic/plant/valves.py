@@ -26,6 +26,8 @@ from typing import overload
 from typing import TypeAlias
 
 from exo_pneumatic.model.checks import finite
+from exo_pneumatic.model.orifice import LINEAR_RATIO
+from exo_pneumatic.model.orifice import orifice_flow
 from exo_pneumatic.model.valve_codes import ATMOSPHERE
 from exo_pneumatic.model.valve_codes import CLOSED
 from exo_pneumatic.model.valve_codes import SUPPLY
@@ -39,9 +41,6 @@ RHO0_KG_M3 = 1.185
 """ISO 6358 reference density of air, kg/m^3."""
 T0_K = 293.15
 """ISO 6358 reference temperature, K."""
-LINEAR_RATIO = 0.999
-"""Pressure ratio above which the orifice flow is linearised (laminar form)."""
-_LAMINAR = 1.0 / (1.0 - LINEAR_RATIO)
 _P_FLOOR_PA = 1e-300
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
@@ -71,7 +70,8 @@ def orifice_flows(p1_pa: FloatArray, p2_pa: FloatArray, coefficient: FloatArray,
     plant calls it at every step when many lines flow, so it avoids branches and temporaries:
     the ratio is clipped into ``[b, linear_ratio]`` for the square root (1 when choked) and the
     laminar factor ``min(1, (1 - r) / (1 - linear_ratio))`` does the linearisation.
-    :func:`orifice_flow` is the same, operation for operation, for floats.
+    :func:`exo_pneumatic.model.orifice.orifice_flow` is the same, operation for operation, for
+    floats (the drives' flow model uses it too, so it is in the model layer).
 
     :param p1_pa: pressure on side 1, Pa absolute (the higher of both > 0).
     :param p2_pa: pressure on side 2, Pa absolute.
@@ -101,36 +101,6 @@ def orifice_flows(p1_pa: FloatArray, p2_pa: FloatArray, coefficient: FloatArray,
     flow *= subsonic
     flow *= laminar
     return flow
-
-
-def orifice_flow(p1_pa: float, p2_pa: float, coefficient: float, critical_ratio: float,
-                 inv_span: float) -> float:
-    """
-    Return the ISO 6358 flow from side 1 to side 2 of one orifice, in plain floats.
-
-    :func:`orifice_flows` for floats at the default linear ratio, operation for operation (so
-    both give the same result to the bit): the plant's step when few lines flow.
-
-    :param p1_pa: pressure on side 1, Pa absolute.
-    :param p2_pa: pressure on side 2, Pa absolute (the higher of both > 0).
-    :param coefficient: flow per Pa of upstream pressure (0: no flow).
-    :param critical_ratio: critical pressure ratio b.
-    :param inv_span: ``1 / (1 - b)``.
-    :returns: the flow, positive from 1 to 2.
-    """
-    if p1_pa >= p2_pa:
-        p_hi, ratio = p1_pa, p2_pa / p1_pa
-    else:
-        p_hi, ratio = p2_pa, p1_pa / p2_pa
-    span = ratio if ratio > critical_ratio else critical_ratio
-    if span > LINEAR_RATIO:
-        span = LINEAR_RATIO
-    span = (span - critical_ratio) * inv_span
-    subsonic = math.sqrt(1.0 - span * span)
-    laminar = (1.0 - ratio) * _LAMINAR
-    if laminar > 1.0:
-        laminar = 1.0
-    return math.copysign(p_hi, p1_pa - p2_pa) * coefficient * subsonic * laminar
 
 
 def signed_flow_kg_s(p1_pa: npt.ArrayLike, p2_pa: npt.ArrayLike,

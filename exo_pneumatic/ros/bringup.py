@@ -2,7 +2,7 @@
 ``bringup``: the plant, the drives and the mode manager in one process, one EventsExecutor.
 
 Separate processes, or the multi-threaded executor, cost far more on a small machine (see
-the README's benchmarks), so the whole simulated exoskeleton is composed here.  The drives of
+docs/benchmarks.md), so the whole simulated exoskeleton is composed here.  The drives of
 the process share one ``/joint_states`` subscription, one watchdog and one diagnostics timer
 (:class:`DriveFanout`).  Each node still runs on its own too
 (``ros2 run exo_pneumatic joint_drive ...``).
@@ -10,39 +10,56 @@ the process share one ``/joint_states`` subscription, one watchdog and one diagn
 :class:`Stack` is the in-process API the session, the tests and the benchmarks use.
 """
 
+from __future__ import annotations
+
 import argparse
-import os
+from collections.abc import Callable
+from collections.abc import Iterable
+from collections.abc import Mapping
+from collections.abc import Sequence
 import sys
 import textwrap
 import time
+from typing import Any
+from typing import cast
+from typing import TypeVar
 
 from exo_pneumatic.model.joints import arm_joints
 from exo_pneumatic.model.joints import JOINT_NAMES
-from exo_pneumatic.ros import authority
-from exo_pneumatic.ros import raw_topics
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
 from exo_pneumatic.ros.drive_node import JointDrive
 from exo_pneumatic.ros.drive_node import shared_conflict
-from exo_pneumatic.ros.flood_guard import GuardedSubscription
 from exo_pneumatic.ros.mode_manager_node import ModeManager
-from exo_pneumatic.ros.params import package_file
 from exo_pneumatic.ros.plant_node import SimPlant
-from exo_pneumatic.ros.qos import SENSOR_QOS
-from exo_pneumatic.ros.rejections import RejectionLog
 from exo_pneumatic.ros.robot_description import RobotDescriptionPublisher
+from exo_pneumatic.ros.stack_options import add_hardware_argument
+from exo_pneumatic.ros.stack_options import add_live_view_arguments
+from exo_pneumatic.ros.stack_options import already_running
+from exo_pneumatic.ros.stack_options import find_running_stack
+from exo_pneumatic.ros.stack_options import hardware_file
+from exo_pneumatic.ros.stack_options import stack_parameters_help
+from exo_pneumatic.ros.stack_options import start_live_view
+from exo_pneumatic.ros.stack_options import with_default_params_file
 from exo_pneumatic.ros.trajectory_node import shared_overrides
 from exo_pneumatic.ros.trajectory_node import TrajectoryFollower
+from exo_pneumatic.runtime import raw_topics
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.flood_guard import GuardedSubscription
+from exo_pneumatic.runtime.qos import SENSOR_QOS
+from exo_pneumatic.runtime.rejections import RejectionLog
+from exo_pneumatic.wire import topics
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
+from rclpy.clock import ROSClock
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 
-PARAMS_FILE_NAME = 'exo_pneumatic.yaml'
+Result = TypeVar('Result')
 
 STOP_ACK_TIMEOUT_S = 0.5
 """A stopping stack waits at most this long, in all, for its closed valves to be taken, s."""
@@ -51,32 +68,7 @@ DISCOVERY_WAIT_S = 2.5
 """How long bringup looks for a stack already running on the domain before starting, s."""
 
 
-def default_params_file():
-    """
-    Return the package's parameter file: the source tree's if run from one, else share/'s.
-
-    :returns: a path, or None when neither exists.
-    """
-    return package_file('config', PARAMS_FILE_NAME)
-
-
-def with_default_params_file(argv):
-    """
-    Return rclpy init arguments: the package parameter file first, then ``argv[1:]``.
-
-    The file comes first so that ``--ros-args -p name:=value`` given by the user overrides it
-    (rcl lets the later value win); nothing is added when ``argv`` has ``--params-file``.
-
-    :param argv: the program name followed by its arguments.
-    """
-    argv = list(argv)
-    path = None if '--params-file' in argv else default_params_file()
-    if path is None:
-        return argv
-    return argv[:1] + ['--ros-args', '--params-file', path, '--'] + argv[1:]
-
-
-def _overrides(values):
+def _overrides(values: Mapping[str, Any] | None) -> list[Parameter]:
     return [Parameter(name, value=value) for name, value in (values or {}).items()]
 
 
@@ -85,12 +77,15 @@ class DriveFanout(Node):
     One ``/joint_states`` subscription, one watchdog and one diagnostics timer for the drives.
 
     Each message is decoded once and handed to every drive
-    (:meth:`~exo_pneumatic.drive_node.JointDrive.handle_joint_states`); the timer runs every
-    drive's :meth:`~exo_pneumatic.drive_node.JointDrive.check_watchdog` (steady clock: each
+    (:meth:`~exo_pneumatic.ros.drive_node.JointDrive.handle_joint_states`), and so is the plant's
+    echo of the applied valves (``/exo/valve_states``,
+    :meth:`~exo_pneumatic.ros.drive_node.JointDrive.handle_valve_states`); the timer runs every
+    drive's :meth:`~exo_pneumatic.ros.drive_node.JointDrive.check_watchdog` (steady clock: each
     drive judges staleness on its own clock) and another its ``/diagnostics``.
 
-    The subscription is a :class:`~exo_pneumatic.flood_guard.GuardedSubscription`: a flood of
-    ``/joint_states`` pauses it instead of queueing in the executor (the drives hold meanwhile).
+    The subscription is a :class:`~exo_pneumatic.runtime.flood_guard.GuardedSubscription`: a
+    flood of ``/joint_states`` pauses it instead of queueing in the executor (the drives hold
+    meanwhile).
 
     Add the drives (constructed with ``composed=True``) with :meth:`add_drive`, then call
     :meth:`start_timers`.  In a lockstep
@@ -101,25 +96,29 @@ class DriveFanout(Node):
     :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
     """
 
-    def __init__(self, node_name='drive_fanout', **kwargs):
+    def __init__(self, node_name: str = 'drive_fanout', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self.drives = []
+        self.drives: list[JointDrive] = []
         self.rejections = RejectionLog(self.get_logger().warning)
         self._decode = raw_topics.joint_state_decoder()
         self.joint_states = GuardedSubscription(
             self, JointState, topics.JOINT_STATES, self._on_joint_states, SENSOR_QOS,
             self.rejections, 'joint_states')
-        self.watchdog_timer = None
-        self.diagnostics_timer = None
-        self.graph_timer = None
+        self._decode_echo = raw_topics.valve_state_decoder()
+        self.valve_states = GuardedSubscription(
+            self, JointState, topics.VALVE_STATES, self._on_valve_states, SENSOR_QOS,
+            self.rejections, 'valve_states')
+        self.watchdog_timer: Timer | None = None
+        self.diagnostics_timer: Timer | None = None
+        self.graph_timer: Timer | None = None
         self._next_diagnostics = -1
         self._next_graph = -1
 
-    def add_drive(self, drive):
+    def add_drive(self, drive: JointDrive) -> None:
         """Feed ``drive``; watch it once :meth:`start_watchdog` has been called."""
         self.drives.append(drive)
 
-    def start_timers(self):
+    def start_timers(self) -> None:
         """
         Start the watchdog and the diagnostics timers of the drives added.
 
@@ -136,44 +135,55 @@ class DriveFanout(Node):
             self.diagnostics_timer = self.create_timer(
                 min(d.diagnostics_period_s for d in self.drives) / len(self.drives),
                 self._on_diagnostics)
-            # The graph in turn too: the shared topics and one drive's own topics per tick.
+            # The graph in turn too: one drive's own topics per tick, the shared ones a round.
             self.graph_timer = self.create_timer(
                 min(d.graph_check_period_s for d in self.drives) / len(self.drives),
                 self._on_graph, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def check_shared_topics(self):
+    def check_shared_topics(self) -> None:
         """Check ``/joint_states`` and ``/exo/mode`` for a second publisher, for every drive."""
         problem = shared_conflict(self)
         for drive in self.drives:
             drive.set_shared_problem(problem)
 
-    def _on_graph(self):
+    def _on_graph(self) -> None:
+        # One drive's own topics per tick, the shared ones once a round: each is then looked
+        # at every graph_check_period_s (a graph query costs about as much as a drive cycle).
         if self.drives:
-            self.check_shared_topics()
             self._next_graph = (self._next_graph + 1) % len(self.drives)
+            if self._next_graph == 0:
+                self.check_shared_topics()
             self.drives[self._next_graph].check_graph()
 
-    def remove_drive(self, drive):
+    def remove_drive(self, drive: JointDrive) -> None:
         """Stop feeding and watching ``drive``."""
         self.drives.remove(drive)
 
-    def _on_joint_states(self, data):
+    def _on_joint_states(self, data: bytes) -> None:
         msg = raw_topics.decode(self._decode, data, self.rejections, 'joint_states')
         if msg is not None:
             for drive in self.drives:
                 drive.handle_joint_states(msg)
 
-    def destroy_node(self):
+    def _on_valve_states(self, data: bytes) -> None:
+        msg = raw_topics.decode(self._decode_echo, data, self.rejections, 'valve_states')
+        if msg is not None:
+            for drive in self.drives:
+                drive.handle_valve_states(msg)
+
+    def destroy_node(self) -> None:
         """Destroy the ``/joint_states`` subscription's companion node, then this node."""
-        if getattr(self, 'joint_states', None) is not None:
-            self.joint_states.destroy()
+        for name in ('joint_states', 'valve_states'):
+            subscription = getattr(self, name, None)
+            if subscription is not None:
+                subscription.destroy()
         super().destroy_node()
 
-    def _on_watchdog(self):
+    def _on_watchdog(self) -> None:
         for drive in self.drives:
             drive.check_watchdog()
 
-    def _on_diagnostics(self):
+    def _on_diagnostics(self) -> None:
         if self.drives:
             self._next_diagnostics = (self._next_diagnostics + 1) % len(self.drives)
             self.drives[self._next_diagnostics].publish_diagnostics()
@@ -201,9 +211,11 @@ class Stack:
         RobotDescriptionPublisher`); False where the lab's robot_state_publisher does.
     """
 
-    def __init__(self, context=None, joints=JOINT_NAMES, realtime=False, plant_params=None,
-                 drive_params=None, manager_params=None, with_plant=True,
-                 with_description=True):
+    def __init__(self, context: Context | None = None, joints: Iterable[str] = JOINT_NAMES,
+                 realtime: bool = False, plant_params: Mapping[str, Any] | None = None,
+                 drive_params: Mapping[str, Any] | None = None,
+                 manager_params: Mapping[str, Any] | None = None, with_plant: bool = True,
+                 with_description: bool = True) -> None:
         self.context = context
         self.joints = tuple(joints)
         plant = dict(plant_params or {})
@@ -213,9 +225,9 @@ class Stack:
         if not realtime:
             # The lockstep plant steps once every drive has sent its valves for the cycle.
             drive_overrides.setdefault('valve_keepalive_s', 0.0)
-        self.nodes = []
+        self.nodes: list[Node] = []
         try:
-            self.plant = None
+            self.plant: SimPlant | None = None
             if with_plant:
                 self.plant = SimPlant(context=context, parameter_overrides=_overrides(plant))
                 self.nodes.append(self.plant)
@@ -224,8 +236,9 @@ class Stack:
             self.fanout = DriveFanout(
                 context=context, parameter_overrides=_overrides({'use_sim_time': not realtime}))
             self.nodes.append(self.fanout)
-            clock = None if realtime else self.fanout.get_clock()
-            self.drives = {}
+            # A node's clock is a ROSClock (rclpy's Node makes one; get_clock() says Clock).
+            clock = None if realtime else cast(ROSClock, self.fanout.get_clock())
+            self.drives: dict[str, JointDrive] = {}
             for joint in self.joints:
                 # A lockstep plant in this process pauses with the drives: simulated time
                 # alone judges staleness (a descheduled process is no sensor dropout).
@@ -237,7 +250,7 @@ class Stack:
                 self.nodes.append(drive)
                 self.fanout.add_drive(drive)
             self.fanout.start_timers()
-            self.mode_manager = None
+            self.mode_manager: ModeManager | None = None
             if manager_params is not None:
                 manager = dict(manager_params)
                 manager.setdefault('joint_names', list(self.joints))
@@ -252,7 +265,7 @@ class Stack:
                                                parameter_overrides=_overrides(follower))
             self.nodes.append(self.follower)
             # The URDF, latched on /robot_description as robot_state_publisher does.
-            self.description = None
+            self.description: RobotDescriptionPublisher | None = None
             if with_description:
                 self.description = RobotDescriptionPublisher(context=context)
                 self.nodes.append(self.description)
@@ -262,12 +275,12 @@ class Stack:
                 node.destroy_node()
             raise
 
-    def add_node(self, node):
+    def add_node(self, node: Node) -> None:
         """Add another node (a recorder, a test probe) to the stack's executor."""
         self.executor.add_node(node)
         self.nodes.append(node)
 
-    def remove_drive(self, joint):
+    def remove_drive(self, joint: str) -> JointDrive:
         """
         Take the drive of ``joint`` out of the stack (as if its process had died).
 
@@ -284,7 +297,8 @@ class Stack:
             self.executor.spin_once(timeout_sec=0.005)
         return drive
 
-    def spin_until(self, predicate, timeout_s, spin_timeout_s=0.05):
+    def spin_until(self, predicate: Callable[[], Result], timeout_s: float,
+                   spin_timeout_s: float = 0.05) -> Result | bool:
         """
         Spin until ``predicate()`` is true or ``timeout_s`` of wall time has passed.
 
@@ -299,7 +313,7 @@ class Stack:
             self.executor.spin_once(timeout_sec=spin_timeout_s)
         return True
 
-    def run_for(self, sim_seconds, timeout_s=None):
+    def run_for(self, sim_seconds: float, timeout_s: float | None = None) -> bool:
         """
         Spin until the plant's simulated time has advanced by ``sim_seconds``.
 
@@ -309,12 +323,13 @@ class Stack:
         """
         if self.plant is None:
             raise ValueError('run_for needs a stack with its plant (with_plant=True)')
-        end = self.plant.plant.time_s + sim_seconds
+        plant = self.plant.plant
+        end = plant.time_s + sim_seconds
         if timeout_s is None:
             timeout_s = 30.0 + 20.0 * sim_seconds
-        return self.spin_until(lambda: self.plant.plant.time_s >= end - 1e-9, timeout_s)
+        return self.spin_until(lambda: plant.time_s >= end - 1e-9, timeout_s)
 
-    def shutdown(self, ack_timeout_s=STOP_ACK_TIMEOUT_S):
+    def shutdown(self, ack_timeout_s: float = STOP_ACK_TIMEOUT_S) -> None:
         """
         Leave every drive's valves closed, stop the executor, destroy the nodes.
 
@@ -336,32 +351,7 @@ class Stack:
                 node.destroy_node()
 
 
-def stack_parameters_help(sets, extra=()):
-    """
-    Return the ``--help`` text on the ROS parameters of a stack's nodes (bringup, session).
-
-    :param sets: a sentence on the parameters the executable sets itself.
-    :param extra: ``(node, what)`` of the executable's nodes beyond the stack's.
-    """
-    params_file = default_params_file()
-    params_file = os.path.normpath(params_file) if params_file else '(not found)'
-    lines = ['ROS parameters (after --ros-args; -p NAME:=VALUE sets one on every node of the',
-             'process, --params-file FILE replaces the package parameter file): those of the',
-             "stack's nodes, each listed by its executable's --help:"]
-    for node, what in (('sim_plant', 'the simulated plant (sim_plant --help)'),
-                       ('<joint>_drive', 'one drive per joint (joint_drive --help)'),
-                       ('mode_manager', 'the active mode (mode_manager --help)'),
-                       ('trajectory_follower', '/exo/joint_trajectory (trajectory_follower '
-                                               '--help)')) + tuple(extra):
-        lines.append(textwrap.fill(what, 79, initial_indent='  {:<22}'.format(node),
-                                   subsequent_indent=' ' * 24))
-    lines.append(textwrap.fill(
-        '{} Everything else comes from the parameter file, {}, unless --params-file is '
-        'given.'.format(sets, params_file), 79))
-    return '\n'.join(lines)
-
-
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``bringup``."""
     epilog = '\n'.join([
         stack_parameters_help(
@@ -388,6 +378,7 @@ def build_parser():
     parser.add_argument('--no-plant', action='store_true',
                         help='the drives and the mode manager only, for the hardware driver '
                              '(or a sim_plant in another process or on another machine)')
+    add_hardware_argument(parser)
     parser.add_argument('--no-robot-description', action='store_true',
                         help='do not publish /robot_description (a robot_state_publisher of '
                              'the lab publishes it)')
@@ -401,71 +392,20 @@ def build_parser():
     return parser
 
 
-def add_live_view_arguments(parser, flag='--foxglove'):
-    """
-    Add the live view's options to ``parser``: ``flag``, ``--foxglove-port``, ``--foxglove-host``.
-
-    :param flag: the option that turns the live view on (``--live`` for the session).
-    """
-    parser.add_argument(flag, dest='foxglove', action='store_true',
-                        help='serve the live view, a Foxglove WebSocket server in this process '
-                             '(docs/live_view.md; needs the live extra, foxglove-sdk)')
-    parser.add_argument('--foxglove-port', type=int, default=8765, metavar='N',
-                        help='its TCP port (default %(default)s)')
-    parser.add_argument('--foxglove-host', default='127.0.0.1', metavar='H',
-                        help='its address (default %(default)s, this machine only)')
-
-
-def start_live_view(stack, options):
-    """
-    Compose the live view into ``stack`` if ``options.foxglove`` (see add_live_view_arguments).
-
-    :returns: the :class:`~exo_pneumatic.ros.live_view.LiveView` node, or None.
-    :raises ValueError: when foxglove-sdk is missing or the server cannot start.
-    """
-    if not getattr(options, 'foxglove', False):
-        return None
-    try:
-        from exo_pneumatic.ros.live_view import LiveView
-    except ImportError as error:
-        raise ValueError('the live view needs foxglove-sdk (pip install foxglove-sdk, or the '
-                         'live extra): {}'.format(error)) from None
-    try:
-        view = LiveView(host=options.foxglove_host, port=options.foxglove_port,
-                        context=stack.context)
-    except RuntimeError as error:
-        raise ValueError('live view on {}:{}: {}'.format(
-            options.foxglove_host, options.foxglove_port, error)) from None
-    stack.add_node(view)
-    return view
-
-
-def already_running(running):
-    """Say that the stack of nodes ``running`` (full names) runs on this ROS domain."""
-    return 'a stack already runs on ROS_DOMAIN_ID {}: {}'.format(
-        os.environ.get('ROS_DOMAIN_ID', '0'), ', '.join(running))
-
-
-def find_running_stack(context, joints, wait_s, with_plant=True):
-    """
-    Look, for up to ``wait_s``, for nodes of a stack already running on the domain.
-
-    :param with_plant: whether a running ``sim_plant`` counts (not for ``--no-plant``).
-    :returns: their full names (empty: none seen).
-    """
-    probe = Node('exo_bringup_probe', context=context)
-    try:
-        return authority.wait_for_discovery(
-            lambda: authority.running_stack(probe, joints, with_plant), wait_s)
-    finally:
-        probe.destroy_node()
-
-
-def main(args=None):
+def main(args: Sequence[str] | None = None) -> int:
     """Run the composed stack until SIGINT / SIGTERM."""
     argv = sys.argv if args is None else list(args)
-    options = build_parser().parse_args(remove_ros_args(argv)[1:])
-    spinning.init(args=with_default_params_file(argv))
+    parser = build_parser()
+    options = parser.parse_args(remove_ros_args(argv)[1:])
+    extra_files: list[str] = []
+    if options.hardware is not None:
+        if options.no_plant:
+            parser.error('--hardware sets the simulated plant: not with --no-plant')
+        try:
+            extra_files.append(hardware_file(options.hardware))
+        except ValueError as error:
+            parser.error('--hardware: {}'.format(error))
+    spinning.init(args=with_default_params_file(argv, extra_files))
     stack = None
     try:
         joints = arm_joints(options.arms)

@@ -13,15 +13,27 @@ rqt_robot_monitor, Foxglove and PlotJuggler group them.  Level:
 
 Values (strings, as the message requires): mode, mode source, drive state, watchdog, each
 line's state (open/closed) and valve command, pressures, targets, stiffness, effort, set
-position, faults and the fault count.
+position, faults and the fault count; the command path (where its estimate comes from, the
+latency, its jitter and the bounds the fault monitor judges with, the residual noise of each
+line), the share of cycles the monitor could judge (both pressures of the sample's stamp), the
+share of samples lost on the link, the valve commands sent again for the echo, and whether the
+patient_in_charge torque servo is served.  WARN also when the command path keeps the torque
+servo off in patient_in_charge (a measured path slower than the servo serves).
 """
 
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
 from exo_pneumatic.control import fault_monitor
 from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+
+if TYPE_CHECKING:  # the annotation only (drive_node imports this module)
+    from exo_pneumatic.ros.drive_node import JointDrive
 
 VALVE_NAMES = ('closed', 'supply', 'vacuum', 'atmosphere')
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
@@ -32,13 +44,13 @@ QUIET_HOLDS = ('hold: waiting', 'hold: drive stopped')
 """Holds that are part of normal operation (start-up, stop): OK."""
 
 
-def _number(value, unit):
+def _number(value: float | None, unit: str) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return 'n/a'
     return '{:.6g} {}'.format(value, unit)
 
 
-def status_level(state, monitor_level):
+def status_level(state: str, monitor_level: int) -> int:
     """
     Return the diagnostic level (0 OK, 1 WARN, 2 ERROR) of a drive.
 
@@ -53,7 +65,7 @@ def status_level(state, monitor_level):
     return monitor_level
 
 
-def drive_status(drive):
+def drive_status(drive: JointDrive) -> DiagnosticStatus:
     """
     Return the ``DiagnosticStatus`` of a :class:`exo_pneumatic.ros.drive_node.JointDrive`.
 
@@ -62,6 +74,11 @@ def drive_status(drive):
     state = drive.state or ''
     monitor = drive.monitor
     level = status_level(state, monitor.level)
+    path = monitor.path.estimate
+    blocked = drive.controller.servo_blocked
+    if (blocked is not None and path.measured and drive.controller.mode == PATIENT_IN_CHARGE
+            and level == fault_monitor.OK):
+        level = fault_monitor.WARN
     out = drive.last_output
     lost = drive.controller.lost_lines
     values = [
@@ -98,11 +115,28 @@ def drive_status(drive):
         ('set_position', _number(out.set_position_rad if out else None, 'rad')),
         ('faults', monitor.summary() or 'none'),
         ('fault_count', str(monitor.event_count)),
+        ('command_path_source', path.source),
+        ('command_latency', _number(path.latency_s, 's')),
+        ('command_jitter', _number(path.jitter_s, 's')),
+        ('command_latency_bounds', '{:.4f} .. {:.4f} s'.format(path.low_s, path.high_s)),
+        ('command_latency_samples', str(path.samples)),
+        ('line_a_residual_noise', _number(monitor.path.noise_pa(0), 'Pa')),
+        ('line_b_residual_noise', _number(monitor.path.noise_pa(1), 'Pa')),
+        ('judged_cycles', '{} of {}'.format(drive.inputs.paired_cycles, drive.inputs.cycles)),
+        # the share of samples lost or incomplete on the link (a running mean)
+        ('samples_lost', '{:.1f} %'.format(100.0 * drive.inputs.sample_loss_share)),
+        ('samples_missed', '{:.1f} %'.format(100.0 * drive.inputs.missed_share)),
+        ('valve_resends', str(drive.valve_sender.resends)),
+        ('patient_servo', 'off: ' + blocked if blocked is not None else 'served'),
     ]
     if level == fault_monitor.OK:
         message = state or 'starting'
+    elif monitor.summary():
+        message = monitor.summary()
+    elif blocked is not None and level == fault_monitor.WARN and not state.startswith('hold'):
+        message = 'patient_in_charge torque servo off: ' + blocked
     else:
-        message = monitor.summary() or state
+        message = state
     return DiagnosticStatus(
         level=LEVELS[level], name='exo_pneumatic/{}'.format(drive.joint),
         hardware_id=drive.joint, message=message,

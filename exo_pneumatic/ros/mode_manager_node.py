@@ -51,8 +51,10 @@ says so.
 """
 
 
+import functools
 import random
 import time
+from typing import Any
 
 from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
 from exo_pneumatic.control.drive_control import COMMANDED_MODES
@@ -62,17 +64,20 @@ from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
 from exo_pneumatic.control.drive_control import validate_mode
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
-from exo_pneumatic.ros import authority
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.params import declare
-from exo_pneumatic.ros.qos import COMMAND_QOS
-from exo_pneumatic.ros.qos import LATCHED_QOS
-from exo_pneumatic.ros.qos import SENSOR_QOS
-from exo_pneumatic.ros.rejections import RejectionLog
+from exo_pneumatic.runtime import authority
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.node_parameters import declare
+from exo_pneumatic.runtime.qos import COMMAND_QOS
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.runtime.qos import SENSOR_QOS
+from exo_pneumatic.runtime.rejections import RejectionLog
+from exo_pneumatic.wire import topics
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
+from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import String
@@ -107,7 +112,8 @@ class ModeManager(Node):
     :raises ValueError: for an invalid initial mode or joint list.
     """
 
-    def __init__(self, node_name='mode_manager', authority_watch_s=0.0, **kwargs):
+    def __init__(self, node_name: str = 'mode_manager', authority_watch_s: float = 0.0,
+                 **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         initial = declare(self, 'initial_mode', PATIENT_IN_CHARGE,
                           'mode at start-up: ' + ', '.join(MODES),
@@ -118,7 +124,7 @@ class ModeManager(Node):
         for name in names:
             validate_joint_name(name)
         self.joint_names = list(names)
-        self.stiffness = {}
+        self.stiffness: dict[str, float] = {}
         for mode in MODES:
             self.stiffness[mode] = declare(
                 self, '{}.stiffness_nm_per_rad'.format(mode), DEFAULT_STIFFNESS_NM_PER_RAD[mode],
@@ -138,23 +144,21 @@ class ModeManager(Node):
             'for this long after its start the manager gives way (exit status 2) when another '
             'mode authority appears, s (0 = never; the mode_manager executable: '
             '{:g})'.format(AUTHORITY_WATCH_S), 0.0, 600.0, read_only=True)
-        self.gave_way_to = None
+        self.gave_way_to: list[str] | None = None
         self.rejections = RejectionLog(self.get_logger().warning)
         self._pub_mode = self.create_publisher(String, topics.MODE, LATCHED_QOS)
         self._pub_stopped = self.create_publisher(Bool, topics.STOPPED, LATCHED_QOS)
         self.stopped = False
-        self._deadman_s = None
-        self.drive_states = {}
+        self._deadman_s: float | None = None
+        self.drive_states: dict[str, str] = {}
         for joint in self.joint_names:
             self.create_subscription(
                 String, topics.joint_topic(joint, 'drive_state'),
-                lambda msg, joint=joint: self.drive_states.__setitem__(joint, msg.data),
-                LATCHED_QOS)
+                functools.partial(self._on_drive_state, joint), LATCHED_QOS)
         self.create_subscription(Bool, topics.DEADMAN, self._on_deadman, SENSOR_QOS)
         for mode in MODES:
             self.create_service(Trigger, topics.set_mode_service(mode),
-                                lambda request, response, mode=mode:
-                                self._on_set_mode(mode, response))
+                                functools.partial(self._on_set_mode_service, mode))
         self.create_service(Trigger, topics.STOP_SERVICE, self._on_stop)
         self.create_service(Trigger, topics.RESUME_SERVICE, self._on_resume)
         self._pub_targets = {mode: self.create_publisher(
@@ -165,13 +169,13 @@ class ModeManager(Node):
         self.switches = 0
         self.coalesced = 0
         self.deadman_fallbacks = 0
-        self._pending = None
+        self._pending: str | None = None
         self._last_switch_s = -float('inf')
         # The node clock, as the switch interval and the dead-man timeout.
         self.create_timer(PENDING_CHECK_PERIOD_S, self._apply_pending)
         self._watch_until = time.monotonic() + self.authority_watch_s
-        self._watch_timer = None
-        self._give_way_at = None
+        self._watch_timer: Timer | None = None
+        self._give_way_at: float | None = None
         if self.authority_watch_s > 0.0:
             # Wall time: the graph is real whatever clock the node runs on.
             self._watch_timer = self.create_timer(
@@ -183,7 +187,7 @@ class ModeManager(Node):
         self._pub_stopped.publish(Bool(data=False))
         self.get_logger().info('active mode: {}'.format(self.mode))
 
-    def other_authorities(self):
+    def other_authorities(self) -> list[str]:
         """Return the names of the other mode authorities this node sees (sorted)."""
         mine = authority.full_name(self.get_namespace(), self.get_name())
         # Until its node's name has been discovered too, an endpoint has no name to give.
@@ -195,9 +199,10 @@ class ModeManager(Node):
             others.add(mine)  # another node of this very name
         return sorted(others)
 
-    def _watch_authority(self):
+    def _watch_authority(self) -> None:
         now = time.monotonic()
         if now > self._watch_until and self._give_way_at is None:
+            assert self._watch_timer is not None  # this is its callback
             self._watch_timer.cancel()
             return
         others = self.other_authorities()
@@ -217,11 +222,11 @@ class ModeManager(Node):
                     ', '.join(others), self.authority_watch_s))
             spinning.request_exit(2)
 
-    def _publish_targets(self, mode):
+    def _publish_targets(self, mode: str) -> None:
         self._pub_targets[mode].publish(JointState(
             name=self.joint_names, effort=[float(self.stiffness[mode])] * len(self.joint_names)))
 
-    def _on_parameters_set(self, params):
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
         for param in params:
             if param.name == 'min_switch_interval_s':
                 self.min_switch_interval_s = param.value
@@ -232,7 +237,7 @@ class ModeManager(Node):
                     self.stiffness[mode] = float(param.value)
                     self._publish_targets(mode)
 
-    def _on_request(self, msg):
+    def _on_request(self, msg: String) -> None:
         try:
             mode = validate_mode(msg.data)
         except ValueError:
@@ -245,7 +250,7 @@ class ModeManager(Node):
             return
         self._take(mode)
 
-    def refusal(self, mode):
+    def refusal(self, mode: str) -> str | None:
         """Return why a switch to ``mode`` is refused now, or None."""
         if mode not in COMMANDED_MODES:
             return None  # patient_in_charge is the way back: never refused
@@ -259,7 +264,7 @@ class ModeManager(Node):
                 return '{} {}'.format(joint, state)
         return None
 
-    def _take(self, mode):
+    def _take(self, mode: str) -> str:
         """Apply ``mode`` now, or coalesce it within the switch interval; return what happened."""
         if self._now_s() - self._last_switch_s < self.min_switch_interval_s:
             if self._pending is None:
@@ -278,7 +283,14 @@ class ModeManager(Node):
 
     # -- services and the dead-man ------------------------------------------------------------
 
-    def _on_set_mode(self, mode, response):
+    def _on_drive_state(self, joint: str, msg: String) -> None:
+        self.drive_states[joint] = msg.data
+
+    def _on_set_mode_service(self, mode: str, request: Trigger.Request,
+                             response: Trigger.Response) -> Trigger.Response:
+        return self._on_set_mode(mode, response)
+
+    def _on_set_mode(self, mode: str, response: Trigger.Response) -> Trigger.Response:
         refusal = self.refusal(mode)
         response.success = refusal is None
         response.message = 'refused: ' + refusal if refusal else self._take(mode)
@@ -286,7 +298,8 @@ class ModeManager(Node):
             self.get_logger().warning('set_mode {} refused: {}'.format(mode, refusal))
         return response
 
-    def _on_stop(self, request, response):
+    def _on_stop(self, request: Trigger.Request,
+                 response: Trigger.Response) -> Trigger.Response:
         if not self.stopped:
             self.stopped = True
             self._pub_stopped.publish(Bool(data=True))
@@ -296,7 +309,8 @@ class ModeManager(Node):
         response.message = 'stopped: every drive holds with its valves closed'
         return response
 
-    def _on_resume(self, request, response):
+    def _on_resume(self, request: Trigger.Request,
+                   response: Trigger.Response) -> Trigger.Response:
         if self.stopped:
             self.stopped = False
             self._pub_stopped.publish(Bool(data=False))
@@ -307,18 +321,18 @@ class ModeManager(Node):
         response.success = True
         return response
 
-    def _on_deadman(self, msg):
+    def _on_deadman(self, msg: Bool) -> None:
         if msg.data:
             self._deadman_s = self._now_s()
         else:
             self._deadman_s = None
             self._check_deadman()
 
-    def _deadman_held(self):
+    def _deadman_held(self) -> bool:
         return (self._deadman_s is not None
                 and self._now_s() - self._deadman_s <= self.deadman_timeout_s)
 
-    def _check_deadman(self):
+    def _check_deadman(self) -> None:
         if (self.deadman_timeout_s > 0.0 and self.mode in COMMANDED_MODES
                 and not self._deadman_held()):
             self.get_logger().warning('dead-man {} lapsed: falling back to {}'.format(
@@ -326,17 +340,17 @@ class ModeManager(Node):
             self.deadman_fallbacks += 1
             self.request(PATIENT_IN_CHARGE)
 
-    def _now_s(self):
+    def _now_s(self) -> float:
         # The node's clock: simulated time under use_sim_time, so that the interval holds in
         # a simulation running faster than real time too.
         return self.get_clock().now().nanoseconds * 1e-9
 
     @property
-    def pending(self):
+    def pending(self) -> str | None:
         """Return the coalesced request that waits for the switch interval to end, or None."""
         return self._pending
 
-    def _apply_pending(self):
+    def _apply_pending(self) -> None:
         self._check_deadman()
         if self._pending is not None and self.refusal(self._pending) is not None:
             self._pending = None
@@ -348,7 +362,7 @@ class ModeManager(Node):
             else:
                 self._pub_mode.publish(String(data=mode))  # re-asserted, as on a repeat
 
-    def request(self, mode):
+    def request(self, mode: str) -> None:
         """
         Switch to ``mode`` and publish it.
 
@@ -363,7 +377,8 @@ class ModeManager(Node):
         self.get_logger().info('active mode: {}'.format(mode))
 
 
-def other_mode_publishers(context, wait_s, node_name='mode_manager'):
+def other_mode_publishers(context: Context | None, wait_s: float,
+                          node_name: str = 'mode_manager') -> list[str]:
     """
     Look, for up to ``wait_s``, for another mode authority already on the domain.
 
@@ -375,18 +390,20 @@ def other_mode_publishers(context, wait_s, node_name='mode_manager'):
     """
     probe = Node('exo_mode_manager_probe', context=context)
 
-    def others():
+    def others() -> list[str]:
         # Until its node's name has been discovered too, an endpoint has no name to give.
         named = authority.named_publishers(probe, topics.MODE)
         return sorted(set(named) | set(authority.nodes_named(probe, [node_name])))
     try:
+        # Seen, but not yet named (a loaded graph may take longer than the wait to tell).
         return (authority.wait_for_discovery(others, wait_s)
-                or authority.publisher_names(probe, topics.MODE))
+                or ['a node whose name is not discovered yet' if authority.UNKNOWN_NODE in name
+                    else name for name in authority.publisher_names(probe, topics.MODE)])
     finally:
         probe.destroy_node()
 
 
-def _refuse_a_second_authority():
+def _refuse_a_second_authority() -> str | None:
     others = other_mode_publishers(None, DISCOVERY_WAIT_S)
     if others:
         return ('another mode manager runs: {} (it publishes {} or has this name). One mode '
@@ -394,11 +411,11 @@ def _refuse_a_second_authority():
     return None
 
 
-def _standalone_manager(**kwargs):
+def _standalone_manager(**kwargs: Any) -> ModeManager:
     return ModeManager(authority_watch_s=AUTHORITY_WATCH_S, **kwargs)
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Run the mode manager (``ros2 run exo_pneumatic mode_manager``)."""
     return spinning.run_node(
         'mode_manager', _standalone_manager, args=args, preflight=_refuse_a_second_authority,

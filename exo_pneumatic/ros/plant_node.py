@@ -2,10 +2,13 @@
 ``sim_plant``: the simulated exoskeleton (valves, cylinders, arm) as one ROS 2 node.
 
 It stands in for the hardware driver and speaks the same topics: it publishes
-``/joint_states`` (effort = the pneumatic torque acting) and every line pressure, and takes
-the drives' valve commands.  The physics is :class:`exo_pneumatic.plant_model.PneumaticPlant`,
-integrated with a fixed internal step, so results do not depend on callback timing.  The
-per-cycle topics are published and taken as serialised bytes (:mod:`exo_pneumatic.cdr`).
+``/joint_states`` (effort = the pneumatic torque acting), every line pressure and the valve
+state its drivers apply (``/exo/valve_states``), and takes the drives' valve commands.  The
+physics is :class:`exo_pneumatic.plant.integrator.PneumaticPlant`, integrated with a fixed
+internal step, so results do not depend on callback timing; the hardware it imitates (valve
+timing, transducers, encoders, command transport) is the ``hardware.*`` parameters, by
+default the ``lab`` profile (:data:`exo_pneumatic.plant.hardware.LAB`).  The per-cycle topics
+are published and taken as serialised bytes (:mod:`exo_pneumatic.wire.cdr`).
 
 Two clocks:
 
@@ -16,31 +19,39 @@ Two clocks:
   time.  Deterministic, and faster than real time on a small machine.
 
 Header stamps are simulated time (from 0); ``/clock`` is published too, for nodes run with
-``use_sim_time``.  Like a hardware driver, the plant closes a joint's valves when its command
-is older than ``valve_timeout_s`` of simulated time.
+``use_sim_time``; the command transport's delay of the hardware model is simulated time under
+both clocks.  Like a hardware driver, the plant closes a joint's valves when its command is
+older than ``valve_timeout_s`` of simulated time.
 """
 
+from collections.abc import Sequence
+import functools
 import math
 import time
+from typing import Any
 
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
+from exo_pneumatic.plant import hardware
 from exo_pneumatic.plant import valves
-from exo_pneumatic.plant.params import plant_params
-from exo_pneumatic.plant.params import ValveSupply
-from exo_pneumatic.plant.plant_model import PneumaticPlant
-from exo_pneumatic.ros import cdr
-from exo_pneumatic.ros import raw_topics
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.params import declare
-from exo_pneumatic.ros.params import declare_geometry
-from exo_pneumatic.ros.params import declare_joint
-from exo_pneumatic.ros.qos import COMMAND_QOS
-from exo_pneumatic.ros.qos import STATE_QOS
-from exo_pneumatic.ros.rejections import RejectionLog
+from exo_pneumatic.plant.integrator import PneumaticPlant
+from exo_pneumatic.plant.physical_parameters import plant_params
+from exo_pneumatic.plant.physical_parameters import ValveSupply
+from exo_pneumatic.runtime import raw_topics
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.node_parameters import declare
+from exo_pneumatic.runtime.node_parameters import declare_geometry
+from exo_pneumatic.runtime.node_parameters import declare_joint
+from exo_pneumatic.runtime.qos import COMMAND_QOS
+from exo_pneumatic.runtime.qos import STATE_QOS
+from exo_pneumatic.runtime.qos import VALVE_TAKER_QOS
+from exo_pneumatic.runtime.rejections import RejectionLog
+from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import topics
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
@@ -65,7 +76,7 @@ FAULT_LINES = {'leak_a_m3_s_pa': 'a', 'leak_b_m3_s_pa': 'b', 'stuck_valve_a': 'a
                'stuck_valve_b': 'b', 'sensor_a': 'a', 'sensor_b': 'b'}
 
 
-def parse_sensor_fault(text):
+def parse_sensor_fault(text: str) -> tuple[str | None, float | None]:
     """
     Parse a sensor fault parameter: ``''`` (none), ``freeze``, ``dropout``, ``offset:<Pa>``.
 
@@ -89,7 +100,7 @@ def parse_sensor_fault(text):
                      "'out_of_range:<Pa>', got {!r}".format(text))
 
 
-def check_step(rate_hz, step_s):
+def check_step(rate_hz: float, step_s: float) -> None:
     """
     Check that a period ``1 / rate_hz`` is a whole number of integration steps.
 
@@ -115,7 +126,7 @@ class SimPlant(Node):
     :raises ValueError: for unknown joints or invalid parameters.
     """
 
-    def __init__(self, node_name='sim_plant', **kwargs):
+    def __init__(self, node_name: str = 'sim_plant', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         names = declare(self, 'joint_names', list(JOINT_NAMES), 'joints to simulate',
                         read_only=True)
@@ -145,11 +156,9 @@ class SimPlant(Node):
             vacuum_pa=declare(self, 'vacuum_pa', 0.0, 'vacuum source pressure, Pa abs', 0.0,
                               1e5),
             atmosphere_pa=geometry.p_atm_pa)
-        noise = declare(self, 'pressure_noise_std_pa', 0.0, 'pressure sensor noise, Pa',
-                        0.0, 1e5, read_only=True)
-        position_noise = declare(self, 'position_noise_std_rad', 0.0, 'encoder noise, rad',
-                                 0.0, 0.1, read_only=True)
-        seed = declare(self, 'seed', 0, 'noise seed', 0, 2 ** 31 - 1, read_only=True)
+        profile = self._declare_hardware()
+        seed = declare(self, 'seed', 0, 'seed of the sensor noise and the command jitter', 0,
+                       2 ** 31 - 1, read_only=True)
         initial_pressure = declare(self, 'initial_pressure_pa', geometry.p_atm_pa,
                                    'initial pressure of every line, Pa abs', 0.0, 1.2e6,
                                    read_only=True)
@@ -165,12 +174,15 @@ class SimPlant(Node):
                                        'pressures, s', 0.0, 60.0, read_only=True)
         self.publish_clock = declare(self, 'publish_clock', True, 'publish /clock',
                                      read_only=True)
+        self.publish_valve_state = declare(
+            self, 'publish_valve_state', True,
+            'publish {} (the valve code each line applies and since when)'.format(
+                topics.VALVE_STATES), read_only=True)
         joints = [plant_params(spec, geometry) for spec in self.specs]
         self.plant = PneumaticPlant(
             joints, supply=supply, step_s=step_s,
             initial_positions_rad=[spec.set_position_rad for spec in self.specs],
-            initial_pressure_pa=initial_pressure, noise_std_pa=noise,
-            position_noise_std_rad=position_noise, seed=seed)
+            initial_pressure_pa=initial_pressure, seed=seed, hardware=profile)
         if self.startup_brake_s > 0.0:
             for i in range(len(self.joint_names)):
                 self.plant.set_brake(i, True)
@@ -196,10 +208,12 @@ class SimPlant(Node):
                                       STATE_QOS)))
             self.create_subscription(
                 UInt8MultiArray, topics.joint_topic(name, 'valves'),
-                lambda data, name=name: self._on_valves_data(name, data), COMMAND_QOS,
-                raw=True)
+                functools.partial(self._on_valves_data, name), VALVE_TAKER_QOS, raw=True)
         self._pub_clock = (self.create_publisher(Clock, topics.CLOCK, STATE_QOS)
                            if self.publish_clock else None)
+        self._pub_valve_states = (
+            self.create_publisher(JointState, topics.VALVE_STATES, STATE_QOS)
+            if self.publish_valve_state else None)
         self.create_subscription(JointState, topics.HUMAN_TORQUE, self._on_human_torque,
                                  COMMAND_QOS)
         self.create_subscription(JointState, topics.PATIENT_TARGET, self._on_patient_target,
@@ -207,24 +221,39 @@ class SimPlant(Node):
 
         n = len(self.joint_names)
         self._valve_time = [-math.inf] * n
-        self._first_command_s = [None] * n
+        self._first_command_s: list[float | None] = [None] * n
         self._brakes_on = self.startup_brake_s > 0.0
-        self._awaiting = set()
-        self._published_at = None
+        self._awaiting: set[int] = set()
+        self._published_at = -math.inf  # monotonic s; set by publish_cycle before it is read
         self.cycles = 0
         self.started = False
         self._js = cdr.JointStateEncoder(self.joint_names)
         self._interaction = cdr.JointStateEncoder(self.joint_names, fields=('effort',))
-        self._fp = cdr.FluidPressureEncoder(variance_pa2=float(noise) ** 2)
+        self._valve_states = cdr.JointStateEncoder(
+            [topics.valve_state_name(name, line) for name in self.joint_names
+             for line in ('a', 'b')], fields=('position', 'velocity'))
+        # the reading's variance: its noise and the ADC's rounding (uniform over a step)
+        sensor = profile.pressure
+        self._fp = cdr.FluidPressureEncoder(
+            variance_pa2=sensor.noise_std_pa ** 2 + sensor.resolution_pa ** 2 / 12.0)
         if self.realtime:
             self._timer = self.create_timer(1.0 / self.rate_hz, self._on_realtime_tick)
         else:
             self._timer = self.create_timer(min(self.lockstep_timeout_s, 0.05),
                                             self._on_lockstep_tick)
 
+    def _declare_hardware(self) -> hardware.HardwareProfile:
+        """Declare the ``hardware.*`` figures (default: the lab profile); return the profile."""
+        values = {}
+        for name, (_, _, text, low, high) in hardware.PARAMETERS.items():
+            values[name] = declare(self, '{}.{}'.format(hardware.PREFIX, name),
+                                   hardware.LAB.parameters()[name], text, low, high,
+                                   read_only=True)
+        return hardware.profile_from_parameters(values)
+
     # -- faults and run-time parameters ---------------------------------------------------------
 
-    def _apply_fault(self, name, value):
+    def _apply_fault(self, name: str, value: Any) -> None:
         """Apply one ``fault.*``, ``supply_pa`` or ``vacuum_pa`` parameter (ValueError if bad)."""
         plant = self.plant
         if name == 'supply_pa':
@@ -243,7 +272,7 @@ class SimPlant(Node):
                 plant.set_sensor_fault(joint, line, kind, number)
         self.get_logger().warning('fault injection: {} = {!r}'.format(name, value))
 
-    def _validate_parameters(self, params):
+    def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
         # Validation only; the changes are applied once accepted (_apply_parameters).
         for param in params:
             if param.name.startswith('fault.') and param.name.endswith(('sensor_a', 'sensor_b')):
@@ -253,7 +282,7 @@ class SimPlant(Node):
                     return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
-    def _apply_parameters(self, params):
+    def _apply_parameters(self, params: list[Parameter]) -> None:
         """Apply accepted run-time parameters: faults, sources, timeouts, the patient."""
         for param in params:
             name = param.name
@@ -270,12 +299,12 @@ class SimPlant(Node):
 
     # -- inputs -------------------------------------------------------------------------------
 
-    def _on_valves_data(self, name, data):
+    def _on_valves_data(self, name: str, data: bytes) -> None:
         codes = raw_topics.decode(raw_topics.decode_uint8_array, data, self.rejections,
                                   '{} valves'.format(name))
         self.on_valves(name, b'' if codes is None else codes)
 
-    def on_valves(self, name, data):
+    def on_valves(self, name: str, data: Sequence[int]) -> None:
         """
         Take one joint's valve command (what its ``valves`` message carries).
 
@@ -296,7 +325,7 @@ class SimPlant(Node):
         if not self.realtime and self.started and not self._awaiting:
             self.step_cycle()
 
-    def _named_values(self, msg, field, what):
+    def _named_values(self, msg: JointState, field: str, what: str) -> list[tuple[int, float]]:
         values = getattr(msg, field)
         if len(values) != len(msg.name):
             self.rejections.reject('{}: {} length does not match names'.format(what, field),
@@ -313,7 +342,7 @@ class SimPlant(Node):
             out.append((self._index[name], value))
         return out
 
-    def _on_human_torque(self, msg):
+    def _on_human_torque(self, msg: JointState) -> None:
         for i, value in self._named_values(msg, 'effort', 'human_torque'):
             if not math.isfinite(value) or abs(value) > MAX_HUMAN_TORQUE_NM:
                 self.rejections.reject('human_torque: not finite or beyond {} N m'.format(
@@ -321,7 +350,7 @@ class SimPlant(Node):
                 continue
             self.plant.set_human_torque(i, value)
 
-    def _on_patient_target(self, msg):
+    def _on_patient_target(self, msg: JointState) -> None:
         for i, value in self._named_values(msg, 'position', 'patient_target'):
             if math.isnan(value):
                 self.plant.set_patient_target(i, None)
@@ -333,17 +362,17 @@ class SimPlant(Node):
 
     # -- stepping -----------------------------------------------------------------------------
 
-    def _on_realtime_tick(self):
+    def _on_realtime_tick(self) -> None:
         self.step_cycle()
 
-    def _on_lockstep_tick(self):
+    def _on_lockstep_tick(self) -> None:
         if not self.started:
             self.started = True
             self.publish_cycle()
         elif time.monotonic() - self._published_at > self.lockstep_timeout_s:
             self.step_cycle()
 
-    def step_cycle(self):
+    def step_cycle(self) -> None:
         """Advance one period of simulated time and publish the new state."""
         if self.started or self.realtime:
             now = self.plant.time_s
@@ -356,7 +385,7 @@ class SimPlant(Node):
         self.started = True
         self.publish_cycle()
 
-    def _release_due_brakes(self):
+    def _release_due_brakes(self) -> None:
         # A joint's brake holds for startup_brake_s from the start and from the first valve
         # its drive opens, whichever is later: a plant started before its drives (or with
         # drives that hold) keeps the arm held until they build their pressures.
@@ -371,7 +400,7 @@ class SimPlant(Node):
                 self.plant.time_s, ', '.join(self.joint_names[i] for i in due)))
         self._brakes_on = bool(self.plant.braked.any())
 
-    def release_brakes(self):
+    def release_brakes(self) -> None:
         """Release every joint's startup brake now."""
         if self.plant.braked.any():
             for i in range(len(self.joint_names)):
@@ -380,21 +409,27 @@ class SimPlant(Node):
                 self.plant.time_s))
         self._brakes_on = False
 
-    def publish_cycle(self):
-        """Publish pressures, ``/joint_states``, the interaction torque and ``/clock``."""
+    def publish_cycle(self) -> None:
+        """Publish pressures, valve states, ``/joint_states``, interaction torque and clock."""
         plant = self.plant
-        sec, nanosec = cdr.split_time(plant.time_s)
+        now = plant.time_s
+        sec, nanosec = cdr.split_time(now)
         pa, pb = plant.measured_pressures_pa()
         pack = self._fp.pack
         for (pub_a, pub_b), value_a, value_b in zip(self._pub_pressure, pa.tolist(),
                                                     pb.tolist()):
             pub_a.publish(pack(sec, nanosec, value_a))
             pub_b.publish(pack(sec, nanosec, value_b))
+        if self._pub_valve_states is not None:
+            dwell = now - plant.applied_since_s.ravel()
+            self._pub_valve_states.publish(self._valve_states.pack(
+                sec, nanosec, plant.applied_valves.ravel().astype(float).tolist(),
+                np.maximum(dwell, 0.0).tolist()))
         self._awaiting = set(range(len(self.joint_names)))
         self._published_at = time.monotonic()
         self._pub_js.publish(self._js.pack(
             sec, nanosec, plant.measured_positions_rad().tolist(),
-            plant.velocities_rad_s.tolist(), plant.pneumatic_torque_nm.tolist()))
+            plant.measured_velocities_rad_s().tolist(), plant.pneumatic_torque_nm.tolist()))
         self._pub_interaction.publish(self._interaction.pack(
             sec, nanosec, plant.human_torque_nm.tolist()))
         if self._pub_clock is not None:
@@ -402,12 +437,14 @@ class SimPlant(Node):
         self.cycles += 1
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Run the simulated plant (``ros2 run exo_pneumatic sim_plant``)."""
     return spinning.run_node(
         'sim_plant', SimPlant, args=args,
         description='The simulated exoskeleton (valves, cylinders, arm) standing in for the '
-                    'hardware driver: publishes /joint_states and every line pressure, takes '
-                    "the drives' valve commands.",
+                    'hardware driver: publishes /joint_states, every line pressure and the '
+                    "valve states it applies, takes the drives' valve commands; the hardware "
+                    'it imitates is the hardware.* parameters (default: the lab profile, '
+                    'config/hardware/*.yaml).',
         example='ros2 run exo_pneumatic sim_plant --ros-args --params-file '
                 'install/exo_pneumatic/share/exo_pneumatic/config/exo_pneumatic.yaml')

@@ -4,19 +4,20 @@ The robot description: the package's URDF published once, latched, on ``/robot_d
 ``urdf/exo_pneumatic.urdf`` draws the two arms (illustrative link lengths, masses and inertias;
 joint names and limits those of ``config/exo_pneumatic.yaml``).  :class:`RobotDescriptionPublisher`
 publishes its text on ``/robot_description`` (``std_msgs/String``) with
-:data:`exo_pneumatic.ros.qos.LATCHED_QOS` (reliable, transient local, depth 1), as
+:data:`exo_pneumatic.runtime.qos.LATCHED_QOS` (reliable, transient local, depth 1), as
 robot_state_publisher does in Jazzy, so that RViz's RobotModel display (description topic) and
 Foxglove's URDF layer get the model however late they join; the joint transforms come from
 robot_state_publisher reading ``/joint_states``.  Details: docs/drive.md, "Launch and robot
 description".
 """
 
+from typing import Any
 import xml.etree.ElementTree as ET
 
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.params import declare
-from exo_pneumatic.ros.params import package_file
-from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.runtime.node_parameters import declare
+from exo_pneumatic.runtime.package_data import package_file
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.wire import topics
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -24,7 +25,7 @@ URDF_FILE_NAME = 'exo_pneumatic.urdf'
 ROBOT_DESCRIPTION = topics.ROBOT_DESCRIPTION
 
 
-def default_urdf_file():
+def default_urdf_file() -> str | None:
     """
     Return the package's URDF: the source tree's if run from one, else share/'s.
 
@@ -33,7 +34,7 @@ def default_urdf_file():
     return package_file('urdf', URDF_FILE_NAME)
 
 
-def read_urdf(path):
+def read_urdf(path: str | None) -> str:
     """
     Return the text of the URDF file ``path``, checked to be XML with a ``<robot>`` root.
 
@@ -71,7 +72,7 @@ class RobotDescriptionPublisher(Node):
     :raises ValueError: when the file is missing or is not a URDF (the message names it).
     """
 
-    def __init__(self, node_name='robot_description_publisher', **kwargs):
+    def __init__(self, node_name: str = 'robot_description_publisher', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.urdf_file = declare(self, 'urdf_file', default_urdf_file() or '',
                                  'the URDF file published on /robot_description',

@@ -21,7 +21,7 @@ trajectory within those limits is tracked with the lag those limits imply.
 * **Replacement.** A new trajectory replaces the running one (and a waiting one) from the
   commands' position and velocity at its start; joints of the old one it does not name stop
   where their command is.  No points: the running trajectory stops where it is.
-* **Refusals** (logged through :class:`exo_pneumatic.ros.rejections.RejectionLog`, nothing
+* **Refusals** (logged through :class:`exo_pneumatic.runtime.rejections.RejectionLog`, nothing
   moves, a running trajectory goes on): anything
   :func:`exo_pneumatic.control.trajectory.make_waypoints` and
   :func:`~exo_pneumatic.control.trajectory.check_limits` refuse, any trajectory while the
@@ -38,28 +38,36 @@ Run alone: ``ros2 run exo_pneumatic trajectory_follower --ros-args --params-file
 """
 
 import collections
+from collections.abc import Collection
+import functools
 import math
+from typing import Any
 
 from exo_pneumatic.control import trajectory
 from exo_pneumatic.control.drive_control import COMMANDED_MODES
 from exo_pneumatic.control.drive_control import MODES
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
-from exo_pneumatic.ros import authority
-from exo_pneumatic.ros import cdr
-from exo_pneumatic.ros import spinning
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.drive_params import TUNING
-from exo_pneumatic.ros.params import declare
-from exo_pneumatic.ros.params import declare_joint
-from exo_pneumatic.ros.qos import COMMAND_QOS
-from exo_pneumatic.ros.qos import LATCHED_QOS
-from exo_pneumatic.ros.qos import STATE_QOS
-from exo_pneumatic.ros.rejections import RejectionLog
+from exo_pneumatic.ros.drive_parameters import TUNING
+from exo_pneumatic.runtime import authority
+from exo_pneumatic.runtime import spinning
+from exo_pneumatic.runtime.node_parameters import declare
+from exo_pneumatic.runtime.node_parameters import declare_joint
+from exo_pneumatic.runtime.qos import COMMAND_QOS
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.runtime.qos import STATE_QOS
+from exo_pneumatic.runtime.rejections import RejectionLog
+from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import topics
 from rclpy.clock import ClockType
+from rclpy.clock import JumpHandle
 from rclpy.clock import JumpThreshold
+from rclpy.clock import ROSClock
+from rclpy.clock import TimeJump
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import String
@@ -82,7 +90,7 @@ DISCOVERY_WAIT_S = 2.5
 """How long ``trajectory_follower`` looks for another follower on the domain first, s."""
 
 
-def shared_overrides(drive_params):
+def shared_overrides(drive_params: dict[str, Any] | None) -> dict[str, Any]:
     """
     Return the entries of a drive's parameter overrides that the follower must share.
 
@@ -93,23 +101,23 @@ def shared_overrides(drive_params):
             if name in SHARED_PARAMETERS or name.endswith(('.lower_rad', '.upper_rad'))}
 
 
-def _stamp_ns(stamp):
+def _stamp_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def _seconds(duration):
+def _seconds(duration: Any) -> float:
     return duration.sec + 1e-9 * duration.nanosec
 
 
 class _Running:
     """A started trajectory: where its time starts on the follower's clock."""
 
-    def __init__(self, plan, origin_ns):
+    def __init__(self, plan: trajectory.Trajectory, origin_ns: int) -> None:
         self.plan = plan
         self.origin_ns = origin_ns
         self.index = {name: j for j, name in enumerate(plan.joint_names)}
 
-    def time_s(self, now_ns):
+    def time_s(self, now_ns: int) -> float:
         return (now_ns - self.origin_ns) * 1e-9
 
 
@@ -118,27 +126,28 @@ class TrajectoryFollower(Node):
     Follow ``/exo/joint_trajectory`` by publishing ``/exo/joint_command`` every period.
 
     :param node_name: node name.
-    :param clock: the :class:`rclpy.clock.Clock` to sample and time by (default the node's:
+    :param clock: the :class:`rclpy.clock.ROSClock` to sample and time by (default the node's:
         simulated time under ``use_sim_time``); a lockstep stack passes its drives' clock.
     :param kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
     :raises ValueError: for an unknown joint or inconsistent parameters.
     """
 
-    def __init__(self, node_name=NODE_NAME, clock=None, **kwargs):
+    def __init__(self, node_name: str = NODE_NAME, clock: ROSClock | None = None,
+                 **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         names = declare(self, 'joint_names', list(JOINT_NAMES),
                         'joints a trajectory may name', read_only=True)
         for name in names:
             validate_joint_name(name)
         self.joint_names = tuple(names)
-        self.ranges = {}
+        self.ranges: dict[str, trajectory.JointRange] = {}
         for name in self.joint_names:
             spec = declare_joint(self, name, fields=('lower_rad', 'upper_rad'))
             self.ranges[name] = trajectory.JointRange(spec.lower_rad, spec.upper_rad)
         self.control_rate_hz = declare(self, 'control_rate_hz', 200.0,
                                        'rate of the published commands, Hz (that of the '
                                        'drives)', 1.0, 2000.0, read_only=True)
-        limits = {}
+        limits: dict[str, float] = {}
         for name in LIMIT_PARAMETERS:
             _, default, text, low, high = TUNING[name]
             limits[name] = declare(self, name, default, text + ' (as the drives: a faster '
@@ -150,19 +159,24 @@ class TrajectoryFollower(Node):
             'a trajectory stamped later than this from now is refused, s', 0.0, 3600.0)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.rejections = RejectionLog(self.get_logger().warning)
-        self._clock = clock if clock is not None else self.get_clock()
+        # rclpy's Node keeps its clock in _clock (what get_clock() returns); a given clock
+        # replaces it, so that get_clock() and the follower's timing agree.
+        if clock is not None:
+            self._clock = clock
 
-        self.mode = None
-        self.running = None
-        self.pending = None
-        self.last_started = None
+        self.mode: str | None = None
+        self.running: _Running | None = None
+        # a trajectory stamped to start later: (its waypoints, its start on the clock, ns)
+        self.pending: tuple[trajectory.Waypoints, int] | None = None
+        self.last_started: tuple[float, trajectory.Trajectory] | None = None
         self.started = 0
         self.completed = 0
         self.stopped = 0
-        self._holds = {}
-        self._last_command = {}
-        self._set_position_data = {}
-        self._sent = collections.deque(maxlen=SENT_HISTORY)
+        self._holds: dict[str, float] = {}
+        self._last_command: dict[str, float] = {}
+        self._set_position_data: dict[str, bytes] = {}
+        self._sent: collections.deque[tuple[tuple[str, ...], tuple[float, ...]]] = (
+            collections.deque(maxlen=SENT_HISTORY))
 
         self._pub_command = self.create_publisher(JointState, topics.JOINT_COMMAND, COMMAND_QOS)
         self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY, self._on_trajectory,
@@ -174,12 +188,11 @@ class TrajectoryFollower(Node):
             # Kept as bytes, decoded only when a trajectory needs it (20 Hz per joint).
             self.create_subscription(
                 Float64, topics.joint_topic(name, 'set_position'),
-                lambda data, name=name: self._set_position_data.__setitem__(name, data),
-                STATE_QOS, raw=True)
+                functools.partial(self._on_set_position, name), STATE_QOS, raw=True)
         self._period_ns = int(round(1e9 / self.control_rate_hz))
         self._next_tick_ns = 0
-        self._timer = None
-        self._jump_handle = None
+        self._timer: Timer | None = None
+        self._jump_handle: JumpHandle | None = None
         if self._clock.clock_type == ClockType.ROS_TIME and self._clock.ros_time_is_active:
             # Simulated time: a period on each /clock update that reaches it.  (A timer on
             # simulated time fires only on every other /clock update of the lockstep plant
@@ -193,16 +206,16 @@ class TrajectoryFollower(Node):
                                             clock=self._clock)
             self._timer.cancel()  # runs only while a trajectory runs or waits
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Leave the clock's jump callbacks (the clock may be another node's), then go."""
         if self._jump_handle is not None:
             self._jump_handle.unregister()
             self._jump_handle = None
-        return super().destroy_node()
+        super().destroy_node()
 
     # -- parameters and inputs ---------------------------------------------------------------
 
-    def _on_parameters_set(self, params):
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
         values = {name: getattr(self.limits, field) for name, field in zip(
             LIMIT_PARAMETERS, ('max_velocity_rad_s', 'max_acceleration_rad_s2'))}
         for param in params:
@@ -212,10 +225,10 @@ class TrajectoryFollower(Node):
                 self.max_start_delay_s = param.value
         self.limits = trajectory.MotionLimits(*values.values())
 
-    def _now_ns(self):
+    def _now_ns(self) -> int:
         return self._clock.now().nanoseconds
 
-    def _on_mode(self, msg):
+    def _on_mode(self, msg: String) -> None:
         if msg.data not in MODES:
             self.rejections.reject('mode: unknown mode', repr(msg.data))
             return
@@ -232,7 +245,7 @@ class TrajectoryFollower(Node):
             self._holds.clear()
             self.stopped += 1
 
-    def _on_command(self, msg):
+    def _on_command(self, msg: JointState) -> None:
         names = tuple(msg.name)
         positions = tuple(msg.position)
         key = (names, positions)
@@ -259,7 +272,10 @@ class TrajectoryFollower(Node):
             self._holds.update({name: self._last_command[name] for name in taken})
             self._wake(now)
 
-    def _set_position(self, name):
+    def _on_set_position(self, name: str, data: bytes) -> None:
+        self._set_position_data[name] = data
+
+    def _set_position(self, name: str) -> float | None:
         data = self._set_position_data.get(name)
         if data is None:
             return None
@@ -272,11 +288,11 @@ class TrajectoryFollower(Node):
 
     # -- trajectories ------------------------------------------------------------------------
 
-    def _reject(self, error, when=''):
+    def _reject(self, error: trajectory.TrajectoryError, when: str = '') -> None:
         self.rejections.reject('joint_trajectory: ' + error.cause,
                                error.detail + (when and '; ' + when))
 
-    def _on_trajectory(self, msg):
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
         now = self._now_ns()
         if not msg.points:
             if self.running or self.pending:
@@ -323,10 +339,10 @@ class TrajectoryFollower(Node):
         self.pending = None
         self._start(plan, origin)
 
-    def _plan(self, waypoints, origin_ns):
+    def _plan(self, waypoints: trajectory.Waypoints, origin_ns: int) -> trajectory.Trajectory:
         """Plan ``waypoints`` from where the commands are at ``origin_ns``."""
-        positions = []
-        velocities = []
+        positions: list[float] = []
+        velocities: list[float] = []
         running = self.running
         sampled = None
         for name in waypoints.joint_names:
@@ -347,7 +363,7 @@ class TrajectoryFollower(Node):
             velocities.append(0.0)
         return trajectory.plan(waypoints, positions, velocities, self.ranges, self.limits)
 
-    def _start(self, plan, origin_ns):
+    def _start(self, plan: trajectory.Trajectory, origin_ns: int) -> None:
         """Replace the running trajectory by ``plan``; the joints it drops stop."""
         running = self.running
         if running is not None:
@@ -362,7 +378,7 @@ class TrajectoryFollower(Node):
         self.started += 1
         self._wake(origin_ns)
 
-    def _stop(self, now_ns, exclude=()):
+    def _stop(self, now_ns: int, exclude: Collection[str] = ()) -> None:
         """Stop the running trajectory where its commands are now, and drop a waiting one."""
         running = self.running
         if running is not None:
@@ -376,10 +392,10 @@ class TrajectoryFollower(Node):
 
     # -- the control period ------------------------------------------------------------------
 
-    def _busy(self):
+    def _busy(self) -> bool:
         return self.running is not None or self.pending is not None or bool(self._holds)
 
-    def _wake(self, now_ns):
+    def _wake(self, now_ns: int) -> None:
         """Run the period from the next tick on (after a start, a wait or a stop)."""
         if self._timer is not None:
             if self._timer.is_canceled():
@@ -387,12 +403,13 @@ class TrajectoryFollower(Node):
         else:
             self._next_tick_ns = min(self._next_tick_ns, now_ns + self._period_ns)
 
-    def _on_timer(self):
+    def _on_timer(self) -> None:
+        assert self._timer is not None  # this is its callback
         self._cycle(self._now_ns())
         if not self._busy():
             self._timer.cancel()
 
-    def _on_clock_jump(self, jump):
+    def _on_clock_jump(self, jump: TimeJump) -> None:
         if not self._busy():
             return
         now = self._now_ns()
@@ -409,7 +426,7 @@ class TrajectoryFollower(Node):
         self._next_tick_ns = (now if late else self._next_tick_ns) + self._period_ns
         self._cycle(now)
 
-    def _cycle(self, now):
+    def _cycle(self, now: int) -> None:
         """One control period: start a waiting trajectory that is due, publish the commands."""
         if self.pending is not None and now >= self.pending[1]:
             waypoints, origin = self.pending
@@ -420,8 +437,8 @@ class TrajectoryFollower(Node):
                 self._reject(error, 'at its start time')
             else:
                 self._start(plan, origin)
-        names = []
-        positions = []
+        names: list[str] = []
+        positions: list[float] = []
         running = self.running
         if running is not None:
             t = running.time_s(now)
@@ -437,7 +454,7 @@ class TrajectoryFollower(Node):
         if names:
             self._publish(names, positions, now)
 
-    def _publish(self, names, positions, now_ns):
+    def _publish(self, names: list[str], positions: list[float], now_ns: int) -> None:
         msg = JointState(name=names, position=positions)
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
         self._sent.append((tuple(names), tuple(positions)))
@@ -446,7 +463,7 @@ class TrajectoryFollower(Node):
         self._pub_command.publish(msg)
 
 
-def _refuse_a_second_follower():
+def _refuse_a_second_follower() -> str | None:
     probe = Node('exo_trajectory_follower_probe')
     try:
         others = authority.wait_for_discovery(
@@ -459,7 +476,7 @@ def _refuse_a_second_follower():
     return None
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Run the follower (``ros2 run exo_pneumatic trajectory_follower``)."""
     return spinning.run_node(
         NODE_NAME, TrajectoryFollower, args=args, preflight=_refuse_a_second_follower,

@@ -17,21 +17,33 @@ the follower's commands on ``/exo/joint_command``.  :meth:`ExercisePlayer.summar
 joint the tracking of the commands and of the waypoints (docs/exercises.md).
 """
 
+from __future__ import annotations
+
+from collections.abc import Mapping
 import math
+import os
+from typing import Any
+from typing import TYPE_CHECKING
 
 from builtin_interfaces.msg import Duration
 from exo_pneumatic.control import exercise as exercise_file
-from exo_pneumatic.control.drive_control import MODES
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.qos import COMMAND_QOS
-from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.runtime.qos import COMMAND_QOS
+from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.wire import topics
 import numpy as np
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
+
+if TYPE_CHECKING:  # the annotations only (the session's command line builds the stack)
+    from exo_pneumatic.control.trajectory import JointRange
+    from exo_pneumatic.control.trajectory import MotionLimits
+    from exo_pneumatic.ros.bringup import Stack
+    from exo_pneumatic.session.scenario import Scenario
 
 TAIL_S = 1.5
 """Time at the exercise's last waypoint before the patient moves against the robot, s."""
@@ -42,25 +54,24 @@ ROBOT_PHASE = 'robot'
 DEEP = QoSProfile(depth=1000)
 
 
-def load(path, ranges=None, limits=None):
+def load(path: str | os.PathLike[str], ranges: Mapping[str, JointRange] | None = None,
+         limits: MotionLimits | None = None) -> exercise_file.Exercise:
     """
-    Return the exercise of file ``path``, validated, in a mode the stack has.
+    Return the exercise of file ``path``, validated.
+
+    Its mode is one of :data:`exo_pneumatic.control.exercise.EXERCISE_MODES`, all of which
+    the drives have (``MODES``).
 
     :param path: the exercise file.
     :param ranges: the joints' ranges (default: the package defaults).
     :param limits: the drives' motion limits (default: the drives' defaults).
-    :raises exo_pneumatic.control.exercise.ExerciseError: for a bad file, or a mode that is
-        valid in a file but that the drives of this build do not have.
+    :raises exo_pneumatic.control.exercise.ExerciseError: for a bad file.
     """
-    exercise = exercise_file.load_exercise(path, ranges, limits)
-    if exercise.mode not in MODES:
-        raise exercise_file.ExerciseError(
-            '{} is not a mode of the drives of this build (they have {})'.format(
-                exercise.mode, ', '.join(MODES)), exercise.source, field='mode')
-    return exercise
+    return exercise_file.load_exercise(path, ranges, limits)
 
 
-def make_player(context, stack, scenario, path):
+def make_player(context: Context | None, stack: Stack, scenario: Scenario,
+                path: str | os.PathLike[str]) -> ExercisePlayer:
     """
     Load the exercise, fit it into ``scenario`` and return its :class:`ExercisePlayer`.
 
@@ -79,7 +90,7 @@ def make_player(context, stack, scenario, path):
     return ExercisePlayer(context, exercise, start_s, scenario.duration_s)
 
 
-def fit_exercise(scenario, exercise):
+def fit_exercise(scenario: Scenario, exercise: exercise_file.Exercise) -> tuple[float, float]:
     """
     Play ``exercise`` in the scenario's robot phase: change ``scenario`` in place.
 
@@ -102,7 +113,7 @@ def fit_exercise(scenario, exercise):
     new_end = exercise_end + TAIL_S + against
     shift = new_end - end
 
-    def moved(time_s):
+    def moved(time_s: float) -> float:
         return time_s + shift if time_s >= end - 1e-9 else time_s
 
     phases = []
@@ -131,7 +142,7 @@ def fit_exercise(scenario, exercise):
     return exercise_start, exercise_end
 
 
-def trajectory_message(exercise):
+def trajectory_message(exercise: exercise_file.Exercise) -> JointTrajectory:
     """Return the whole exercise, repetitions unrolled, as a ``JointTrajectory`` (at rest)."""
     times, positions = exercise.points()
     message = JointTrajectory(joint_names=list(exercise.joints))
@@ -154,13 +165,14 @@ class ExercisePlayer(Node):
     :param rate_hz: the plant's cycle rate, Hz.
     """
 
-    def __init__(self, context, exercise, start_s, duration_s, rate_hz=200.0):
+    def __init__(self, context: Context | None, exercise: exercise_file.Exercise,
+                 start_s: float, duration_s: float, rate_hz: float = 200.0) -> None:
         super().__init__('session_exercise', context=context)
         self.exercise = exercise
         self.start_s = float(start_s)
         self.end_s = self.start_s + exercise.duration_s
         self.rate_hz = rate_hz
-        self.sent_at_s = None
+        self.sent_at_s: float | None = None
         rows = int(math.ceil(duration_s * rate_hz)) + 2
         m = len(exercise.joints)
         self.time_s = np.arange(rows) / rate_hz
@@ -173,20 +185,20 @@ class ExercisePlayer(Node):
                                           COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, DEEP)
         self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, DEEP)
-        self.mode = None
+        self.mode: str | None = None
         self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS)
 
-    def _on_mode(self, msg):
+    def _on_mode(self, msg: String) -> None:
         self.mode = msg.data
 
-    def _on_command(self, msg):
+    def _on_command(self, msg: JointState) -> None:
         for name, position in zip(msg.name, msg.position):
             j = self._index.get(name)
             if j is not None:
                 self._command[j] = position
                 self.commands_heard += 1
 
-    def _on_joint_states(self, msg):
+    def _on_joint_states(self, msg: JointState) -> None:
         t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         k = int(round(t * self.rate_hz))
         if not 0 <= k < self.time_s.size:
@@ -202,7 +214,7 @@ class ExercisePlayer(Node):
             self._pub.publish(trajectory_message(self.exercise))
             self.sent_at_s = t
 
-    def summary(self):
+    def summary(self) -> dict[str, Any]:
         """
         Return the exercise and its tracking per joint (plain data, for summary.json).
 
@@ -227,7 +239,7 @@ class ExercisePlayer(Node):
         arrivals, at = ex.arrivals()
         rows = np.round((arrivals + origin) * self.rate_hz).astype(int)
         last = int(round(end * self.rate_hz))
-        per_joint = {}
+        per_joint: dict[str, dict[str, float | None]] = {}
         for name, j in self._index.items():
             q = self.position_rad[window, j]
             error = self.command_rad[window, j] - q
@@ -249,14 +261,14 @@ class ExercisePlayer(Node):
         return data
 
 
-def _f(value, digits=5):
+def _f(value: float | None, digits: int = 5) -> float | None:
     """Return a JSON-safe rounded float (None for NaN, inf or None)."""
     if value is None or not math.isfinite(float(value)):
         return None
     return round(float(value), digits)
 
 
-def format_exercise(data):
+def format_exercise(data: Mapping[str, Any]) -> str:
     """Return the summary lines of the exercise (:meth:`ExercisePlayer.summary`)."""
     lines = ['exercise {!r} ({}, {} x {:g} s, from {:.2f} s){}'.format(
         data['name'], data['mode'], data['repetitions'],

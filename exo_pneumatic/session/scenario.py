@@ -21,7 +21,9 @@ Every phase scales with the duration.  No ROS here: :mod:`exo_pneumatic.session.
 plays the timeline on a stack; see docs/session.md.
 """
 
+from collections.abc import Iterable
 import math
+from typing import Any
 
 from exo_pneumatic.control.drive_control import ASSIST_AS_NEEDED
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
@@ -50,7 +52,8 @@ class Scenario:
     :raises ValueError: for a too short duration.
     """
 
-    def __init__(self, duration_s, joints, seed=0, brake_s=2.0):
+    def __init__(self, duration_s: float, joints: Iterable[str], seed: int = 0,
+                 brake_s: float = 2.0) -> None:
         if not math.isfinite(duration_s) or duration_s < MIN_DURATION_S:
             raise ValueError('duration must be >= {:g} s, got {!r}'.format(
                 MIN_DURATION_S, duration_s))
@@ -108,21 +111,21 @@ class Scenario:
             self.amplitude_rad[name] = AMPLITUDE_RAD[k] * (1.0 + 0.1 * rng.uniform(-1, 1))
             self.frequency_hz[name] = FREQUENCY_HZ[k] * (1.0 + 0.1 * rng.uniform(-1, 1))
 
-    def phase_at(self, time_s):
+    def phase_at(self, time_s: float) -> int:
         """Return the index of the phase at ``time_s``."""
         for i, (_, _, start, end) in enumerate(self.phases):
             if time_s < end:
                 return i
         return len(self.phases) - 1
 
-    def motion_at(self, time_s):
+    def motion_at(self, time_s: float) -> int | None:
         """Return the index of the patient-motion segment at ``time_s``, or None."""
         for i, (start, end, _) in enumerate(self.motion):
             if start <= time_s < end:
                 return i
         return None
 
-    def patient_targets(self, time_s):
+    def patient_targets(self, time_s: float) -> dict[str, float] | None:
         """
         Return ``{joint: target_rad}`` of the moving patient, or None when he is relaxed.
 
@@ -136,13 +139,13 @@ class Scenario:
             return self.exercise_reference(time_s)
         return self._motion(time_s - self.motion[segment][0])
 
-    def _motion(self, t, length_s=math.inf):
+    def _motion(self, t: float, length_s: float = math.inf) -> dict[str, float]:
         # faded in over the first second, and out over the last one of a finite length
         envelope = 0.5 - 0.5 * math.cos(math.pi * min(t, 1.0, max(length_s - t, 0.0)))
         return {name: envelope * self.amplitude_rad[name] * math.sin(
             2.0 * math.pi * self.frequency_hz[name] * t) for name in self.moved}
 
-    def exercise_reference(self, time_s):
+    def exercise_reference(self, time_s: float) -> dict[str, float] | None:
         """
         Return ``{joint: command_rad}`` of the assist phase's exercise, or None outside it.
 
@@ -155,7 +158,7 @@ class Scenario:
         return self._motion(time_s - self.assist_start_s,
                             self.assist_end_s - self.assist_start_s)
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, Any]:
         """Return the timeline as plain data (for summary.json)."""
         return {
             'phases': [{'name': n, 'mode': m, 'start_s': s, 'end_s': e}

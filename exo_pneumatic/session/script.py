@@ -10,17 +10,25 @@ package's topics, as a lab user would: mode requests on ``/exo/mode_request``, c
 and set position.
 """
 
+from __future__ import annotations
+
+from collections.abc import Callable
+import functools
 import math
 import time
+from typing import TYPE_CHECKING
 
+from builtin_interfaces.msg import Time
 from exo_pneumatic.control.drive_control import MODES
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
-from exo_pneumatic.ros import cdr
-from exo_pneumatic.ros import topics
-from exo_pneumatic.ros.qos import COMMAND_QOS
-from exo_pneumatic.ros.qos import LATCHED_QOS
+from exo_pneumatic.runtime.qos import COMMAND_QOS
+from exo_pneumatic.runtime.qos import LATCHED_QOS
 from exo_pneumatic.session.data import SessionData
+from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import topics
 import numpy as np
+import numpy.typing as npt
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import FluidPressure
@@ -28,10 +36,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import String
 
+if TYPE_CHECKING:  # the annotation only
+    from exo_pneumatic.session.scenario import Scenario
+
 DEEP = QoSProfile(depth=1000)
 
 
-def _stamp_s(stamp):
+def _stamp_s(stamp: Time) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
@@ -46,15 +57,17 @@ class SessionScript(Node):
     :param progress_period_s: simulated time between two progress lines, s.
     """
 
-    def __init__(self, context, scenario, air_used_kg=None, progress=print,
-                 progress_period_s=3.0):
+    def __init__(self, context: Context | None, scenario: Scenario,
+                 air_used_kg: Callable[[], npt.ArrayLike] | None = None,
+                 progress: Callable[[str], object] = print,
+                 progress_period_s: float = 3.0) -> None:
         super().__init__('session_script', context=context)
         self.scenario = scenario
         self.joints = scenario.joints
         self.data = SessionData(self.joints, scenario.duration_s)
         self._index = {name: i for i, name in enumerate(self.joints)}
         self._air = air_used_kg
-        self.air_at_phase_start = []
+        self.air_at_phase_start: list[npt.NDArray[np.float64]] = []
         self._progress = progress
         self._progress_period_s = progress_period_s
         self._next_progress_s = progress_period_s
@@ -64,9 +77,9 @@ class SessionScript(Node):
         self.cycles = 0
         self.sim_time_s = 0.0
         self._row = 0
-        self.mode = None
-        self.mode_changes = []
-        self._mode_code = {mode: i for i, mode in enumerate(MODES)}
+        self.mode: str | None = None
+        self.mode_changes: list[tuple[float, str]] = []
+        self._mode_code: dict[str | None, int] = {mode: i for i, mode in enumerate(MODES)}
         self._phase = -1
         self._requests = list(scenario.mode_requests)
         self._commands = list(scenario.commands)
@@ -87,18 +100,17 @@ class SessionScript(Node):
             for line, field in (('a', 'pressure_a_pa'), ('b', 'pressure_b_pa')):
                 self.create_subscription(
                     FluidPressure, topics.joint_topic(name, 'pressure_' + line),
-                    lambda data, i=i, field=field: self._on_pressure(i, field, data), DEEP,
-                    raw=True)
+                    functools.partial(self._on_pressure, i, field), DEEP, raw=True)
             self.create_subscription(
                 Float64, topics.joint_topic(name, 'stiffness'),
-                lambda data, i=i: self._on_stiffness(i, data), DEEP, raw=True)
+                functools.partial(self._on_stiffness, i), DEEP, raw=True)
             self.create_subscription(
                 Float64, topics.joint_topic(name, 'set_position'),
-                lambda data, i=i: self._on_set_position(i, data), DEEP, raw=True)
+                functools.partial(self._on_set_position, i), DEEP, raw=True)
 
     # -- recording ------------------------------------------------------------------------
 
-    def _on_joint_states(self, msg):
+    def _on_joint_states(self, msg: JointState) -> None:
         t = _stamp_s(msg.header.stamp)
         k = self.data.row(t)
         if k is None:
@@ -125,7 +137,7 @@ class SessionScript(Node):
         if t + 1e-9 >= self._next_progress_s:
             self._report_progress(t)
 
-    def _on_interaction(self, msg):
+    def _on_interaction(self, msg: JointState) -> None:
         k = self.data.row(_stamp_s(msg.header.stamp))
         if k is None:
             return
@@ -134,27 +146,27 @@ class SessionScript(Node):
             if name in names and msg.effort:
                 self.data.interaction_nm[k, i] = msg.effort[names.index(name)]
 
-    def _on_pressure(self, i, field, data):
+    def _on_pressure(self, i: int, field: str, data: bytes) -> None:
         sec, nanosec, value, _ = cdr.unpack_fluid_pressure(data)
         k = self.data.row(sec + 1e-9 * nanosec)
         if k is not None:
             getattr(self.data, field)[k, i] = value
 
-    def _on_stiffness(self, i, data):
+    def _on_stiffness(self, i: int, data: bytes) -> None:
         self.data.stiffness_nm_per_rad[self._row, i] = cdr.unpack_float64(data)
 
-    def _on_set_position(self, i, data):
+    def _on_set_position(self, i: int, data: bytes) -> None:
         self.data.set_position_rad[self._row, i] = cdr.unpack_float64(data)
         self.data.set_position_sampled[self._row, i] = True
 
-    def _on_mode(self, msg):
+    def _on_mode(self, msg: String) -> None:
         if msg.data != self.mode:
             self.mode = msg.data
             self.mode_changes.append((self.sim_time_s, msg.data))
 
     # -- the script ---------------------------------------------------------------------------
 
-    def _run_script(self, t):
+    def _run_script(self, t: float) -> None:
         phase = self.scenario.phase_at(t)
         while self._phase < phase:
             self._phase += 1
@@ -188,12 +200,12 @@ class SessionScript(Node):
                 name=list(self.scenario.moved), position=[math.nan] * len(self.scenario.moved)))
             self._patient_on = False
 
-    def finish(self):
+    def finish(self) -> None:
         """Record the air used at the end (closes the last phase)."""
         if self._air is not None:
             self.air_at_phase_start.append(np.array(self._air(), dtype=float))
 
-    def _report_progress(self, t):
+    def _report_progress(self, t: float) -> None:
         now = time.monotonic()
         rate = (self.cycles - self._cycles_at_progress) / max(now - self._wall_at_progress, 1e-9)
         self._cycles_at_progress = self.cycles
@@ -206,6 +218,6 @@ class SessionScript(Node):
             self._next_progress_s += self._progress_period_s
 
     @property
-    def done(self):
+    def done(self) -> bool:
         """Return True once the scenario's simulated duration has been recorded."""
         return self.sim_time_s >= self.scenario.duration_s - 1e-9

@@ -1,0 +1,148 @@
+"""
+A lossy link without ROS: the closed loop of sim/loop.py over a LossyLink, many seeds.
+
+Every message between the plant and the drives (``/joint_states``, each pressure, the echo,
+each valve command) is lost independently; the drives take their inputs and send their
+valves as the drive node does (control/drive_inputs.py, control/valve_sender.py), the plant
+closes the valves of a drive it has not heard from.  One arm on the ``lab`` hardware profile
+goes from patient_in_charge to robot_in_charge and back (the lines ramp up to the robot's
+pressures and down again: valves at work) over a link that loses 10 % of the messages, for
+many seeds: no false fault and no joint beyond 0.1 rad from where the brakes let go.  A link
+gone for 0.5 s holds every drive; they resume by themselves; one that loses 30 % holds every
+drive, no fault.  A patient moving a joint over the 10 % link keeps the torque servo and its
+transparency.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
+from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
+from exo_pneumatic.control.drive_inputs import MAX_SAMPLE_LOSS
+from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.plant.hardware import LAB
+from exo_pneumatic.sim.loop import ClosedLoop
+from exo_pneumatic.sim.loop import LossyLink
+import numpy as np
+import pytest
+from test_transparency import move
+from test_transparency import TRANSPARENCY_RMS_NM
+
+ARM = JOINT_NAMES[:6]
+BOUND_RAD = 0.1
+SEEDS = range(4)
+RATE_HZ = 200.0
+BRAKE_S = 3.0
+ROBOT_AT_S = 6.0
+PATIENT_AT_S = 10.0
+END_S = 14.0
+
+
+def _run(link, settings=None, seed=0):
+    """Run the scenario; return (largest excursion after the brakes, faults, the loop)."""
+    loop = ClosedLoop(ARM, settings=settings, supervised=True, hardware=LAB,
+                      plant_kwargs={'seed': seed}, link=link, startup_brake_s=BRAKE_S)
+    reference = None
+    worst = 0.0
+    for _ in range(int(round(END_S * RATE_HZ))):
+        t = loop.plant.time_s
+        if abs(t - ROBOT_AT_S) < 1e-6:
+            loop.set_mode(ROBOT_IN_CHARGE)
+        elif abs(t - PATIENT_AT_S) < 1e-6:
+            loop.set_mode(PATIENT_IN_CHARGE)
+        loop.cycle()
+        if loop.plant.time_s >= BRAKE_S + 0.5:
+            q = np.array(loop.plant.positions_rad)
+            if reference is None:
+                reference = q.copy()
+            worst = max(worst, float(np.abs(q - reference).max()))
+    faults = {ARM[i]: m.summary() for i, m in enumerate(loop.monitors) if m.faults}
+    return worst, faults, loop
+
+
+@pytest.mark.slow
+def test_ten_percent_loss_is_no_fault_and_no_joint_beyond_the_bound_over_many_seeds():
+    results = [_run(LossyLink(loss=0.1, seed=seed), seed=seed) for seed in SEEDS]
+    excursions = [round(worst, 3) for worst, _, _ in results]
+    print('10 % loss: largest excursion per seed (rad):', excursions)
+    assert all(not faults for _, faults, _ in results), [f for _, f, _ in results]
+    assert max(excursions) < BOUND_RAD, excursions
+    for _, _, loop in results:
+        assert 0.09 < loop.messages_lost / loop.messages < 0.11
+        # about 27 % of the samples lost or without their pressures: 1 - 0.9 ** 3
+        assert all(0.2 < inputs.sample_loss_share < 0.35 for inputs in loop.inputs)
+        # lost commands that the echo showed were sent again
+        assert sum(sender.resends for sender in loop.senders) > 0
+
+
+@pytest.mark.slow
+def test_on_ten_percent_loss_a_moving_patient_keeps_the_torque_servo_and_its_transparency():
+    joint = 'right_j3'
+    loop = ClosedLoop([joint], supervised=True, hardware=LAB, link=LossyLink(loss=0.1),
+                      startup_brake_s=1.0)
+    loop.run(4.0)
+    rms = move(loop, joint, 9.0)
+    print('10 % loss: interaction RMS {:.3f} N m'.format(rms))
+    assert not any(m.faults for m in loop.monitors)
+    assert loop.controllers[0].servo_blocked is None
+    assert rms <= TRANSPARENCY_RMS_NM
+
+
+def test_a_whole_link_loses_nothing():
+    worst, faults, loop = _run(LossyLink(loss=0.0))
+    assert not faults and worst < BOUND_RAD
+    assert loop.messages_lost == 0
+    assert all(inputs.sample_loss_share == 0.0 for inputs in loop.inputs)
+
+
+def test_a_link_gone_longer_than_the_stale_timeout_holds_and_the_drives_resume():
+    outage = (8.0, 8.5)
+    link = LossyLink(loss=0.0, outages=(outage,))
+    loop = ClosedLoop(ARM, supervised=True, hardware=LAB, link=link, startup_brake_s=BRAKE_S)
+    held_at = resumed_at = None
+    for _ in range(int(round(10.0 * RATE_HZ))):
+        t = loop.plant.time_s
+        loop.cycle()
+        holding = all(reason is not None for reason in loop.input_holds)
+        running = all(reason is None for reason in loop.input_holds)
+        if t >= outage[0] and held_at is None and holding:
+            held_at = t
+            assert set(loop.input_holds) == {'joint_states stale'}, loop.input_holds
+        if held_at is not None and t >= outage[1] and resumed_at is None and running:
+            resumed_at = t
+    assert held_at is not None and held_at - outage[0] <= link.stale_timeout_s + 0.01
+    assert resumed_at is not None and resumed_at - outage[1] <= 0.05, resumed_at
+    assert not any(m.faults for m in loop.monitors)
+
+
+def test_a_link_that_loses_most_samples_holds_every_drive_and_is_no_fault():
+    # 30 % of the messages: 30 % of the samples missed, two thirds lost or incomplete.
+    loop = ClosedLoop(ARM, supervised=True, hardware=LAB, link=LossyLink(loss=0.3),
+                      startup_brake_s=BRAKE_S)
+    loop.run(BRAKE_S + 2.0)
+    reasons = [set() for _ in ARM]
+
+    def record(loop):
+        for seen, reason in zip(reasons, loop.input_holds):
+            seen.add(reason)
+
+    loop.run(1.0, record)
+    assert not any(m.faults for m in loop.monitors)
+    # held all along: for the link, or for a run of lost samples longer than the stale timeout
+    link = 'the link loses more than 25 % of the samples'
+    stale = {'joint_states stale', 'pressure_a stale', 'pressure_b stale'}
+    assert all(link in seen and seen <= stale | {link} for seen in reasons), reasons
+    assert all(inputs.missed_share > MAX_SAMPLE_LOSS for inputs in loop.inputs)
+
+
+def test_a_lossy_link_is_checked():
+    with pytest.raises(ValueError, match='loss'):
+        LossyLink(loss=1.0)
+    with pytest.raises(ValueError, match='kinds'):
+        LossyLink(kinds=frozenset(('pressure',)))
+    with pytest.raises(ValueError, match='outage'):
+        LossyLink(outages=((2.0, 1.0),))
+    with pytest.raises(ValueError, match='supervised'):
+        ClosedLoop(ARM, link=LossyLink())
+    assert dataclasses.replace(LossyLink(), loss=0.3).loss == 0.3
