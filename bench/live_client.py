@@ -53,7 +53,7 @@ def _stop(signum: int, frame: FrameType | None) -> None:
 def _receive(args: argparse.Namespace, counts: dict[str, int], subscribed: set[int],
              deadline: float) -> None:
     with connect('ws://{}:{}'.format(args.host, args.port), subprotocols=SUBPROTOCOLS,
-                 open_timeout=10.0, max_size=None) as ws:
+                 open_timeout=10.0, close_timeout=1.0, max_size=None) as ws:
         while time.monotonic() < deadline:
             try:
                 frame = ws.recv(timeout=max(0.0, deadline - time.monotonic()))

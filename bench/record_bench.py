@@ -141,7 +141,7 @@ def _pause_and_drain(stack: 'Stack', drain_s: float) -> None:
     # drive re-publishes its closed valves on every watchdog tick) are cancelled.
     assert stack.plant is not None and stack.fanout is not None  # the whole stack runs
     assert stack.fanout.watchdog_timer is not None  # made with the first drive
-    stack.plant._timer.cancel()
+    stack.plant.cycle_timer.cancel()
     stack.fanout.watchdog_timer.cancel()
     common.spin_for(stack.executor, stack.context, drain_s, timeout_sec=0.02)
 
@@ -150,7 +150,7 @@ def _resume(stack: 'Stack') -> None:
     assert stack.plant is not None and stack.fanout is not None  # the whole stack runs
     assert stack.fanout.watchdog_timer is not None  # made with the first drive
     stack.fanout.watchdog_timer.reset()
-    stack.plant._timer.reset()
+    stack.plant.cycle_timer.reset()
 
 
 def stack_recording(args: argparse.Namespace) -> common.Result:

@@ -106,12 +106,12 @@ def run(minutes: float, joints: Sequence[str], period_s: float, seed: int,
     valves_out: dict[str, CountingPublisher] = {}
     # The counting stand-ins replace the nodes' publishers (setattr: they are no Publisher).
     for joint, drive in stack.drives.items():
-        valves_out[joint] = CountingPublisher(drive._pub_valves)
-        setattr(drive, '_pub_valves', valves_out[joint])
+        valves_out[joint] = CountingPublisher(drive.valves_publisher)
+        setattr(drive, 'valves_publisher', valves_out[joint])
     plant = stack.plant
     assert plant is not None  # the stack runs its simulated plant
-    js_out = CountingPublisher(plant._pub_js)
-    setattr(plant, '_pub_js', js_out)
+    js_out = CountingPublisher(plant.joint_states_publisher)
+    setattr(plant, 'joint_states_publisher', js_out)
     injected = dict.fromkeys(FAULTS, 0)
     detected = dict.fromkeys(FAULTS, 0)
     events = {'mode': 0, 'push': 0, 'fault': 0}

@@ -70,7 +70,7 @@ def apply_variants(stack: 'Stack', variants: Iterable[str]) -> None:
     drives = list(stack.drives.values())
     if 'stiffness_aux' in variants:
         for drive in drives:
-            setattr(drive, '_pub_stiffness', _EveryNth(drive._pub_stiffness, 10))
+            setattr(drive, 'stiffness_publisher', _EveryNth(drive.stiffness_publisher, 10))
     if 'aggregate_pressures' in variants:
         _aggregate_pressures(stack, drives)
 
@@ -110,10 +110,11 @@ def _aggregate_pressures(stack: 'Stack', drives: Sequence['JointDrive']) -> None
         def publish(self, data: bytes) -> None:
             values[self.line][self.i] = cdr.unpack_fluid_pressure(data)[2]
 
-    setattr(plant, '_pub_pressure', [(_Store(0, i), _Store(1, i)) for i in range(len(names))])
+    setattr(plant, 'pressure_publishers',
+            [(_Store(0, i), _Store(1, i)) for i in range(len(names))])
     pub = plant.create_publisher(JointState, AGGREGATE_TOPIC, STATE_QOS)
     encoder = cdr.JointStateEncoder(names, fields=('position', 'velocity'))
-    real_js = plant._pub_js
+    real_js = plant.joint_states_publisher
 
     def publish_js(data: bytes) -> None:
         sec, nanosec = cdr.Reader(data).stamp()
@@ -121,7 +122,7 @@ def _aggregate_pressures(stack: 'Stack', drives: Sequence['JointDrive']) -> None
         real_js.publish(data)
     proxy = common.PublishProxy(real_js)
     setattr(proxy, 'publish', publish_js)
-    setattr(plant, '_pub_js', proxy)
+    setattr(plant, 'joint_states_publisher', proxy)
     for drive in drives:
         for sub in list(drive.subscriptions):
             if sub.topic_name.endswith(('/pressure_a', '/pressure_b')):
@@ -171,11 +172,11 @@ def build_stack(context: 'Context', rate_hz: float, realtime: bool, brake_s: flo
     tracker = common.CycleTracker(stack.joints)
     plant = stack.plant
     assert plant is not None  # the stack runs its simulated plant
-    setattr(plant, '_pub_js', common.PublishProxy(
-        plant._pub_js, before=lambda data: tracker.source(_stamp_key(data))))
+    setattr(plant, 'joint_states_publisher', common.PublishProxy(
+        plant.joint_states_publisher, before=lambda data: tracker.source(_stamp_key(data))))
     for joint, drive in stack.drives.items():
-        setattr(drive, '_pub_effort', common.PublishProxy(
-            drive._pub_effort, after=functools.partial(_sink, tracker, drive, joint)))
+        setattr(drive, 'effort_publisher', common.PublishProxy(
+            drive.effort_publisher, after=functools.partial(_sink, tracker, drive, joint)))
     return stack, tracker
 
 
@@ -280,8 +281,8 @@ def run_case(args: argparse.Namespace) -> common.Result:
             try:
                 counts = json.loads((client.communicate(timeout=10.0)[0] or '{}').strip()
                                     .splitlines()[-1] or '{}')
-            except (ValueError, IndexError):
-                counts = {}
+            except (ValueError, IndexError, subprocess.TimeoutExpired):
+                counts = {}  # the client's count is a cross-check; the view's own is above
             out['live_client_messages'] = counts.get('messages', 0)
         return out
     finally:

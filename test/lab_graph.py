@@ -76,16 +76,20 @@ class BusyCore:
     Keep one core busy while in the block: a process spinning at the stack's own priority.
 
     A lab's PC also runs a viewer, a recorder and a browser; the stack must not read what
-    that does to its timing as hardware faults.
+    that does to its timing as hardware faults.  With ``EXO_TEST_BUSY_CORE_BESIDE`` set (by
+    ``bench/lab_rounds.py``, which keeps a core busy beside every test) it adds none.
     """
 
     def __enter__(self):
-        self.proc = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+        self.proc = None
+        if not os.environ.get('EXO_TEST_BUSY_CORE_BESIDE'):
+            self.proc = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
         return self
 
     def __exit__(self, *exc_info):
-        self.proc.kill()
-        self.proc.wait(timeout=10)
+        if self.proc is not None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
 
 
 class Observer(Node):

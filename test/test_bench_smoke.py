@@ -31,6 +31,34 @@ def test_percentile_and_summary_of_known_values():
     assert summary == {'median': 2.0, 'min': 1.0, 'max': 3.0, 'n': 3}
 
 
+def test_lab_rounds_reads_outcomes_and_figures_from_the_junit_report(tmp_path):
+    lab_rounds = importlib.import_module('lab_rounds')
+    report = tmp_path / 'junit.xml'
+    report.write_text(
+        '<testsuites><testsuite>'
+        '<testcase name="test_restart" time="20.5"><system-out>'
+        'largest excursion: 0.031 rad (left_j2)\nlargest excursion: 0.012 rad (right_j1)'
+        '</system-out></testcase>'
+        '<testcase name="test_signal[SIGINT]" time="9.0">'
+        '<failure message="AssertionError: left_j4 degraded&#10;more">trace</failure>'
+        '<system-out>all valves closed 1.250 s after the signal</system-out></testcase>'
+        '<testcase name="test_skipped" time="0"><skipped message="no nft"/></testcase>'
+        '</testsuite></testsuites>')
+    import xml.etree.ElementTree as ElementTree
+    records = [lab_rounds.read_case(case) for case in ElementTree.parse(report).iter('testcase')]
+    assert records[0] == {'case': 'test_restart', 'seconds': 20.5, 'outcome': 'passed',
+                          'excursion_rad': [0.031, 0.012]}
+    assert records[1]['outcome'] == 'failure'
+    assert records[1]['failure'] == 'AssertionError: left_j4 degraded'
+    assert records[1]['valves_closed_s'] == [1.25]
+    assert records[2]['outcome'] == 'skipped'
+    table = lab_rounds.summarise(records + [dict(records[0], excursion_rad=[0.05])])
+    assert table['test_restart']['passed'] == table['test_restart']['rounds'] == 2
+    assert table['test_restart']['excursion_rad'] == {'min': 0.012, 'max': 0.05, 'n': 3}
+    assert table['test_signal[SIGINT]']['failures'] == ['AssertionError: left_j4 degraded']
+    assert table['test_skipped'] == {'rounds': 1, 'passed': 0, 'failures': []}
+
+
 def test_cycle_tracker_latency_rates_and_incomplete_cycles():
     tracker = common.CycleTracker(['j1', 'j2'])
     tracker.window = [0.0, 1.0]

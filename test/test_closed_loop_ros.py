@@ -234,9 +234,9 @@ def test_a_composed_drive_holds_when_joint_states_stop(ros_context):
         drive = stack.drives['right_j5']
         assert stack.run_for(0.5)
         assert drive.state == 'ok: patient_in_charge'
-        stack.plant._timer.cancel()
+        stack.plant.cycle_timer.cancel()
         assert stack.spin_until(lambda: drive.state == 'hold: joint_states stale', 2.0)
-        stack.plant._timer.reset()
+        stack.plant.cycle_timer.reset()
         assert stack.spin_until(lambda: drive.state.startswith('ok'), 5.0), drive.state
     finally:
         stack.shutdown()

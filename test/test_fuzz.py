@@ -93,7 +93,7 @@ def test_arbitrary_messages_kill_no_node_and_break_no_limit(ros_context):
         node.rejections = RejectionLog(lambda text, name=name: log_lines.append((name, text)),
                                        clock=lambda: 0.0)
     for joint, drive in stack.drives.items():
-        drive._pub_valves = Recorder(drive._pub_valves, sent_valves[joint])
+        drive.valves_publisher = Recorder(drive.valves_publisher, sent_valves[joint])
         drive._pub_targets = Recorder(drive._pub_targets, sent_targets[joint])
     publishers = {}
     for topic in JS_TOPICS:

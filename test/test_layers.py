@@ -291,6 +291,11 @@ class ModuleImports(ast.NodeVisitor):
         self.private: list[tuple[str, str, int]] = []  # (module, name, line)
         self.through_exports: list[tuple[str, str, int]] = []  # (package, name, line)
         self.aliases: dict[str, str] = {}  # local name -> imported module
+        self.imported: set[str] = set()  # every local name an import binds
+        # private attributes taken of an object (x._name, x not self, cls or a module), and
+        # the private names this module defines itself: its own classes may share them
+        self.object_private: list[tuple[str, str, int]] = []  # (expression, name, line)
+        self.defined: set[str] = set()
         self.type_only: set[int] = set()  # lines of the imports under `if TYPE_CHECKING:`
         self._depth = 0
         self._type_checking = False
@@ -313,8 +318,20 @@ class ModuleImports(ast.NodeVisitor):
         self.generic_visit(node)
         self._depth -= 1
 
-    visit_FunctionDef = _scope  # noqa: N815
-    visit_AsyncFunctionDef = _scope  # noqa: N815
+    def visit_FunctionDef(  # noqa: N802
+            self, node: ast.FunctionDef | ast.AsyncFunctionDef) -> None:
+        self.defined.add(node.name)
+        self._scope(node)
+
+    visit_AsyncFunctionDef = visit_FunctionDef  # noqa: N815
+
+    def visit_ClassDef(self, node: ast.ClassDef) -> None:  # noqa: N802
+        self.defined.add(node.name)
+        for child in node.body:
+            targets = (child.targets if isinstance(child, ast.Assign) else
+                       [child.target] if isinstance(child, ast.AnnAssign) else [])
+            self.defined.update(t.id for t in targets if isinstance(t, ast.Name))
+        self.generic_visit(node)
 
     def visit_If(self, node: ast.If) -> None:  # noqa: N802
         # `if TYPE_CHECKING:` imports are for the type checker only: never run, like a lazy one
@@ -337,6 +354,7 @@ class ModuleImports(ast.NodeVisitor):
         if self._type_checking:
             self.type_only.add(node.lineno)
         for alias in node.names:
+            self.imported.add(alias.asname or alias.name.split('.')[0])
             name = self._canonical(alias.name)
             if not self._ours(name):
                 self.third_party.append((name.split('.')[0], node.lineno, top))
@@ -353,6 +371,7 @@ class ModuleImports(ast.NodeVisitor):
         if self._type_checking:
             self.type_only.add(node.lineno)
         source = self._resolve(node)
+        self.imported.update(alias.asname or alias.name for alias in node.names)
         if not self._ours(source):
             self.third_party.append((source.split('.')[0], node.lineno, top))
             return
@@ -371,9 +390,19 @@ class ModuleImports(ast.NodeVisitor):
 
     def visit_Attribute(self, node: ast.Attribute) -> None:  # noqa: N802
         owner = self._dotted(node.value)
+        if isinstance(node.ctx, ast.Store):
+            self.defined.add(node.attr)
         if owner is not None and owner != self.module and _private(node.attr):
             self.private.append((owner, node.attr, node.lineno))
+        elif (owner is None and _private(node.attr) and node.attr not in NAMEDTUPLE_API
+              and not (isinstance(node.value, ast.Name)
+                       and node.value.id in {'self', 'cls'} | self.imported)):
+            self.object_private.append((ast.unparse(node.value), node.attr, node.lineno))
         self.generic_visit(node)
+
+    def foreign_private(self) -> list[tuple[str, str, int]]:
+        """Return the private attributes taken of objects that this module does not define."""
+        return [entry for entry in self.object_private if entry[1] not in self.defined]
 
     def _dotted(self, node: ast.expr) -> str | None:
         """Return the module an expression names (``x``, ``x.y``), else None."""
@@ -384,6 +413,10 @@ class ModuleImports(ast.NodeVisitor):
             if owner is not None and '{}.{}'.format(owner, node.attr) in self.known:
                 return '{}.{}'.format(owner, node.attr)
         return None
+
+
+NAMEDTUPLE_API = frozenset({'_replace', '_asdict', '_fields', '_make', '_field_defaults'})
+"""The public methods of a named tuple, spelled with an underscore."""
 
 
 def _private(name: str) -> bool:
@@ -511,6 +544,9 @@ def violations(modules: dict[str, str], packages: set[str] | None = None,
             if (module, owner, name) not in known_private:
                 problems.append('{}:{}: takes the private {}.{}'.format(
                     module, line, owner, name))
+        for expression, name, line in visitor.foreign_private():
+            problems.append('{}:{}: takes the private attribute {} of {}, which the module '
+                            'does not define'.format(module, line, name, expression))
         for owner, name, line in visitor.through_exports:
             if owner not in packages or not module.startswith(PACKAGE + '.'):
                 continue  # bench/ is a user of the subpackages' exports, like any script
@@ -894,6 +930,10 @@ SPINNING = 'exo_pneumatic/runtime/spinning.py'
     ({'bench/results_table.py': 'from run import _fmt\n'}, 'takes the private bench.run._fmt'),
     ({'bench/run.py': 'from exo_pneumatic.model import geometry\nx = geometry._f\n'},
      'bench.run:2: takes the private exo_pneumatic.model.geometry._f'),
+    ({'bench/soak.py': 'def count(drive):\n    return drive._pub_valves\n'},
+     'bench.soak:2: takes the private attribute _pub_valves of drive'),
+    ({'exo_pneumatic/model/chamber.py': 'def f(stack):\n    stack.plant._timer.cancel()\n'},
+     'takes the private attribute _timer of stack.plant'),
     ({'exo_pneumatic/model/chamber.py': 'from exo_pneumatic.model import f\n'},
      'imports f through the exports of exo_pneumatic.model'),
     ({'exo_pneumatic/session/session.py': 'from exo_pneumatic.model import f\n'},
@@ -951,5 +991,12 @@ def test_checker_allows_what_the_rules_allow(tmp_path, planted_index):
                                               '    from exo_pneumatic.runtime import spinning\n',
         'bench/results_table.py': 'import run\nfrom exo_pneumatic.session import session\n'
                                   'x = run.fmt(1)\n',
+        # a module's own classes share their private names; a named tuple's _replace is public
+        'exo_pneumatic/model/chamber.py': 'import os\n\n\nclass A:\n    _size = 1\n\n'
+                                          '    def same(self, other):\n'
+                                          '        self._x = other._x + other._size\n'
+                                          '        return other._derive(), os._exit\n\n'
+                                          '    def _derive(self):\n'
+                                          '        return self._x._replace(a=1)\n',
     })
     assert violations(modules, index=planted_index) == []

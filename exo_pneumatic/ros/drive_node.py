@@ -182,12 +182,14 @@ class JointDrive(LifecycleNode):
     def _create_publishers(self) -> None:
         """Create the drive's publishers and its reset service."""
         j = self.joint
-        self._pub_valves = self.create_publisher(
+        # The three hot-path publishers are public: a probe (a benchmark, a test) may wrap one
+        # to count or time what the drive sends.
+        self.valves_publisher = self.create_publisher(
             UInt8MultiArray, self._valves_topic, COMMAND_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._on_valves_matched))
-        self._pub_effort = self.create_publisher(Float64, topics.joint_topic(j, 'effort'),
-                                                 STATE_QOS)
-        self._pub_stiffness = self.create_publisher(
+        self.effort_publisher = self.create_publisher(
+            Float64, topics.joint_topic(j, 'effort'), STATE_QOS)
+        self.stiffness_publisher = self.create_publisher(
             Float64, topics.joint_topic(j, 'stiffness'), STATE_QOS)
         self._pub_targets = self.create_publisher(
             Float64MultiArray, topics.joint_topic(j, 'pressure_targets'), STATE_QOS)
@@ -454,8 +456,8 @@ class JointDrive(LifecycleNode):
         self.last_stamp_s = sample.stamp_s
         self.cycles += 1
         self._publish_valves(out.valve_a, out.valve_b, now)
-        self._pub_effort.publish(cdr.pack_float64(out.effort_nm))
-        self._pub_stiffness.publish(cdr.pack_float64(out.stiffness_nm_per_rad))
+        self.effort_publisher.publish(cdr.pack_float64(out.effort_nm))
+        self.stiffness_publisher.publish(cdr.pack_float64(out.stiffness_nm_per_rad))
         self._cycle += 1
         if (self._cycle + self._aux_phase) % self.aux_divider == 0:
             self._pub_targets.publish(Float64MultiArray(data=[out.target_pa_pa, out.target_pb_pa]))
@@ -664,7 +666,7 @@ class JointDrive(LifecycleNode):
         self.valve_sender.keepalive_s = self.valve_keepalive_s  # a parameter set may change it
         if self.valve_sender.decide(codes, now, force, path.echo_contradicts(),
                                     path.estimate.high_s):
-            self._pub_valves.publish(message)
+            self.valves_publisher.publish(message)
 
     @property
     def last_valves(self) -> tuple[int, int] | None:
@@ -756,7 +758,7 @@ class JointDrive(LifecycleNode):
 
         :returns: True when all have.
         """
-        return self._pub_valves.wait_for_all_acked(Duration(seconds=max(timeout_s, 0.0)))
+        return self.valves_publisher.wait_for_all_acked(Duration(seconds=max(timeout_s, 0.0)))
 
     def destroy_node(self) -> None:
         """Destroy the guarded subscriptions' companion nodes (if any), then this node."""

@@ -196,12 +196,15 @@ class SimPlant(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self._pub_js = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+        # /joint_states, the pressures and the cycle timer are public: a probe (a benchmark, a
+        # test) may wrap a publisher to count or time what the plant sends, or pause the cycle.
+        self.joint_states_publisher = self.create_publisher(
+            JointState, topics.JOINT_STATES, STATE_QOS)
         self._pub_interaction = self.create_publisher(JointState, topics.INTERACTION_TORQUE,
                                                       STATE_QOS)
-        self._pub_pressure = []
+        self.pressure_publishers = []
         for name in self.joint_names:
-            self._pub_pressure.append((
+            self.pressure_publishers.append((
                 self.create_publisher(FluidPressure, topics.joint_topic(name, 'pressure_a'),
                                       STATE_QOS),
                 self.create_publisher(FluidPressure, topics.joint_topic(name, 'pressure_b'),
@@ -237,10 +240,10 @@ class SimPlant(Node):
         self._fp = cdr.FluidPressureEncoder(
             variance_pa2=sensor.noise_std_pa ** 2 + sensor.resolution_pa ** 2 / 12.0)
         if self.realtime:
-            self._timer = self.create_timer(1.0 / self.rate_hz, self._on_realtime_tick)
+            self.cycle_timer = self.create_timer(1.0 / self.rate_hz, self._on_realtime_tick)
         else:
-            self._timer = self.create_timer(min(self.lockstep_timeout_s, 0.05),
-                                            self._on_lockstep_tick)
+            self.cycle_timer = self.create_timer(min(self.lockstep_timeout_s, 0.05),
+                                                 self._on_lockstep_tick)
 
     def _declare_hardware(self) -> hardware.HardwareProfile:
         """Declare the ``hardware.*`` figures (default: the lab profile); return the profile."""
@@ -416,7 +419,7 @@ class SimPlant(Node):
         sec, nanosec = cdr.split_time(now)
         pa, pb = plant.measured_pressures_pa()
         pack = self._fp.pack
-        for (pub_a, pub_b), value_a, value_b in zip(self._pub_pressure, pa.tolist(),
+        for (pub_a, pub_b), value_a, value_b in zip(self.pressure_publishers, pa.tolist(),
                                                     pb.tolist()):
             pub_a.publish(pack(sec, nanosec, value_a))
             pub_b.publish(pack(sec, nanosec, value_b))
@@ -427,7 +430,7 @@ class SimPlant(Node):
                 np.maximum(dwell, 0.0).tolist()))
         self._awaiting = set(range(len(self.joint_names)))
         self._published_at = time.monotonic()
-        self._pub_js.publish(self._js.pack(
+        self.joint_states_publisher.publish(self._js.pack(
             sec, nanosec, plant.measured_positions_rad().tolist(),
             plant.measured_velocities_rad_s().tolist(), plant.pneumatic_torque_nm.tolist()))
         self._pub_interaction.publish(self._interaction.pack(
