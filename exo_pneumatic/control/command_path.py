@@ -313,6 +313,7 @@ class CommandPath:
         self.p_atm_pa = p_atm_pa
         self.supply_pa = supply_pa
         self._samples: collections.deque[tuple[float, str]] = collections.deque(maxlen=WINDOW)
+        self._echo_samples = 0  # how many of the samples are of the echo
         self._lines = [_Line(), _Line()]
         self._echo_stamp_s: float | None = None
         self._echo_judged_s = -math.inf
@@ -337,6 +338,7 @@ class CommandPath:
         measured noise are forgotten; the noise prior (the sensor's stated figure) stays.
         """
         self._samples.clear()
+        self._echo_samples = 0
         self._lines = [_Line(), _Line()]
         self._echo_stamp_s = None
         self._echo_judged_s = -math.inf
@@ -397,13 +399,19 @@ class CommandPath:
         """
         estimate = self._estimate
         earliest = applied_s - self.settings.max_latency_s
-        changes = list(line.changes)
-        candidates = [index for index, (sent_s, sent_code) in enumerate(changes)
-                      if sent_s > line.matched_s and sent_code == code
-                      and math.isfinite(sent_s)
-                      and earliest - 1e-6 <= sent_s <= applied_s + 1e-6]
+        changes = line.changes
+        # The changes are in time order: the candidates are in the tail (a scan from the
+        # newest back, not over the whole history, every echoed change).
+        candidates = []
+        for index in range(len(changes) - 1, -1, -1):
+            sent_s, sent_code = changes[index]
+            if sent_s <= line.matched_s or sent_s < earliest - 1e-6:
+                break
+            if sent_code == code and sent_s <= applied_s + 1e-6 and math.isfinite(sent_s):
+                candidates.append(index)
         if not candidates:
             return
+        candidates.reverse()
         if estimate.measured:
             reach = PLAUSIBLE_DEVIATIONS * estimate.jitter_s + PLAUSIBLE_MARGIN_S
             plausible = [index for index in candidates
@@ -412,6 +420,7 @@ class CommandPath:
                 self._lost += 1
                 if self._lost >= LOST_MATCHES:
                     self._samples.clear()
+                    self._echo_samples = 0
                     self._estimate = self._make_estimate()
                     self._lost = 0
                 return
@@ -478,6 +487,11 @@ class CommandPath:
 
     def _fit(self, line_index: int, now_s: float) -> None:
         line = self._lines[line_index]
+        if self._echo_samples:
+            # the echo is exact and a response sample would be dropped (_add_sample): no fit
+            line.changed_since_fit = False
+            line.next_fit_s = now_s + FIT_WINDOW_S
+            return
         window = [iv for iv in line.intervals if iv[0] >= now_s - FIT_WINDOW_S]
         if len(window) < 4:
             return
@@ -502,9 +516,12 @@ class CommandPath:
             self._add_sample(result[0], 'response')
 
     def _add_sample(self, latency_s: float, source: str) -> None:
-        if source == 'response' and any(src == 'echo' for _, src in self._samples):
+        if source == 'response' and self._echo_samples:
             return  # the echo is exact: a fit adds only noise to it
+        if len(self._samples) == self._samples.maxlen and self._samples[0][1] == 'echo':
+            self._echo_samples -= 1
         self._samples.append((latency_s, source))
+        self._echo_samples += source == 'echo'
         self._estimate = self._make_estimate()
 
     # -- results ------------------------------------------------------------------------------
@@ -517,7 +534,7 @@ class CommandPath:
     def _make_estimate(self) -> PathEstimate:
         s = self.settings
         told_high = s.told_latency_s + s.margin_s if s.told_latency_s > 0.0 else 0.0
-        echoed = any(src == 'echo' for _, src in self._samples)
+        echoed = self._echo_samples > 0
         if len(self._samples) < (MIN_SAMPLES if echoed else MIN_RESPONSE_SAMPLES):
             if s.told_latency_s > 0.0:
                 return PathEstimate('told', len(self._samples), s.told_latency_s, 0.0, 0.0,
@@ -527,7 +544,7 @@ class CommandPath:
         values = [latency for latency, _ in self._samples]
         mean = sum(values) / len(values)
         jitter = math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
-        source = 'echo' if any(src == 'echo' for _, src in self._samples) else 'response'
+        source = 'echo' if echoed else 'response'
         low = max(0.0, min(values) - s.margin_s)
         high = max(max(values) + s.margin_s, told_high)
         return PathEstimate(source, len(values), mean, jitter, low, high)

@@ -264,6 +264,7 @@ class FaultMonitor:
         self.events: collections.deque[Fault] = collections.deque(maxlen=MAX_EVENTS)
         self.event_count = 0
         self._lines = [_Line(), _Line()]
+        self._stated_variance = [math.nan, math.nan]  # what each transducer last stated, Pa^2
         self._prev: tuple[float, tuple[float, float], tuple[float, float]] | None = None
         # the time of the last sample observed; unlike _prev it survives interrupt(), so a
         # command given during a hold is dated (-inf: no sample since the start or a reset)
@@ -305,6 +306,9 @@ class FaultMonitor:
         """
         if not math.isfinite(variance_pa2) or variance_pa2 < 0.0:
             return
+        if self._stated_variance[line] == variance_pa2:
+            return  # every sample states it again: nothing new
+        self._stated_variance[line] = variance_pa2
         self.path.set_noise_prior(line, math.sqrt(2.0 * variance_pa2))
         state = self._lines[line]
         if not state.repeats_measured:
@@ -324,6 +328,7 @@ class FaultMonitor:
         """
         priors = [(line.repeat_rate, line.repeats_measured) for line in self._lines]
         self._lines = [_Line(), _Line()]
+        self._stated_variance = [math.nan, math.nan]
         for line, (rate, measured) in zip(self._lines, priors):
             if not measured:
                 line.repeat_rate = rate
@@ -335,6 +340,7 @@ class FaultMonitor:
         """Clear every fault (an operator's reset) and start over (the path's samples stay)."""
         self.faults = {}
         self._lines = [_Line(), _Line()]
+        self._stated_variance = [math.nan, math.nan]  # the new lines take it again
         self._prev = None
 
     # -- results ------------------------------------------------------------------------------
