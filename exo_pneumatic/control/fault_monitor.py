@@ -616,6 +616,11 @@ class FaultMonitor:
                 'vent', k, ERROR, DEGRADE,
                 'vents at {:.0f} Pa/s while closed (valve stuck open to atmosphere, or a gross '
                 'leak)'.format(abs(rate)), time_s, rate)
+        return self._leak_hit(k, line, time_s, rate)
+
+    def _leak_hit(self, k: int, line: _Line, time_s: float, rate: float) -> list[Fault]:
+        """Count a drift towards p_atm; ``leak_confirm`` of them in ``leak_window_s``: a leak."""
+        c = self.config
         line.leak_hits = [t for t in line.leak_hits if time_s - t <= c.leak_window_s]
         line.leak_hits.append(time_s)
         if len(line.leak_hits) < c.leak_confirm:
@@ -676,15 +681,7 @@ class FaultMonitor:
         if not towards_atm or abs(rate) >= self.config.vent_rate_pa_s or self._late_effect(
                 time_s, drift, p_prev, in_force):
             return []
-        c = self.config
-        line.leak_hits = [t for t in line.leak_hits if time_s - t <= c.leak_window_s]
-        line.leak_hits.append(time_s)
-        if len(line.leak_hits) < c.leak_confirm:
-            return []
-        return self._fault(
-            'leak', k, WARN, COMPENSATE,
-            'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
-                abs(rate)), time_s, rate)
+        return self._leak_hit(k, line, time_s, rate)
 
     def _open_interval(self, k: int, line: _Line, time_s: float, dt: float, p_prev: float,
                        p: float, residual: float, code: int, in_force: InForce) -> list[Fault]:
