@@ -9,7 +9,6 @@ simulated time from the injection; the bounds are the ones documented in docs/re
 """
 
 import math
-import random
 
 from diagnostic_msgs.msg import DiagnosticArray
 from exo_pneumatic.control import fault_monitor
@@ -531,38 +530,3 @@ def test_plant_fault_parameters_reach_the_model(ros_context, leaf, value, check)
 def test_bad_sensor_fault_parameter_is_refused(text):
     with pytest.raises(ValueError, match='sensor fault must be'):
         parse_sensor_fault(text)
-
-
-def _evacuating(rate_per_s, noise_std_pa, seconds=0.4, p0_pa=20e3, seed=3):
-    """Return samples of line a emptying through its vacuum valve at ``rate_per_s`` per s."""
-    rng = random.Random(seed)
-    return [(k * 0.005, 0.0, p0_pa * math.exp(-rate_per_s * k * 0.005)
-             + rng.gauss(0.0, noise_std_pa), 200e3) for k in range(int(seconds * 200))]
-
-
-def test_a_slow_vacuum_on_noisy_readings_is_judged_over_a_longer_window():
-    # At 20 kPa a vacuum valve emptying a large chamber (0.9 of its pressure per second, as
-    # a joint at its end stop does) moves the line about 900 Pa in the 0.05 s window, less
-    # than the noise threshold of a 170 Pa transducer (4 residual deviations, 962 Pa): the
-    # window grows until a working valve (at least half the pressure per second) must have
-    # moved it beyond the noise.  Judged in 0.05 s windows it read as no_response.
-    spec = default_spec(JOINT)
-    config = FaultConfig()
-    for rate_per_s, stuck in ((0.9, False), (0.0, True)):
-        monitor = FaultMonitor(spec, DriveSettings(), config)
-        monitor.set_sensor(0, 170.0 ** 2)
-        monitor.set_sensor(1, 170.0 ** 2)
-        threshold = 4.0 * monitor.path.noise_pa(0)
-        assert threshold > rate_per_s * 20e3 * config.response_time_s
-        monitor.commanded(2, 0)
-        for t, q, pa, pb in _evacuating(rate_per_s, 170.0):
-            monitor.observe(t, q, pa, pb)
-            monitor.commanded(2, 0)
-        kinds = [(e.kind, e.line) for e in monitor.events]
-        if stuck:
-            # A valve that does not act is still found, within RESPONSE_WINDOW_MAX windows.
-            assert kinds[:1] == [('no_response', 'a')]
-            first = monitor.events[0].time_s
-            assert first <= fault_monitor.RESPONSE_WINDOW_MAX * config.response_time_s + 0.011
-        else:
-            assert kinds == []

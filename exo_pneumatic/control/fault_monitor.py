@@ -34,10 +34,7 @@ Faults (``Fault.kind``), what they look like, their level and what the drive doe
 * ``stuck_open`` (ERROR, degrade): a closed segment drifts *away* from p_atm (only a supply or
   vacuum valve can do that).
 * ``no_response`` (ERROR, degrade): a valve open for ``response_time_s`` moved its line less
-  than ``response_min_pa`` (valve stuck closed, or its reservoir at the line pressure); where a
-  working supply or vacuum valve moves the line less than that noise threshold in the window
-  (a slow vacuum at a low pressure, noisy readings), the window grows until it must have, up
-  to :data:`RESPONSE_WINDOW_MAX` times.
+  than ``response_min_pa`` (valve stuck closed, or its reservoir at the line pressure).
 * ``supply_lost`` / ``vacuum_lost`` (ERROR, degrade): with that valve open the line moved the
   wrong way, or slower than a working supply (vacuum) moves it.
 * ``frozen`` (ERROR, hold): the reading of a closed line is exactly unchanged for
@@ -113,9 +110,6 @@ TRIM_HIT_PA = 300.0
 """A closed segment a trim ended after this much drift towards p_atm counts for a leak, Pa."""
 JUMP_FLOW_FACTOR = 3.0
 """An open line's one-sample residual may reach this many times its valve's expected flow."""
-RESPONSE_WINDOW_MAX = 4.0
-"""An open valve's window grows to this many ``response_time_s`` at most, until a working
-valve must have moved its line beyond the noise threshold (:meth:`FaultMonitor._open_interval`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -579,6 +573,7 @@ class FaultMonitor:
     def _closed_drift(self, k: int, line: _Line, time_s: float, p_prev: float,
                       p: float, in_force: InForce) -> list[Fault]:
         """Judge a closed segment (summed into ``line``) that drifted ``drift_pa`` or more."""
+        c = self.config
         p_atm = self.settings.geometry.p_atm_pa
         line.beyond += 1
         drift_pa = self._drift_pa(k)
@@ -595,17 +590,6 @@ class FaultMonitor:
         rate = sum(r for _, r in recent) / sum(t for t, _ in recent)
         towards_atm = (line.seg_drift > 0.0) == (p_prev < p_atm)
         self._end_segment(line)
-        return self._drift_fault(k, line, time_s, towards_atm, rate)
-
-    def _drift_fault(self, k: int, line: _Line, time_s: float, towards_atm: bool,
-                     rate: float) -> list[Fault]:
-        """
-        Name a closed line's significant drift at ``rate`` Pa/s.
-
-        Away from p_atm: a valve stuck open to supply or vacuum; towards it fast: a vent;
-        slower: a leak, once confirmed.
-        """
-        c = self.config
         if not towards_atm:
             return self._fault(
                 'stuck_open', k, ERROR, DEGRADE,
@@ -659,8 +643,26 @@ class FaultMonitor:
         window.clear()
         if self._late_effect(time_s, total, p_prev, in_force):
             return []
+        c = self.config
         towards_atm = (total > 0.0) == (p_prev < self.settings.geometry.p_atm_pa)
-        return self._drift_fault(k, line, time_s, towards_atm, rate)
+        if not towards_atm:
+            return self._fault(
+                'stuck_open', k, ERROR, DEGRADE,
+                'moves away from p_atm at {:.0f} Pa/s while closed (valve stuck open to '
+                '{})'.format(abs(rate), 'supply' if rate > 0.0 else 'vacuum'), time_s, rate)
+        if abs(rate) >= c.vent_rate_pa_s:
+            return self._fault(
+                'vent', k, ERROR, DEGRADE,
+                'vents at {:.0f} Pa/s while closed (valve stuck open to atmosphere, or a gross '
+                'leak)'.format(abs(rate)), time_s, rate)
+        line.leak_hits = [t for t in line.leak_hits if time_s - t <= c.leak_window_s]
+        line.leak_hits.append(time_s)
+        if len(line.leak_hits) < c.leak_confirm:
+            return []
+        return self._fault(
+            'leak', k, WARN, COMPENSATE,
+            'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
+                abs(rate)), time_s, rate)
 
     def _trimmed_segment(self, k: int, line: _Line, time_s: float, p_prev: float,
                          in_force: InForce) -> list[Fault]:
@@ -705,22 +707,15 @@ class FaultMonitor:
         if line.open_time < c.response_time_s - 1e-9:
             return []
         moved, window, same = line.open_moved, line.open_time, line.open_same
+        line.open_time = line.open_moved = 0.0
         # What a working valve gives at least: supply fills at a rate, vacuum empties
         # exponentially (a rate proportional to the pressure), the vent only has to move.
         response_min = max(c.response_min_pa, 4.0 * self.path.noise_pa(k))
-        working = 0.0
+        required = response_min
         if code == valves.SUPPLY:
-            working = c.supply_min_rate_pa_s * window
+            required = max(required, c.supply_min_rate_pa_s * window)
         elif code == valves.VACUUM:
-            working = c.vacuum_min_rate_per_s * p_prev * window
-        if (code != valves.ATMOSPHERE and working < response_min
-                and window < RESPONSE_WINDOW_MAX * c.response_time_s - 1e-9):
-            # A working valve may not yet have moved the line beyond the noise (a slow vacuum
-            # at a low pressure, a large chamber, noisy readings): the window grows until
-            # it must have.
-            return []
-        line.open_time = line.open_moved = 0.0
-        required = max(response_min, working)
+            required = max(required, c.vacuum_min_rate_per_s * p_prev * window)
         if moved >= required or self._late_effect(time_s, 0.0, p, in_force):
             return []
         reservoir = _RESERVOIR[code]
