@@ -25,12 +25,14 @@ from exo_pneumatic.control.fault_monitor import WARN
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.plant.hardware import LAB
+from exo_pneumatic.plant.hardware import SLOW_LAB
 from exo_pneumatic.ros.bringup import Stack
 from exo_pneumatic.ros.diagnostics import status_level
 from exo_pneumatic.ros.plant_node import parse_sensor_fault
 from exo_pneumatic.ros.plant_node import SimPlant
 from exo_pneumatic.sim.loop import ClosedLoop
 from exo_pneumatic.wire import topics
+import numpy as np
 from probe import Probe
 import pytest
 from rclpy.parameter import Parameter
@@ -267,6 +269,108 @@ def test_a_frozen_reading_while_the_joint_moves_is_frozen_not_a_leak():
     monitor = fed_monitor(samples)
     assert [e.key for e in monitor.events] == ['frozen_a']
     assert monitor.hold_reason.startswith('line a: sensor frozen')
+
+
+def lab_readings(rng, q_rad, pa_pa, pb_pa, hardware=LAB):
+    """Return one sample of a joint as the encoder and transducers of ``hardware`` read it."""
+    enc, sensor = hardware.encoder, hardware.pressure
+
+    def adc(value, step):
+        return round(value / step) * step
+
+    return (adc(q_rad + rng.normal(0.0, enc.noise_std_rad), enc.resolution_rad),
+            adc(pa_pa + rng.normal(0.0, sensor.noise_std_pa), sensor.resolution_pa),
+            adc(pb_pa + rng.normal(0.0, sensor.noise_std_pa), sensor.resolution_pa))
+
+
+@pytest.mark.parametrize('moved_rad, frozen', [(0.0, False), (0.03, True)])
+def test_a_run_of_same_readings_is_frozen_only_when_the_joint_moves_beyond_encoder_noise(
+        moved_rad, frozen):
+    # A still joint on the lab's sensors: a transducer at rest repeats its reading by chance
+    # (a 76 Pa ADC step under 100 Pa of noise), and the encoder's noise moves the gas law's
+    # prediction.  After a second of such samples, line a reads the same 20 times while the
+    # encoder reads 2 noise deviations off (net prediction some 400 Pa, more than
+    # freeze_min_pa, less than the residual noise allows), or while the joint moves 0.03 rad.
+    rng = np.random.default_rng(7)
+    spec = default_spec(JOINT)
+    monitor = FaultMonitor(spec, DriveSettings())
+    q0, pa0, pb0 = 0.3, 330e3, 245e3
+    t = 0.0
+    for _ in range(200):
+        monitor.commanded(0, 0)
+        monitor.observe(t, *lab_readings(rng, q0, pa0, pb0))
+        t += 0.005
+    assert not monitor.events
+    g, n = DriveSettings().geometry, DriveSettings().geometry.polytropic_n
+    last_q, pa_held, _ = lab_readings(rng, q0, pa0, pb0)
+    end_q = q0 + 2.0 * LAB.encoder.noise_std_rad + moved_rad
+    predicted = pa_held * ((g.chamber_volumes_m3(last_q, spec.stroke_centre_rad)[0]
+                            / g.chamber_volumes_m3(end_q, spec.stroke_centre_rad)[0]) ** n - 1)
+    assert abs(predicted) > FaultConfig().freeze_min_pa
+    monitor.commanded(0, 0)
+    monitor.observe(t, last_q, pa_held, pb0)
+    volume_b0 = g.chamber_volumes_m3(q0, spec.stroke_centre_rad)[1]
+    for k in range(1, 21):
+        t += 0.005
+        q_true = q0 + moved_rad * k / 20
+        pb_true = pb0 * (volume_b0 / g.chamber_volumes_m3(q_true, spec.stroke_centre_rad)[1]) ** n
+        q, _, pb = lab_readings(rng, q_true, pa0, pb_true)
+        monitor.commanded(0, 0)
+        monitor.observe(t, end_q if k == 20 else q, pa_held, pb)
+    kinds = [e.key for e in monitor.events]
+    assert kinds == (['frozen_a'] if frozen else []), kinds
+
+
+def test_a_long_closed_segment_of_a_still_joint_does_not_drift_with_encoder_noise():
+    # Five minutes at rest on the slow lab's sensors (twice the lab's encoder noise), both
+    # lines closed near the floor as in patient_in_charge: the encoder's noise moves every
+    # prediction of the gas law; a segment's drift summed interval by interval would grow
+    # with their second-order share (a false stuck_open after about 90 s here).
+    rng = np.random.default_rng(0)
+    monitor = FaultMonitor(default_spec('left_j4'), DriveSettings())
+    sensor = SLOW_LAB.pressure
+    for line in (0, 1):
+        monitor.set_sensor(line, sensor.noise_std_pa ** 2 + sensor.resolution_pa ** 2 / 12.0)
+    for k in range(300 * 200):
+        monitor.commanded(0, 0)
+        monitor.observe(k * 0.005, *lab_readings(rng, 0.006, 36e3, 5.4e3, SLOW_LAB))
+    assert not monitor.events, monitor.events
+
+
+def fresh_lab_monitor(hardware):
+    """Return a monitor of right_j3 told its transducers' stated variance, as a drive is."""
+    monitor = FaultMonitor(default_spec('right_j3'), DriveSettings())
+    sensor = hardware.pressure
+    for line in (0, 1):
+        monitor.set_sensor(line, sensor.noise_std_pa ** 2 + sensor.resolution_pa ** 2 / 12.0)
+    return monitor
+
+
+def test_fresh_monitors_on_noisy_sensors_raise_nothing_while_they_measure_the_noise():
+    # The first closed intervals after a start are judged before the residual noise is
+    # measured; the transducer's stated variance leaves out the encoder's share (about 190 Pa
+    # of the 240 Pa here, more on the slow lab), and one fresh monitor in 26 raised a false
+    # stuck_open or vent within 0.1 s on the slow lab's sensors.  Still joint, lines closed.
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        monitor = fresh_lab_monitor(SLOW_LAB)
+        for k in range(40):
+            monitor.commanded(0, 0)
+            monitor.observe(k * 0.005, *lab_readings(rng, 0.3, 330e3, 245e3, SLOW_LAB))
+        assert not monitor.events, monitor.events
+
+
+@pytest.mark.parametrize('rate_pa_s, kind', [(90e3, 'stuck_open'), (-150e3, 'vent')])
+def test_a_valve_stuck_open_at_the_start_is_found_while_the_noise_is_measured(rate_pa_s, kind):
+    # The same fresh start with line a closed and filling from a supply valve stuck open
+    # (venting through an atmosphere valve stuck open): found within 0.1 s regardless.
+    rng = np.random.default_rng(2)
+    monitor = fresh_lab_monitor(SLOW_LAB)
+    for k in range(20):
+        monitor.commanded(0, 0)
+        monitor.observe(k * 0.005, *lab_readings(rng, 0.3, 330e3 + rate_pa_s * k * 0.005,
+                                                 245e3, SLOW_LAB))
+    assert [e.key for e in monitor.events] == [kind + '_a'], monitor.events
 
 
 def test_jump_limits_and_reset():

@@ -556,9 +556,13 @@ class CommandPath:
         The prior (:meth:`set_noise_prior`, else 0) until :data:`NOISE_MIN_SAMPLES` closed
         intervals were seen: a few intervals give a spread far off either way.
         """
-        if self._noise_count[line_index] < NOISE_MIN_SAMPLES:
+        if not self.noise_measured(line_index):
             return self._noise_prior[line_index]
         return math.sqrt(self._noise_var[line_index])
+
+    def noise_measured(self, line_index: int) -> bool:
+        """Return whether the residual noise of a line is measured (else it is the prior)."""
+        return self._noise_count[line_index] >= NOISE_MIN_SAMPLES
 
     def set_noise_prior(self, line_index: int, residual_std_pa: float) -> None:
         """Take the residual noise to expect until it is measured (a sensor's stated variance)."""

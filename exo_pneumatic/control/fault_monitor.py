@@ -40,8 +40,9 @@ Faults (``Fault.kind``), what they look like, their level and what the drive doe
 * ``frozen`` (ERROR, hold): the reading of a closed line is exactly unchanged for
   ``freeze_samples`` samples (more on a quantised transducer that repeats by chance, so that a
   chance run is below :data:`FREEZE_CHANCE`) while the gas law predicts a net
-  ``freeze_min_pa`` of change (the joint moves: more than a few steps of the ADC), or over a
-  whole response window with a valve open.
+  ``freeze_min_pa`` of change, or 5 residual noise deviations if more (the joint moves: more
+  than a few steps of the ADC, and more than encoder noise moves the prediction of a still
+  joint), or over a whole response window with a valve open.
 * ``jump`` (ERROR, hold): one sample's residual exceeds ``jump_pa`` (4 x that with a valve
   open): no valve moves a line that fast.
 * ``out_of_limits`` (ERROR, hold): a reading outside [floor - margin, ceiling + margin].
@@ -96,6 +97,9 @@ REPEAT_SMOOTHING = 0.02
 """Weight of a closed interval in a line's measured repeat rate (counted when a run ends)."""
 FREEZE_CHANCE = 1e-9
 """A run of same readings this unlikely by chance is a frozen sensor."""
+FREEZE_NOISE_DEVIATIONS = 5.0
+"""The net change the gas law predicts over such a run is at least this many residual noise
+deviations (see :meth:`FaultMonitor._freeze_min_pa`)."""
 RATE_SAMPLES_MAX = 10
 """A closed segment's drift rate is taken over at most this many samples."""
 WINDOW_S = 0.5
@@ -106,6 +110,9 @@ WINDOW_MIN_INTERVALS = 4
 """... once there are this many of them ..."""
 WINDOW_SIGNIFICANCE = 6.0
 """... when their summed residual exceeds this many noise deviations of the sum."""
+UNMEASURED_DRIFT_FACTOR = 4.0
+"""Until a line's residual noise is measured (the first closed intervals after a start), its
+drift threshold is this many times what the prior gives (see :meth:`FaultMonitor._drift_pa`)."""
 TRIM_HIT_PA = 300.0
 """A closed segment a trim ended after this much drift towards p_atm counts for a leak, Pa."""
 JUMP_FLOW_FACTOR = 3.0
@@ -221,6 +228,14 @@ class _Line:
     def __init__(self) -> None:
         self.seg_drift = 0.0
         self.seg_time = 0.0
+        # A closed segment's drift is its reading net of the gas law from a reference sample:
+        # a sum of each interval's residual would add up the second-order share of the
+        # encoder's noise in every prediction, a false drift that grows with the segment.
+        # The drift of its stretches before a gap in the samples, the reference (reading,
+        # volume) of the current stretch, and the time of the segment's last sample.
+        self.seg_base = 0.0
+        self.seg_ref = (math.nan, math.nan)
+        self.seg_last_s = math.nan
         self.beyond = 0
         self.recent: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=RATE_SAMPLES_MAX)
@@ -423,7 +438,8 @@ class FaultMonitor:
                 predicted = p_prev * (prev_volumes[k] / volumes[k]) ** n
                 in_force = path.in_force(k, prev[0], time_s)
                 new.extend(self._check_line(k, time_s, dt, p_prev, predicted, pressures[k],
-                                            self._targets[k], in_force))
+                                            self._targets[k], in_force,
+                                            (prev_volumes[k], volumes[k])))
                 path.observe(k, prev[0], time_s, pressures[k] - predicted, p_prev,
                              in_force.code)
         if self.faults:
@@ -463,9 +479,13 @@ class FaultMonitor:
         return min(4.0 * c.jump_pa, c.jump_pa + JUMP_FLOW_FACTOR * fastest * dt)
 
     def _check_line(self, k: int, time_s: float, dt: float, p_prev: float, predicted: float,
-                    p: float, target: float, in_force: InForce) -> list[Fault]:
-        """Judge one line's interval by the code in force over it (none: it may have changed)."""
-        c = self.config
+                    p: float, target: float, in_force: InForce,
+                    volumes_m3: tuple[float, float]) -> list[Fault]:
+        """
+        Judge one line's interval by the code in force over it (none: it may have changed).
+
+        :param volumes_m3: the line's chamber volume at the interval's start and end, m^3.
+        """
         line = self._lines[k]
         residual = p - predicted
         code = in_force.code
@@ -490,7 +510,7 @@ class FaultMonitor:
             if closed:
                 line.same_predicted += predicted - p_prev
             if (line.same >= self._freeze_samples(line)
-                    and abs(line.same_predicted) >= c.freeze_min_pa):
+                    and abs(line.same_predicted) >= self._freeze_min_pa(k)):
                 new.extend(self._fault(
                     'frozen', k, ERROR, HOLD,
                     'sensor frozen at {:.0f} Pa while the gas law predicts {:.0f} Pa of '
@@ -500,7 +520,13 @@ class FaultMonitor:
             line.same_predicted = 0.0
         if closed:
             line.open_time = line.open_moved = 0.0
-            line.seg_drift += residual
+            if line.seg_time == 0.0 or abs(time_s - dt - line.seg_last_s) > 1e-9:
+                line.seg_base = line.seg_drift  # a new segment (0), or one resumed after a gap
+                line.seg_ref = (p_prev, volumes_m3[0])
+            p_ref, volume_ref = line.seg_ref
+            line.seg_drift = line.seg_base + p - p_ref * (
+                volume_ref / volumes_m3[1]) ** self.settings.geometry.polytropic_n
+            line.seg_last_s = time_s
             line.seg_time += dt
             line.recent.append((dt, residual))
             if abs(line.seg_drift) < self._drift_pa(k):
@@ -536,6 +562,17 @@ class FaultMonitor:
         return max(self.config.freeze_samples,
                    math.ceil(math.log(FREEZE_CHANCE) / math.log(rate)))
 
+    def _freeze_min_pa(self, k: int) -> float:
+        """
+        Return the net gas-law change over a run of same readings that makes it a frozen sensor.
+
+        ``freeze_min_pa``, or :data:`FREEZE_NOISE_DEVIATIONS` residual noise deviations of
+        line ``k`` if more: the prediction is made of the measured angle, so encoder noise
+        alone moves it, on a still joint, by up to about one deviation of the residual.
+        """
+        return max(self.config.freeze_min_pa,
+                   FREEZE_NOISE_DEVIATIONS * self.path.noise_pa(k))
+
     @staticmethod
     def _end_segment(line: _Line) -> None:
         line.seg_drift = line.seg_time = 0.0
@@ -549,8 +586,16 @@ class FaultMonitor:
         return min(RATE_SAMPLES_MAX, max(2, math.ceil(wanted)))
 
     def _drift_pa(self, k: int) -> float:
-        """Return the drift threshold of line ``k``: ``drift_pa``, or 5 noise std if more."""
-        return max(self.config.drift_pa, 5.0 * self.path.noise_pa(k))
+        """
+        Return the drift threshold of line ``k``: ``drift_pa``, or 5 noise std if more.
+
+        :data:`UNMEASURED_DRIFT_FACTOR` times that until the line's residual noise is
+        measured: the prior, a transducer's stated variance, leaves out the encoder's share.
+        """
+        threshold = max(self.config.drift_pa, 5.0 * self.path.noise_pa(k))
+        if self.path.noise_measured(k):
+            return threshold
+        return UNMEASURED_DRIFT_FACTOR * threshold
 
     def _late_effect(self, time_s: float, direction: float, pressure_pa: float,
                      in_force: InForce) -> bool:
