@@ -9,6 +9,7 @@ simulated time from the injection; the bounds are the ones documented in docs/re
 """
 
 import math
+import random
 
 from diagnostic_msgs.msg import DiagnosticArray
 from exo_pneumatic.control import fault_monitor
@@ -373,6 +374,57 @@ def test_a_valve_stuck_open_at_the_start_is_found_while_the_noise_is_measured(ra
     assert [e.key for e in monitor.events] == [kind + '_a'], monitor.events
 
 
+def impact_samples(rng, leak_b_pa_s=0.0):
+    """
+    Return lab samples of right_j3 falling at 6.5 rad/s onto its end stop, both lines closed.
+
+    A windup against the plant's startup brake did this in ``test_calibrate.py``.  The
+    transducers lag the truth by 1 ms (a first-order lag over 0.1 ms steps, then noise and
+    the ADC), so that their readings trail the gas law by some 1.2 kPa while the joint falls
+    and catch up within a sample once it stops dead.  ``leak_b_pa_s``: line b also fills at
+    this rate from the impact on (a supply valve stuck open).
+    """
+    spec = default_spec('right_j3')
+    geometry, sensor = DriveSettings().geometry, LAB.pressure
+    n = geometry.polytropic_n
+    q_start, q_stop, speed = -0.2, spec.lower_rad, -6.5
+    volumes0 = geometry.chamber_volumes_m3(q_start, spec.stroke_centre_rad)
+    lagged = [340e3, 105e3]
+    gain = 1.0 - math.exp(-1e-4 / sensor.lag_s)
+    samples, filled = [], 0.0
+    for step in range(5000):  # 0.5 s of 0.1 ms steps
+        t = step * 1e-4
+        q = max(q_start + speed * max(t - 0.2, 0.0), q_stop)
+        volumes = geometry.chamber_volumes_m3(q, spec.stroke_centre_rad)
+        if q == q_stop:
+            filled += leak_b_pa_s * 1e-4
+        true = (340e3 * (volumes0[0] / volumes[0]) ** n,
+                105e3 * (volumes0[1] / volumes[1]) ** n + filled)
+        lagged = [value + gain * (goal - value) for value, goal in zip(lagged, true)]
+        if step % 50 == 0:
+            q_read, pa, pb = lab_readings(rng, q, *lagged)
+            samples.append((t, q_read, pa, pb))
+    return samples
+
+
+@pytest.mark.parametrize('leak_b_pa_s, found', [(0.0, []), (90e3, ['stuck_open_b'])])
+def test_a_joint_that_stops_dead_at_its_end_stop_is_no_drift_of_lagging_noisy_sensors(
+        leak_b_pa_s, found):
+    # At the stop line b is compressed to half its volume at twice its pressure: the
+    # encoder's noise moves its prediction some four times as much as at rest, and the
+    # readings catch up with the lag.  Twenty impacts (the monitor before: a false
+    # stuck_open in half of them); with a supply valve stuck open, found within 0.1 s.
+    rng = np.random.default_rng(4)
+    for _ in range(20 if not found else 3):
+        monitor = fresh_lab_monitor(LAB)
+        for t, q, pa, pb in impact_samples(rng, leak_b_pa_s):
+            monitor.commanded(0, 0)
+            monitor.observe(t, q, pa, pb)
+        assert [e.key for e in monitor.events] == found, monitor.events
+        if found:
+            assert monitor.events[0].time_s <= 0.2 + 0.13 + 0.1  # within 0.1 s of the impact
+
+
 def test_jump_limits_and_reset():
     samples = closed_chamber(300e3, 200e3, lambda t: 0.0, seconds=0.1)
     t, q, pa, pb = samples[-1]
@@ -634,3 +686,38 @@ def test_plant_fault_parameters_reach_the_model(ros_context, leaf, value, check)
 def test_bad_sensor_fault_parameter_is_refused(text):
     with pytest.raises(ValueError, match='sensor fault must be'):
         parse_sensor_fault(text)
+
+
+def _evacuating(rate_per_s, noise_std_pa, seconds=0.4, p0_pa=20e3, seed=3):
+    """Return samples of line a emptying through its vacuum valve at ``rate_per_s`` per s."""
+    rng = random.Random(seed)
+    return [(k * 0.005, 0.0, p0_pa * math.exp(-rate_per_s * k * 0.005)
+             + rng.gauss(0.0, noise_std_pa), 200e3) for k in range(int(seconds * 200))]
+
+
+def test_a_slow_vacuum_on_noisy_readings_is_judged_over_a_longer_window():
+    # At 20 kPa a vacuum valve emptying a large chamber (0.9 of its pressure per second, as
+    # a joint at its end stop does) moves the line about 900 Pa in the 0.05 s window, less
+    # than the noise threshold of a 170 Pa transducer (4 residual deviations, 962 Pa): the
+    # window grows until a working valve (at least half the pressure per second) must have
+    # moved it beyond the noise.  Judged in 0.05 s windows it read as no_response.
+    spec = default_spec(JOINT)
+    config = FaultConfig()
+    for rate_per_s, stuck in ((0.9, False), (0.0, True)):
+        monitor = FaultMonitor(spec, DriveSettings(), config)
+        monitor.set_sensor(0, 170.0 ** 2)
+        monitor.set_sensor(1, 170.0 ** 2)
+        threshold = 4.0 * monitor.path.noise_pa(0)
+        assert threshold > rate_per_s * 20e3 * config.response_time_s
+        monitor.commanded(2, 0)
+        for t, q, pa, pb in _evacuating(rate_per_s, 170.0):
+            monitor.observe(t, q, pa, pb)
+            monitor.commanded(2, 0)
+        kinds = [(e.kind, e.line) for e in monitor.events]
+        if stuck:
+            # A valve that does not act is still found, within RESPONSE_WINDOW_MAX windows.
+            assert kinds[:1] == [('no_response', 'a')]
+            first = monitor.events[0].time_s
+            assert first <= fault_monitor.RESPONSE_WINDOW_MAX * config.response_time_s + 0.011
+        else:
+            assert kinds == []

@@ -313,20 +313,11 @@ class CommandPath:
         self.p_atm_pa = p_atm_pa
         self.supply_pa = supply_pa
         self._samples: collections.deque[tuple[float, str]] = collections.deque(maxlen=WINDOW)
-        self._echo_samples = 0  # how many of the samples are of the echo
-        self._lines = [_Line(), _Line()]
-        self._echo_stamp_s: float | None = None
-        self._echo_judged_s = -math.inf
-        self._shortest_s = math.inf
-        self._lost = 0
-        self._noise_var = [0.0, 0.0]
-        self._noise_mean = [0.0, 0.0]
-        self._noise_count = [0, 0]
         self._noise_prior = [0.0, 0.0]
         # the prior flow coefficient of each code (index = code)
         self._priors = (0.0, settings.supply_rate_per_s, settings.vacuum_rate_per_s,
                         settings.atmosphere_rate_per_s)
-        self._estimate = self._make_estimate()
+        self.reset()
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -338,9 +329,9 @@ class CommandPath:
         measured noise are forgotten; the noise prior (the sensor's stated figure) stays.
         """
         self._samples.clear()
-        self._echo_samples = 0
+        self._echo_samples = 0  # how many of the samples are of the echo
         self._lines = [_Line(), _Line()]
-        self._echo_stamp_s = None
+        self._echo_stamp_s: float | None = None
         self._echo_judged_s = -math.inf
         self._shortest_s = math.inf
         self._lost = 0

@@ -34,7 +34,10 @@ Faults (``Fault.kind``), what they look like, their level and what the drive doe
 * ``stuck_open`` (ERROR, degrade): a closed segment drifts *away* from p_atm (only a supply or
   vacuum valve can do that).
 * ``no_response`` (ERROR, degrade): a valve open for ``response_time_s`` moved its line less
-  than ``response_min_pa`` (valve stuck closed, or its reservoir at the line pressure).
+  than ``response_min_pa`` (valve stuck closed, or its reservoir at the line pressure); where a
+  working supply or vacuum valve moves the line less than that noise threshold in the window
+  (a slow vacuum at a low pressure, noisy readings), the window grows until it must have, up
+  to :data:`RESPONSE_WINDOW_MAX` times.
 * ``supply_lost`` / ``vacuum_lost`` (ERROR, degrade): with that valve open the line moved the
   wrong way, or slower than a working supply (vacuum) moves it.
 * ``frozen`` (ERROR, hold): the reading of a closed line is exactly unchanged for
@@ -90,7 +93,7 @@ reset after reset, must not grow a drive's memory; :attr:`FaultMonitor.event_cou
 _RESERVOIR = {valves.SUPPLY: 'supply', valves.VACUUM: 'vacuum', valves.ATMOSPHERE: 'atmosphere'}
 _LEAK_KEYS = tuple('leak_' + line for line in LINES)
 _NO_LINES: frozenset[int] = frozenset()
-_MAY_BE_ZERO = ('command_latency_s', 'latency_margin_s', 'valve_margin_s')
+_MAY_BE_ZERO = ('command_latency_s', 'latency_margin_s', 'valve_margin_s', 'sensor_lag_s')
 REPEAT_PRIOR = 0.25
 """How often a line's readings are taken to repeat until measured (a quantised transducer)."""
 REPEAT_SMOOTHING = 0.02
@@ -113,10 +116,18 @@ WINDOW_SIGNIFICANCE = 6.0
 UNMEASURED_DRIFT_FACTOR = 4.0
 """Until a line's residual noise is measured (the first closed intervals after a start), its
 drift threshold is this many times what the prior gives (see :meth:`FaultMonitor._drift_pa`)."""
+SEGMENT_DEVIATIONS = 5.0
+"""A closed segment drifts when its net reading departs from the gas law by this many standard
+deviations of what the transducers' and the encoder's noise give it at its two ends."""
+NOISE_WEIGHT = 0.02
+"""Weight of a closed interval in the encoder noise the monitor measures."""
 TRIM_HIT_PA = 300.0
 """A closed segment a trim ended after this much drift towards p_atm counts for a leak, Pa."""
 JUMP_FLOW_FACTOR = 3.0
 """An open line's one-sample residual may reach this many times its valve's expected flow."""
+RESPONSE_WINDOW_MAX = 4.0
+"""An open valve's window grows to this many ``response_time_s`` at most, until a working
+valve must have moved its line beyond the noise threshold (:meth:`FaultMonitor._open_interval`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,6 +165,10 @@ class FaultConfig:
     :param latency_margin_s: the measured latency bounds are widened by this, s.
     :param valve_margin_s: with the echo, a code counts as in force this long after it was
         applied (the valves' dead and switching time), s.
+    :param sensor_lag_s: the pressure transducers' lag (the time constant of the sensor and
+        its filter) that the monitor allows for: a closed line's reading may trail the gas law
+        by this times the rate the gas law predicts (a joint that stops dead at its end stop
+        must not read as a drift), s.
     """
 
     drift_pa: float = 1000.0
@@ -178,6 +193,7 @@ class FaultConfig:
     max_command_latency_s: float = 0.1
     latency_margin_s: float = 0.003
     valve_margin_s: float = 0.006
+    sensor_lag_s: float = 0.002
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -236,6 +252,16 @@ class _Line:
         self.seg_base = 0.0
         self.seg_ref = (math.nan, math.nan)
         self.seg_last_s = math.nan
+        # What a lagging transducer may add to the drift: sensor_lag_s times the gas law's
+        # rate at the segment's reference and at its last interval, Pa (the reference's rate,
+        # Pa/s: of its first interval, the nearest known).
+        self.seg_ref_rate = 0.0
+        self.lag_pa = 0.0
+        # the encoder sensitivity n p |dV/dq| / V of the prediction at the reference, Pa/rad,
+        # and the drift threshold of the segment's last interval, Pa (noise, not the lag)
+        self.seg_ref_sensitivity = 0.0
+        self.seg_threshold_pa = 0.0
+        self.residual_mean = 0.0
         self.beyond = 0
         self.recent: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=RATE_SAMPLES_MAX)
@@ -250,8 +276,9 @@ class _Line:
         self.open_moved = 0.0
         self.frozen = 0
         self.leak_hits: list[float] = []
-        # (time, duration, residual) of the closed intervals of the last WINDOW_S
-        self.window: collections.deque[tuple[float, float, float]] = collections.deque(
+        # (time, duration, residual, |rate the gas law predicts|) of the closed intervals of
+        # the last WINDOW_S
+        self.window: collections.deque[tuple[float, float, float, float]] = collections.deque(
             maxlen=WINDOW_INTERVALS)
         self.off_target_s = 0.0
 
@@ -294,6 +321,10 @@ class FaultMonitor:
         # DriveGeometry.volume_coefficients of the geometry and spec they were taken from
         self._volumes_of: tuple[DriveGeometry, JointSpec] | None = None
         self._volume_coefficients = (0.0, 0.0, 0.0, 0.0)
+        # The encoder's noise variance, rad^2, as the weighted least-squares ratio of the
+        # closed intervals' residual variance (net of the transducers' stated share) to their
+        # sensitivity to the angle: the numerator and denominator, exponentially forgotten.
+        self._encoder_moments = [0.0, 0.0]
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -413,6 +444,7 @@ class FaultMonitor:
             self._volume_coefficients = g.volume_coefficients(self.spec.stroke_centre_rad)
         slope_a, base_a, slope_b, base_b = self._volume_coefficients
         volumes = (slope_a * position_rad + base_a, slope_b * position_rad + base_b)
+        slopes = (slope_a, slope_b)
         pressures = (pa_pa, pb_pa)
         new: list[Fault] = []
         lost = self.lost_lines
@@ -439,7 +471,7 @@ class FaultMonitor:
                 in_force = path.in_force(k, prev[0], time_s)
                 new.extend(self._check_line(k, time_s, dt, p_prev, predicted, pressures[k],
                                             self._targets[k], in_force,
-                                            (prev_volumes[k], volumes[k])))
+                                            (prev_volumes[k], volumes[k]), slopes[k]))
                 path.observe(k, prev[0], time_s, pressures[k] - predicted, p_prev,
                              in_force.code)
         if self.faults:
@@ -480,11 +512,12 @@ class FaultMonitor:
 
     def _check_line(self, k: int, time_s: float, dt: float, p_prev: float, predicted: float,
                     p: float, target: float, in_force: InForce,
-                    volumes_m3: tuple[float, float]) -> list[Fault]:
+                    volumes_m3: tuple[float, float], slope_m3_rad: float) -> list[Fault]:
         """
         Judge one line's interval by the code in force over it (none: it may have changed).
 
         :param volumes_m3: the line's chamber volume at the interval's start and end, m^3.
+        :param slope_m3_rad: ``dV/dq`` of the line's chamber, m^3/rad.
         """
         line = self._lines[k]
         residual = p - predicted
@@ -520,22 +553,38 @@ class FaultMonitor:
             line.same_predicted = 0.0
         if closed:
             line.open_time = line.open_moved = 0.0
+            predicted_rate = abs(predicted - p_prev) / dt
+            n = self.settings.geometry.polytropic_n
+            sensitivity = n * abs(slope_m3_rad)  # times p / V: Pa/rad
+            sensitivity_prev = sensitivity * p_prev / volumes_m3[0]
+            sensitivity_now = sensitivity * p / volumes_m3[1]
             if line.seg_time == 0.0 or abs(time_s - dt - line.seg_last_s) > 1e-9:
                 line.seg_base = line.seg_drift  # a new segment (0), or one resumed after a gap
                 line.seg_ref = (p_prev, volumes_m3[0])
+                line.seg_ref_rate = predicted_rate
+                line.seg_ref_sensitivity = sensitivity_prev
             p_ref, volume_ref = line.seg_ref
-            line.seg_drift = line.seg_base + p - p_ref * (
-                volume_ref / volumes_m3[1]) ** self.settings.geometry.polytropic_n
+            ratio = (volume_ref / volumes_m3[1]) ** n
+            line.seg_drift = line.seg_base + p - p_ref * ratio
+            line.lag_pa = self.config.sensor_lag_s * (line.seg_ref_rate + predicted_rate)
+            line.seg_threshold_pa = max(self._drift_pa(k), SEGMENT_DEVIATIONS * math.sqrt(
+                self._sensor_variance(k) * (1.0 + ratio * ratio)
+                + self._encoder_variance() * (sensitivity_now ** 2
+                                              + (line.seg_ref_sensitivity * ratio) ** 2)))
             line.seg_last_s = time_s
             line.seg_time += dt
             line.recent.append((dt, residual))
-            if abs(line.seg_drift) < self._drift_pa(k):
+            if abs(line.seg_drift) - line.lag_pa < line.seg_threshold_pa:
                 line.beyond = 0
             else:
                 new.extend(self._closed_drift(k, line, time_s, p_prev, p, in_force))
             if not new:
                 new.extend(self._closed_window(k, line, time_s, dt, residual, p_prev,
-                                               in_force))
+                                               in_force, predicted_rate))
+            if (not new and dt <= 1.5 * self.settings.control_period_s
+                    and abs(residual - line.residual_mean) < line.seg_threshold_pa):
+                # noise only: not an interval that drifted beyond what noise gives
+                self._learn_encoder(k, line, residual, sensitivity_prev, sensitivity_now)
         else:
             if line.seg_time > 0.0:
                 new.extend(self._trimmed_segment(k, line, time_s, p_prev, in_force))
@@ -597,6 +646,34 @@ class FaultMonitor:
             return threshold
         return UNMEASURED_DRIFT_FACTOR * threshold
 
+    def _sensor_variance(self, k: int) -> float:
+        """Return the variance line ``k``'s transducer states of a reading, Pa^2 (0: none)."""
+        variance = self._stated_variance[k]
+        return variance if variance >= 0.0 else 0.0  # NaN: none stated
+
+    def _encoder_variance(self) -> float:
+        """Return the encoder's noise variance measured so far, rad^2 (0 until measured)."""
+        numerator, denominator = self._encoder_moments
+        return max(numerator, 0.0) / denominator if denominator > 0.0 else 0.0
+
+    def _learn_encoder(self, k: int, line: _Line, residual: float, sensitivity_prev: float,
+                       sensitivity_now: float) -> None:
+        """
+        Learn the encoder's noise from one closed one-period interval of line ``k``.
+
+        The residual's variance is the two readings' stated variance plus the encoder's
+        times the squared sensitivities of the prediction to the two angles; its spread about
+        the line's mean residual (a leak's steady drift moves the mean, not the noise).
+        """
+        deviation = residual - line.residual_mean
+        line.residual_mean += NOISE_WEIGHT * deviation
+        moments = self._encoder_moments
+        keep = 1.0 - NOISE_WEIGHT
+        moments[0] = keep * moments[0] + NOISE_WEIGHT * (
+            deviation * deviation - 2.0 * self._sensor_variance(k))
+        moments[1] = keep * moments[1] + NOISE_WEIGHT * (
+            sensitivity_prev * sensitivity_prev + sensitivity_now * sensitivity_now)
+
     def _late_effect(self, time_s: float, direction: float, pressure_pa: float,
                      in_force: InForce) -> bool:
         """
@@ -618,13 +695,12 @@ class FaultMonitor:
     def _closed_drift(self, k: int, line: _Line, time_s: float, p_prev: float,
                       p: float, in_force: InForce) -> list[Fault]:
         """Judge a closed segment (summed into ``line``) that drifted ``drift_pa`` or more."""
-        c = self.config
         p_atm = self.settings.geometry.p_atm_pa
         line.beyond += 1
-        drift_pa = self._drift_pa(k)
         # A drift must persist (two samples) or be large: sensor noise does neither.  An
         # unchanged reading is never a drift: a frozen sensor is caught above.
-        if p == p_prev or (line.beyond < 2 and abs(line.seg_drift) < 1.5 * drift_pa):
+        if p == p_prev or (line.beyond < 2 and abs(line.seg_drift) - line.lag_pa
+                           < 1.5 * line.seg_threshold_pa):
             return []
         if self._late_effect(time_s, line.seg_drift, p, in_force):
             self._end_segment(line)  # the valve that was open may still be closing
@@ -635,6 +711,17 @@ class FaultMonitor:
         rate = sum(r for _, r in recent) / sum(t for t, _ in recent)
         towards_atm = (line.seg_drift > 0.0) == (p_prev < p_atm)
         self._end_segment(line)
+        return self._drift_fault(k, line, time_s, towards_atm, rate)
+
+    def _drift_fault(self, k: int, line: _Line, time_s: float, towards_atm: bool,
+                     rate: float) -> list[Fault]:
+        """
+        Name a closed line's significant drift at ``rate`` Pa/s.
+
+        Away from p_atm: a valve stuck open to supply or vacuum; towards it fast: a vent;
+        slower: a leak, once confirmed.
+        """
+        c = self.config
         if not towards_atm:
             return self._fault(
                 'stuck_open', k, ERROR, DEGRADE,
@@ -660,7 +747,7 @@ class FaultMonitor:
                 abs(rate)), time_s, rate)
 
     def _closed_window(self, k: int, line: _Line, time_s: float, dt: float, residual: float,
-                       p_prev: float, in_force: InForce) -> list[Fault]:
+                       p_prev: float, in_force: InForce, predicted_rate: float) -> list[Fault]:
         """
         Judge the last closed intervals of a line together, across the trims between.
 
@@ -672,42 +759,26 @@ class FaultMonitor:
         window = line.window
         if residual == 0.0 or line.same:
             return []  # an unchanged reading is never a drift (a frozen sensor is caught above)
-        window.append((time_s, dt, residual))
+        window.append((time_s, dt, residual, predicted_rate))
         while window and window[0][0] <= time_s - WINDOW_S:
             window.popleft()
         if len(window) < WINDOW_MIN_INTERVALS:
             return []
-        total = sum(r for _, _, r in window)
+        total = sum(r for _, _, r, _ in window)
         noise = self.path.noise_pa(k)
-        if abs(total) < max(self._drift_pa(k),
-                            WINDOW_SIGNIFICANCE * noise * math.sqrt(len(window))):
+        # A lagging reading adds its lag error at the window's first sample less at its last.
+        lag_pa = self.config.sensor_lag_s * (window[0][3] + predicted_rate)
+        if abs(total) - lag_pa < max(line.seg_threshold_pa,
+                                     WINDOW_SIGNIFICANCE * noise * math.sqrt(len(window))):
             return []
         # The rate of the latest of them (the window may hold the tight intervals before).
         latest = list(window)[-self._rate_samples(k, dt):]
-        rate = sum(r for _, _, r in latest) / sum(d for _, d, _ in latest)
+        rate = sum(r for _, _, r, _ in latest) / sum(d for _, d, _, _ in latest)
         window.clear()
         if self._late_effect(time_s, total, p_prev, in_force):
             return []
-        c = self.config
         towards_atm = (total > 0.0) == (p_prev < self.settings.geometry.p_atm_pa)
-        if not towards_atm:
-            return self._fault(
-                'stuck_open', k, ERROR, DEGRADE,
-                'moves away from p_atm at {:.0f} Pa/s while closed (valve stuck open to '
-                '{})'.format(abs(rate), 'supply' if rate > 0.0 else 'vacuum'), time_s, rate)
-        if abs(rate) >= c.vent_rate_pa_s:
-            return self._fault(
-                'vent', k, ERROR, DEGRADE,
-                'vents at {:.0f} Pa/s while closed (valve stuck open to atmosphere, or a gross '
-                'leak)'.format(abs(rate)), time_s, rate)
-        line.leak_hits = [t for t in line.leak_hits if time_s - t <= c.leak_window_s]
-        line.leak_hits.append(time_s)
-        if len(line.leak_hits) < c.leak_confirm:
-            return []
-        return self._fault(
-            'leak', k, WARN, COMPENSATE,
-            'leaks: drifts towards p_atm at {:.0f} Pa/s while closed; re-trimming'.format(
-                abs(rate)), time_s, rate)
+        return self._drift_fault(k, line, time_s, towards_atm, rate)
 
     def _trimmed_segment(self, k: int, line: _Line, time_s: float, p_prev: float,
                          in_force: InForce) -> list[Fault]:
@@ -721,7 +792,7 @@ class FaultMonitor:
         is a leak's hit as a longer drift is.
         """
         drift = line.seg_drift
-        if abs(drift) < max(TRIM_HIT_PA, 5.0 * self.path.noise_pa(k)):
+        if abs(drift) - line.lag_pa < max(TRIM_HIT_PA, 5.0 * self.path.noise_pa(k)):
             return []
         towards_atm = (drift > 0.0) == (p_prev < self.settings.geometry.p_atm_pa)
         rate = drift / line.seg_time
@@ -752,15 +823,22 @@ class FaultMonitor:
         if line.open_time < c.response_time_s - 1e-9:
             return []
         moved, window, same = line.open_moved, line.open_time, line.open_same
-        line.open_time = line.open_moved = 0.0
         # What a working valve gives at least: supply fills at a rate, vacuum empties
         # exponentially (a rate proportional to the pressure), the vent only has to move.
         response_min = max(c.response_min_pa, 4.0 * self.path.noise_pa(k))
-        required = response_min
+        working = 0.0
         if code == valves.SUPPLY:
-            required = max(required, c.supply_min_rate_pa_s * window)
+            working = c.supply_min_rate_pa_s * window
         elif code == valves.VACUUM:
-            required = max(required, c.vacuum_min_rate_per_s * p_prev * window)
+            working = c.vacuum_min_rate_per_s * p_prev * window
+        if (code != valves.ATMOSPHERE and working < response_min
+                and window < RESPONSE_WINDOW_MAX * c.response_time_s - 1e-9):
+            # A working valve may not yet have moved the line beyond the noise (a slow vacuum
+            # at a low pressure, a large chamber, noisy readings): the window grows until
+            # it must have.
+            return []
+        line.open_time = line.open_moved = 0.0
+        required = max(response_min, working)
         if moved >= required or self._late_effect(time_s, 0.0, p, in_force):
             return []
         reservoir = _RESERVOIR[code]
