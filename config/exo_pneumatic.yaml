@@ -25,6 +25,7 @@
     max_torque_step_nm: 0.5  # bound on the reference torque change per cycle, N m
     ramp_rate_pa_s: 100000.0  # rate of a line reference change, Pa/s
     robot_max_velocity_rad_s: 0.6  # speed of the robot_in_charge set position, rad/s
+    robot_max_lead_rad: 0.25  # the robot set position moves on only while it leads the joint by less than this (a held-back joint is not wound up), rad (0 = no bound)
     robot_max_acceleration_rad_s2: 2.0  # the robot set position decelerates into its goal at this rate, rad/s^2 (0 = no ramp)
     slow_zone_rad: 0.15  # robot_in_charge slows within this distance of the range ends, rad
     # patient_in_charge torque servo: Q_p = Q_comp(q) - g_b b q' - g_c F_c tanh(q'/v_c) - g_J J q''

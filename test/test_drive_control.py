@@ -14,6 +14,7 @@ from exo_pneumatic.model.chamber import torque_at_pressures_nm
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.solver import solve
+from exo_pneumatic.plant.hardware import LAB
 from exo_pneumatic.sim.loop import ClosedLoop
 import numpy as np
 import pytest
@@ -159,7 +160,7 @@ def test_command_is_clamped_to_the_range():
 
 
 def test_robot_set_position_moves_at_bounded_speed_and_stops_at_the_command():
-    settings = DriveSettings(robot_max_velocity_rad_s=0.5)
+    settings = DriveSettings(robot_max_velocity_rad_s=0.5, robot_max_lead_rad=0.0)
     controller = DriveController(default_spec('right_j5'), settings, mode=ROBOT_IN_CHARGE)
     controller.set_command(0.5)
     positions = []
@@ -173,7 +174,8 @@ def test_robot_set_position_moves_at_bounded_speed_and_stops_at_the_command():
 
 def test_robot_set_position_slows_near_the_end_of_the_range():
     spec = default_spec('right_j1')
-    settings = DriveSettings(robot_max_velocity_rad_s=0.5, slow_zone_rad=0.1)
+    settings = DriveSettings(robot_max_velocity_rad_s=0.5, slow_zone_rad=0.1,
+                             robot_max_lead_rad=0.0)
     controller = DriveController(spec, settings, mode=ROBOT_IN_CHARGE)
     controller.set_command(spec.upper_rad)
     positions = [controller.step(0.005 * k, 0.0, 0.0, 100e3, 100e3).set_position_rad
@@ -181,6 +183,47 @@ def test_robot_set_position_slows_near_the_end_of_the_range():
     last_speed = (positions[-1] - positions[-2]) / 0.005
     assert positions[-1] <= spec.upper_rad
     assert 0.0 <= last_speed < 0.5 * 0.5
+
+
+def test_robot_set_position_leads_a_held_joint_by_the_lead_bound_at_most():
+    controller = DriveController(default_spec('right_j5'), DriveSettings(), mode=ROBOT_IN_CHARGE)
+    controller.set_command(0.5)
+    for k in range(400):  # the joint held at 0.1 rad
+        out = controller.step(0.005 * k, 0.1, 0.0, 100e3, 100e3)
+    assert out.set_position_rad == pytest.approx(0.1 + DriveSettings().robot_max_lead_rad)
+    for k in range(400, 800):  # let go: it follows the joint to the command
+        out = controller.step(0.005 * k, out.set_position_rad, 0.0, 100e3, 100e3)
+    assert out.set_position_rad == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize('lead_rad, peak_rad_s, stop', [(0.25, 3.0, False), (0.0, None, True)])
+def test_a_robot_move_against_a_braked_joint_is_not_thrown_at_its_stop_once_released(
+        lead_rad, peak_rad_s, stop):
+    # right_j3 is sent to -0.8 rad while the plant's start-up brake holds it at 0 (a patient
+    # who holds the arm back does the same); the brake lets go at 3 s.  Without the lead
+    # bound the set position reaches -0.8 rad and the stiff spring throws the arm at over
+    # 6 rad/s onto its end stop at -1.047 rad; with it, the arm is released 0.25 rad from
+    # its set position and arrives at -0.8 rad without reaching the stop.
+    spec = default_spec('right_j3')
+    loop = ClosedLoop([spec.name], settings=DriveSettings(robot_max_lead_rad=lead_rad),
+                      mode=ROBOT_IN_CHARGE, supervised=True, hardware=LAB, startup_brake_s=3.0)
+    controller = loop.controllers[0]
+    peak, lowest = 0.0, 0.0
+    for k in range(8 * 200):
+        if k == 100:
+            controller.set_command(-0.8)
+        loop.cycle()
+        peak = max(peak, abs(float(loop.plant.velocities_rad_s[0])))
+        lowest = min(lowest, float(loop.plant.positions_rad[0]))
+    print('lead bound {} rad: peak {:.2f} rad/s, lowest {:.3f} rad'.format(
+        lead_rad, peak, lowest))
+    assert (lowest <= spec.lower_rad + 0.01) == stop
+    if peak_rad_s is not None:
+        assert peak <= peak_rad_s
+    else:
+        assert peak > 5.0
+    assert float(loop.plant.positions_rad[0]) == pytest.approx(-0.8, abs=0.02)
+    assert not loop.monitors[0].events
 
 
 @pytest.mark.parametrize('value', [-1.0, math.nan, math.inf])

@@ -122,6 +122,10 @@ class DriveSettings:
     :param max_torque_step_nm: bound on the reference torque change per control cycle.
     :param ramp_rate_pa_s: rate at which a line's reference pressure moves, Pa/s.
     :param robot_max_velocity_rad_s: speed of the robot_in_charge set position, rad/s.
+    :param robot_max_lead_rad: the robot_in_charge (and assist_as_needed) set position moves
+        on only while it leads the joint by less than this: a joint held back (a patient who
+        resists, an obstacle, the plant's start-up brake) is not wound up against a spring
+        that throws it once let go, rad (0: no bound).
     :param slow_zone_rad: robot_in_charge slows within this distance of the range ends, rad.
     :param robot_max_acceleration_rad_s2: the set position decelerates into its goal at this
         rate, rad/s^2 (a stiff spring behind a stopping set position would overshoot).
@@ -177,6 +181,7 @@ class DriveSettings:
     max_torque_step_nm: float = 0.5
     ramp_rate_pa_s: float = 100e3
     robot_max_velocity_rad_s: float = 0.6
+    robot_max_lead_rad: float = 0.25
     slow_zone_rad: float = 0.15
     robot_max_acceleration_rad_s2: float = 2.0
     degraded_stiffness_nm_per_rad: float = 5.0
@@ -568,7 +573,7 @@ class DriveController:
         s = self.settings
         ref, fresh = self._reference_or_resync(position_rad, pa_pa, pb_pa)
         if not fresh:
-            self._advance_set_position(dt)
+            self._advance_set_position(dt, position_rad)
         if self.mode == ASSIST_AS_NEEDED:
             error = 0.0 if self.command_rad is None else self.command_rad - position_rad
             self.assist_stiffness_nm_per_rad = adapt_stiffness(
@@ -850,7 +855,7 @@ class DriveController:
         self.reference = LineReference(False, self._clip(pa_pa), False, self._clip(pb_pa))
         return self.reference
 
-    def _advance_set_position(self, dt: float) -> None:
+    def _advance_set_position(self, dt: float, position_rad: float) -> None:
         s = self.settings
         # After a hold or a restart the set position resynchronises where the joint is and
         # then returns to the goal at the bounded speed.
@@ -865,6 +870,12 @@ class DriveController:
         if s.robot_max_acceleration_rad_s2 > 0.0:
             speed = min(speed, math.sqrt(2.0 * s.robot_max_acceleration_rad_s2 * abs(error)))
         step = min(abs(error), speed * dt)
+        if s.robot_max_lead_rad > 0.0:
+            # No further ahead of the joint than the lead bound (it waits for the joint).
+            lead = (self.set_position_rad - position_rad) * math.copysign(1.0, error)
+            step = min(step, max(s.robot_max_lead_rad - lead, 0.0))
+            if step == 0.0:
+                return
         self._move_set_position(self.set_position_rad + math.copysign(step, error))
 
     def _target_reference(self) -> LineReference:

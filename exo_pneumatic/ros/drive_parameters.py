@@ -95,6 +95,10 @@ TUNING = {
                        1e3, 5e6),
     'robot_max_velocity_rad_s': ('robot_max_velocity_rad_s', 0.6,
                                  'speed of the robot_in_charge set position, rad/s', 0.01, 5.0),
+    'robot_max_lead_rad': ('robot_max_lead_rad', 0.25,
+                           'the robot set position moves on only while it leads the joint by '
+                           'less than this (a held-back joint is not wound up), rad (0 = no '
+                           'bound)', 0.0, 2.0),
     'robot_max_acceleration_rad_s2': ('robot_max_acceleration_rad_s2', 2.0,
                                       'the robot set position decelerates into its goal at '
                                       'this rate, rad/s^2 (0 = no ramp)', 0.0, 100.0),
