@@ -35,12 +35,21 @@ from exo_pneumatic.model.checks import finite_fields
 import yaml
 
 
-def _all_zero(instance: Any) -> bool:
-    return all(getattr(instance, f.name) == 0.0 for f in dataclasses.fields(instance))
+@dataclasses.dataclass(frozen=True)
+class _Figures:
+    """A group of hardware figures: each finite and >= 0; all 0 is the ideal hardware."""
+
+    def __post_init__(self) -> None:
+        finite_fields(self, [f.name for f in dataclasses.fields(self)], minimum=0.0)
+
+    @property
+    def ideal(self) -> bool:
+        """Return True when every figure is 0 (this part of the hardware is ideal)."""
+        return all(getattr(self, f.name) == 0.0 for f in dataclasses.fields(self))
 
 
 @dataclasses.dataclass(frozen=True)
-class ValveTiming:
+class ValveTiming(_Figures):
     """
     Dead and switch times of every valve (supply, vacuum and atmosphere of every line).
 
@@ -59,17 +68,9 @@ class ValveTiming:
     close_dead_time_s: float = 0.0
     close_switch_time_s: float = 0.0
 
-    def __post_init__(self) -> None:
-        finite_fields(self, [f.name for f in dataclasses.fields(self)], minimum=0.0)
-
-    @property
-    def ideal(self) -> bool:
-        """Return True when every time is 0 (the valves act at once)."""
-        return _all_zero(self)
-
 
 @dataclasses.dataclass(frozen=True)
-class PressureSensor:
+class PressureSensor(_Figures):
     """
     The pressure transducer of every line.
 
@@ -87,17 +88,9 @@ class PressureSensor:
     lag_s: float = 0.0
     resolution_pa: float = 0.0
 
-    def __post_init__(self) -> None:
-        finite_fields(self, [f.name for f in dataclasses.fields(self)], minimum=0.0)
-
-    @property
-    def ideal(self) -> bool:
-        """Return True when the reading is the true pressure."""
-        return _all_zero(self)
-
 
 @dataclasses.dataclass(frozen=True)
-class Encoder:
+class Encoder(_Figures):
     """
     The position sensor of every joint and the velocity its driver publishes.
 
@@ -115,17 +108,9 @@ class Encoder:
     noise_std_rad: float = 0.0
     velocity_filter_s: float = 0.0
 
-    def __post_init__(self) -> None:
-        finite_fields(self, [f.name for f in dataclasses.fields(self)], minimum=0.0)
-
-    @property
-    def ideal(self) -> bool:
-        """Return True when the readings are the true position and velocity."""
-        return _all_zero(self)
-
 
 @dataclasses.dataclass(frozen=True)
-class CommandTransport:
+class CommandTransport(_Figures):
     """
     The path of a valve command from the plant's input to the valve drivers.
 
@@ -142,16 +127,11 @@ class CommandTransport:
     jitter_s: float = 0.0
 
     def __post_init__(self) -> None:
-        finite_fields(self, ('delay_s', 'jitter_s'), minimum=0.0)
+        super().__post_init__()
         if self.jitter_s > self.delay_s:
             raise ValueError('jitter_s must be <= delay_s (a command never arrives before it '
                              'is sent), got jitter_s {!r} > delay_s {!r}'.format(
                                  self.jitter_s, self.delay_s))
-
-    @property
-    def ideal(self) -> bool:
-        """Return True when a command acts in the step it is given in."""
-        return _all_zero(self)
 
 
 @dataclasses.dataclass(frozen=True)
