@@ -235,10 +235,15 @@ def test_a_joint_that_does_not_settle_is_an_error_and_no_file_is_written(tmp_pat
     context, stack = start([config])
     lines = []
     try:
+        # The arm is let go first, as a therapist lets go of it once the drives run (the
+        # plant's start-up brake): held, its set position waits for it (the drive's
+        # robot_max_lead_rad), and the timeout, short to keep the test short, must cover the
+        # move to the range end with the tremor pushing as well as the settling.
+        assert stack.spin_until(lambda: not stack.plant.plant.braked.any(), 30.0)
         stack.add_node(Tremor(context, stack.plant.plant))
         with pytest.raises(CalibrationError, match='did not settle') as error:
             calibrate_cli.calibrate(context, stack.executor, [JOINT], [config],
-                                    options(out, '--settle-timeout', '3'), log=lines.append)
+                                    options(out, '--settle-timeout', '5'), log=lines.append)
         assert 'position band' in str(error.value)
         assert stack.mode_manager.mode == 'patient_in_charge'
     finally:

@@ -280,6 +280,7 @@ class _Line:
         # the last WINDOW_S
         self.window: collections.deque[tuple[float, float, float, float]] = collections.deque(
             maxlen=WINDOW_INTERVALS)
+        self.window_total = 0.0  # the sum of the window's residuals, Pa
         self.off_target_s = 0.0
 
 
@@ -759,12 +760,15 @@ class FaultMonitor:
         window = line.window
         if residual == 0.0 or line.same:
             return []  # an unchanged reading is never a drift (a frozen sensor is caught above)
+        if len(window) == WINDOW_INTERVALS:
+            line.window_total -= window[0][2]  # the append drops it
         window.append((time_s, dt, residual, predicted_rate))
-        while window and window[0][0] <= time_s - WINDOW_S:
-            window.popleft()
+        line.window_total += residual
+        while window[0][0] <= time_s - WINDOW_S:
+            line.window_total -= window.popleft()[2]
         if len(window) < WINDOW_MIN_INTERVALS:
             return []
-        total = sum(r for _, _, r, _ in window)
+        total = line.window_total
         noise = self.path.noise_pa(k)
         # A lagging reading adds its lag error at the window's first sample less at its last.
         lag_pa = self.config.sensor_lag_s * (window[0][3] + predicted_rate)
@@ -775,6 +779,7 @@ class FaultMonitor:
         latest = list(window)[-self._rate_samples(k, dt):]
         rate = sum(r for _, _, r, _ in latest) / sum(d for _, d, _, _ in latest)
         window.clear()
+        line.window_total = 0.0
         if self._late_effect(time_s, total, p_prev, in_force):
             return []
         towards_atm = (total > 0.0) == (p_prev < self.settings.geometry.p_atm_pa)
