@@ -261,6 +261,11 @@ class _Line:
         # and the drift threshold of the segment's last interval, Pa (noise, not the lag)
         self.seg_ref_sensitivity = 0.0
         self.seg_threshold_pa = 0.0
+        # the bases a stretch after a gap adds to (the earlier stretches' lag allowance, Pa,
+        # and noise variance, Pa^2) and the segment's noise variance so far, Pa^2
+        self.seg_lag_base = 0.0
+        self.seg_variance_base = 0.0
+        self.seg_variance = 0.0
         self.residual_mean = 0.0
         self.beyond = 0
         self.recent: collections.deque[tuple[float, float]] = collections.deque(
@@ -559,19 +564,28 @@ class FaultMonitor:
             sensitivity = n * abs(slope_m3_rad)  # times p / V: Pa/rad
             sensitivity_prev = sensitivity * p_prev / volumes_m3[0]
             sensitivity_now = sensitivity * p / volumes_m3[1]
-            if line.seg_time == 0.0 or abs(time_s - dt - line.seg_last_s) > 1e-9:
-                line.seg_base = line.seg_drift  # a new segment (0), or one resumed after a gap
+            sensor_variance = self._sensor_variance(k)
+            encoder_variance = self._encoder_variance()
+            new_segment = line.seg_time == 0.0
+            if new_segment or abs(time_s - dt - line.seg_last_s) > 1e-9:
+                # A new segment (all bases 0), or one resumed after a gap: the earlier
+                # stretches' drift, lag allowance and noise stay.
+                line.seg_base = 0.0 if new_segment else line.seg_drift
+                line.seg_lag_base = 0.0 if new_segment else line.lag_pa
+                line.seg_variance_base = 0.0 if new_segment else line.seg_variance
                 line.seg_ref = (p_prev, volumes_m3[0])
                 line.seg_ref_rate = predicted_rate
                 line.seg_ref_sensitivity = sensitivity_prev
             p_ref, volume_ref = line.seg_ref
             ratio = (volume_ref / volumes_m3[1]) ** n
             line.seg_drift = line.seg_base + p - p_ref * ratio
-            line.lag_pa = self.config.sensor_lag_s * (line.seg_ref_rate + predicted_rate)
-            line.seg_threshold_pa = max(self._drift_pa(k), SEGMENT_DEVIATIONS * math.sqrt(
-                self._sensor_variance(k) * (1.0 + ratio * ratio)
-                + self._encoder_variance() * (sensitivity_now ** 2
-                                              + (line.seg_ref_sensitivity * ratio) ** 2)))
+            line.lag_pa = line.seg_lag_base + self.config.sensor_lag_s * (
+                line.seg_ref_rate + predicted_rate)
+            line.seg_variance = line.seg_variance_base + (
+                sensor_variance * (1.0 + ratio * ratio) + encoder_variance * (
+                    sensitivity_now ** 2 + (line.seg_ref_sensitivity * ratio) ** 2))
+            line.seg_threshold_pa = max(self._drift_pa(k),
+                                        SEGMENT_DEVIATIONS * math.sqrt(line.seg_variance))
             line.seg_last_s = time_s
             line.seg_time += dt
             line.recent.append((dt, residual))
@@ -582,9 +596,17 @@ class FaultMonitor:
             if not new:
                 new.extend(self._closed_window(k, line, time_s, dt, residual, p_prev,
                                                in_force, predicted_rate))
+            # Noise only: an interval of one period, no late effect possible, no fault on
+            # the line, within what noise gives one interval (the measured residual noise,
+            # or the model, whichever is more).
             if (not new and dt <= 1.5 * self.settings.control_period_s
-                    and abs(residual - line.residual_mean) < line.seg_threshold_pa):
-                # noise only: not an interval that drifted beyond what noise gives
+                    and (in_force.known or time_s - in_force.since_s
+                         >= self.config.max_command_latency_s)
+                    and not (self.faults and self._line_faulted(k))
+                    and abs(residual - line.residual_mean) < SEGMENT_DEVIATIONS * max(
+                        self.path.noise_pa(k), math.sqrt(
+                            2.0 * sensor_variance + encoder_variance * (
+                                sensitivity_prev ** 2 + sensitivity_now ** 2)))):
                 self._learn_encoder(k, line, residual, sensitivity_prev, sensitivity_now)
         else:
             if line.seg_time > 0.0:
@@ -646,6 +668,10 @@ class FaultMonitor:
         if self.path.noise_measured(k):
             return threshold
         return UNMEASURED_DRIFT_FACTOR * threshold
+
+    def _line_faulted(self, k: int) -> bool:
+        """Return whether a fault of line ``k`` is active."""
+        return any(fault.line == LINES[k] for fault in self.faults.values())
 
     def _sensor_variance(self, k: int) -> float:
         """Return the variance line ``k``'s transducer states of a reading, Pa^2 (0: none)."""
