@@ -581,9 +581,9 @@ class FaultMonitor:
             line.seg_drift = line.seg_base + p - p_ref * ratio
             line.lag_pa = line.seg_lag_base + self.config.sensor_lag_s * (
                 line.seg_ref_rate + predicted_rate)
-            line.seg_variance = line.seg_variance_base + (
-                sensor_variance * (1.0 + ratio * ratio) + encoder_variance * (
-                    sensitivity_now ** 2 + (line.seg_ref_sensitivity * ratio) ** 2))
+            line.seg_variance = line.seg_variance_base + self._net_variance(
+                sensor_variance, encoder_variance, ratio, line.seg_ref_sensitivity,
+                sensitivity_now)
             line.seg_threshold_pa = max(self._drift_pa(k),
                                         SEGMENT_DEVIATIONS * math.sqrt(line.seg_variance))
             line.seg_last_s = time_s
@@ -604,9 +604,9 @@ class FaultMonitor:
                          >= self.config.max_command_latency_s)
                     and not (self.faults and self._line_faulted(k))
                     and abs(residual - line.residual_mean) < SEGMENT_DEVIATIONS * max(
-                        self.path.noise_pa(k), math.sqrt(
-                            2.0 * sensor_variance + encoder_variance * (
-                                sensitivity_prev ** 2 + sensitivity_now ** 2)))):
+                        self.path.noise_pa(k), math.sqrt(self._net_variance(
+                            sensor_variance, encoder_variance, 1.0, sensitivity_prev,
+                            sensitivity_now)))):
                 self._learn_encoder(k, line, residual, sensitivity_prev, sensitivity_now)
         else:
             if line.seg_time > 0.0:
@@ -669,6 +669,20 @@ class FaultMonitor:
             return threshold
         return UNMEASURED_DRIFT_FACTOR * threshold
 
+    @staticmethod
+    def _net_variance(sensor_variance: float, encoder_variance: float, ratio: float,
+                      sensitivity_ref: float, sensitivity_now: float) -> float:
+        """
+        Return the noise variance of a reading net of the gas law from a reference, Pa^2.
+
+        ``p - p_ref ratio`` with ``ratio = (V_ref / V)^n``: each reading's stated variance
+        (the reference's scaled by the ratio) and the encoder's variance times the squared
+        sensitivities ``n p |dV/dq| / V`` of the prediction to the two angles (one interval:
+        the ratio about 1).
+        """
+        return (sensor_variance * (1.0 + ratio * ratio) + encoder_variance * (
+            sensitivity_now * sensitivity_now + (sensitivity_ref * ratio) ** 2))
+
     def _line_faulted(self, k: int) -> bool:
         """Return whether a fault of line ``k`` is active."""
         return any(fault.line == LINES[k] for fault in self.faults.values())
@@ -721,7 +735,7 @@ class FaultMonitor:
 
     def _closed_drift(self, k: int, line: _Line, time_s: float, p_prev: float,
                       p: float, in_force: InForce) -> list[Fault]:
-        """Judge a closed segment (summed into ``line``) that drifted ``drift_pa`` or more."""
+        """Judge a closed segment (its net drift in ``line``) beyond its threshold."""
         p_atm = self.settings.geometry.p_atm_pa
         line.beyond += 1
         # A drift must persist (two samples) or be large: sensor noise does neither.  An
