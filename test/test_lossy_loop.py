@@ -39,9 +39,9 @@ PATIENT_AT_S = 10.0
 END_S = 14.0
 
 
-def _run(link, settings=None, seed=0):
+def _run(link, settings=None, seed=0, hardware=LAB):
     """Run the scenario; return (largest excursion after the brakes, faults, the loop)."""
-    loop = ClosedLoop(ARM, settings=settings, supervised=True, hardware=LAB,
+    loop = ClosedLoop(ARM, settings=settings, supervised=True, hardware=hardware,
                       plant_kwargs={'seed': seed}, link=link, startup_brake_s=BRAKE_S)
     reference = None
     worst = 0.0
@@ -74,6 +74,20 @@ def test_ten_percent_loss_is_no_fault_and_no_joint_beyond_the_bound_over_many_se
         assert all(0.2 < inputs.sample_loss_share < 0.35 for inputs in loop.inputs)
         # lost commands that the echo showed were sent again
         assert sum(sender.resends for sender in loop.senders) > 0
+
+
+@pytest.mark.slow
+def test_ten_percent_loss_on_a_late_path_is_no_fault_and_no_joint_beyond_the_bound():
+    # The path the drives measured between two processes on UDP (10-17 ms): the torque line
+    # takes the lower line where its commands in flight will put it, or it chases the lower
+    # line a path behind during the switch ramps (0.11-0.16 rad on two seeds of four).
+    late = LAB.replace(command_delay_s=0.010, command_jitter_s=0.005)
+    results = [_run(LossyLink(loss=0.1, seed=seed), seed=seed, hardware=late)
+               for seed in SEEDS]
+    excursions = [round(worst, 3) for worst, _, _ in results]
+    print('10 % loss, 10 +- 5 ms late: largest excursion per seed (rad):', excursions)
+    assert all(not faults for _, faults, _ in results), [f for _, f, _ in results]
+    assert max(excursions) < BOUND_RAD, excursions
 
 
 @pytest.mark.slow

@@ -613,15 +613,23 @@ class DriveController:
         """
         Torque first: the higher line regulates the pressure difference (the torque, eq. 2).
 
-        Against the measured lower line, which alone follows its reference (the stiffness,
-        the sum).  While a line lags (vacuum is slow near the floor) the torque still holds
-        the arm; the stiffness arrives a little later.
+        Against the lower line, which alone follows its reference (the stiffness, the sum).
+        While a line lags (vacuum is slow near the floor) the torque still holds the arm; the
+        stiffness arrives a little later.  While the lines move together (a switch ramp, the
+        stiff modes) the lower line is taken where it will be when this command acts (its
+        commands in flight added): on a late path the torque line would otherwise chase the
+        lower line a path behind, a torque ripple the patient feels while the stiffness is
+        still low.  At rest in patient_in_charge it is taken as measured.
         """
         if lines.a_open or lines.b_open:
             return lines._replace(band_pa=band_pa)
         s = self.settings
         floor, ceil = s.p_floor_pa, s.p_ceil_pa
         difference = lines.ref_pa_pa - lines.ref_pb_pa
+        if self._switch_ramp or self.mode != PATIENT_IN_CHARGE:
+            path, now = self.command_path, self._time_s
+            pa_pa += path.in_flight_pa(0, now, pa_pa)
+            pb_pa += path.in_flight_pa(1, now, pb_pa)
         if difference >= 0.0:
             return lines._replace(target_pa_pa=_clamp(pb_pa + difference, floor, ceil),
                                   band_pa=band_pa, torque_line=0)
