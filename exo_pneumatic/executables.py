@@ -17,6 +17,7 @@ EXECUTABLES = {
     'record': 'exo_pneumatic.bag.record_node:main',
     'bag': 'exo_pneumatic.bag.cli:main',
     'calibrate': 'exo_pneumatic.calibration.cli:main',
+    'driver_template': 'exo_pneumatic.ros.driver_template:main',
 }
 
 PREFIXED_ENTRY = 'exo-pneumatic'

@@ -6,8 +6,10 @@ The nodes (``drive_node.JointDrive``, ``plant_node.SimPlant``, ``mode_manager_no
 ``control`` and ``plant``; ``drive_parameters`` is the drive's parameter schema,
 ``diagnostics`` its ``/diagnostics`` status; ``bringup.Stack`` composes them in one process,
 ``stack_options`` holds the command-line options that ``bringup``, ``session`` and
-``calibrate`` share.  What the nodes run on (spin loop, parameter declaration, QoS, graph
-checks) is :mod:`exo_pneumatic.runtime`, what they send :mod:`exo_pneumatic.wire`.
+``calibrate`` share; ``driver_template`` is a hardware driver over a lab's I/O class,
+``simulated_board`` the plant behind that interface.  What the nodes run on (spin loop,
+parameter declaration, QoS, graph checks) is :mod:`exo_pneumatic.runtime`, what they send
+:mod:`exo_pneumatic.wire`.
 
 The names below are imported on first use, so that importing one module of this package (or
 the package, which imports no ROS) does not import every node.

@@ -41,12 +41,13 @@ from exo_pneumatic.ros.stack_options import start_live_view
 from exo_pneumatic.ros.stack_options import with_default_params_file
 from exo_pneumatic.ros.trajectory_node import shared_overrides
 from exo_pneumatic.ros.trajectory_node import TrajectoryFollower
+from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime import raw_topics
 from exo_pneumatic.runtime import spinning
 from exo_pneumatic.runtime.flood_guard import GuardedSubscription
-from exo_pneumatic.runtime.qos import SENSOR_QOS
+from exo_pneumatic.runtime.qos import subscriber_qos
 from exo_pneumatic.runtime.rejections import RejectionLog
-from exo_pneumatic.wire import topics
+from exo_pneumatic.wire import contract
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
@@ -57,7 +58,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import JointState
 
 Result = TypeVar('Result')
 
@@ -102,12 +102,14 @@ class DriveFanout(Node):
         self.rejections = RejectionLog(self.get_logger().warning)
         self._decode = raw_topics.joint_state_decoder()
         self.joint_states = GuardedSubscription(
-            self, JointState, topics.JOINT_STATES, self._on_joint_states, SENSOR_QOS,
-            self.rejections, 'joint_states')
+            self, endpoints.message_type(contract.JOINT_STATES), contract.JOINT_STATES.name(),
+            self._on_joint_states, subscriber_qos(contract.JOINT_STATES), self.rejections,
+            'joint_states')
         self._decode_echo = raw_topics.valve_state_decoder()
         self.valve_states = GuardedSubscription(
-            self, JointState, topics.VALVE_STATES, self._on_valve_states, SENSOR_QOS,
-            self.rejections, 'valve_states')
+            self, endpoints.message_type(contract.VALVE_STATES), contract.VALVE_STATES.name(),
+            self._on_valve_states, subscriber_qos(contract.VALVE_STATES), self.rejections,
+            'valve_states')
         self.watchdog_timer: Timer | None = None
         self.diagnostics_timer: Timer | None = None
         self.graph_timer: Timer | None = None

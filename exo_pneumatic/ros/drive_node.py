@@ -59,16 +59,15 @@ from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.ros import diagnostics
 from exo_pneumatic.ros.drive_parameters import DriveParameters
 from exo_pneumatic.runtime import authority
+from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime import raw_topics
 from exo_pneumatic.runtime import spinning
 from exo_pneumatic.runtime.flood_guard import GuardedSubscription
 from exo_pneumatic.runtime.flood_guard import without_events
-from exo_pneumatic.runtime.qos import COMMAND_QOS
-from exo_pneumatic.runtime.qos import LATCHED_QOS
-from exo_pneumatic.runtime.qos import SENSOR_QOS
-from exo_pneumatic.runtime.qos import STATE_QOS
+from exo_pneumatic.runtime.qos import subscriber_qos
 from exo_pneumatic.runtime.rejections import RejectionLog
 from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import contract
 from exo_pneumatic.wire import topics
 from exo_pneumatic.wire.cdr import JointStateView
 from rclpy.clock import Clock
@@ -82,13 +81,11 @@ from rclpy.lifecycle import LifecycleNode
 from rclpy.lifecycle import LifecycleState
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
-from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
-from std_msgs.msg import UInt8MultiArray
 from std_srvs.srv import Trigger
 
 PRESSURE_TOPICS = ('pressure_a', 'pressure_b')
@@ -184,23 +181,16 @@ class JointDrive(LifecycleNode):
         j = self.joint
         # The three hot-path publishers are public: a probe (a benchmark, a test) may wrap one
         # to count or time what the drive sends.
-        self.valves_publisher = self.create_publisher(
-            UInt8MultiArray, self._valves_topic, COMMAND_QOS,
+        self.valves_publisher = endpoints.publisher(
+            self, contract.VALVES, joint=j,
             event_callbacks=PublisherEventCallbacks(matched=self._on_valves_matched))
-        self.effort_publisher = self.create_publisher(
-            Float64, topics.joint_topic(j, 'effort'), STATE_QOS)
-        self.stiffness_publisher = self.create_publisher(
-            Float64, topics.joint_topic(j, 'stiffness'), STATE_QOS)
-        self._pub_targets = self.create_publisher(
-            Float64MultiArray, topics.joint_topic(j, 'pressure_targets'), STATE_QOS)
-        self._pub_set_position = self.create_publisher(
-            Float64, topics.joint_topic(j, 'set_position'), STATE_QOS)
-        self._pub_tracking = self.create_publisher(
-            Float64, topics.joint_topic(j, 'tracking_error'), STATE_QOS)
-        self._pub_state = self.create_publisher(String, topics.joint_topic(j, 'drive_state'),
-                                                LATCHED_QOS)
-        self._pub_diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
-                                                      STATE_QOS)
+        self.effort_publisher = endpoints.publisher(self, contract.EFFORT, joint=j)
+        self.stiffness_publisher = endpoints.publisher(self, contract.STIFFNESS, joint=j)
+        self._pub_targets = endpoints.publisher(self, contract.PRESSURE_TARGETS, joint=j)
+        self._pub_set_position = endpoints.publisher(self, contract.SET_POSITION, joint=j)
+        self._pub_tracking = endpoints.publisher(self, contract.TRACKING_ERROR, joint=j)
+        self._pub_state = endpoints.publisher(self, contract.DRIVE_STATE, joint=j)
+        self._pub_diagnostics = endpoints.publisher(self, contract.DIAGNOSTICS)
         self.create_service(Trigger, topics.joint_topic(j, 'reset_faults'), self._on_reset)
 
     def _create_subscriptions(self, composed: bool) -> None:
@@ -212,27 +202,26 @@ class JointDrive(LifecycleNode):
         if not composed:
             decode = raw_topics.joint_state_decoder()
             self.joint_states = GuardedSubscription(
-                self, JointState, topics.JOINT_STATES,
+                self, endpoints.message_type(contract.JOINT_STATES), contract.JOINT_STATES.name(),
                 lambda data: self.handle_joint_states(
                     raw_topics.decode(decode, data, self.rejections, 'joint_states')),
-                SENSOR_QOS, self.rejections, 'joint_states')
+                subscriber_qos(contract.JOINT_STATES), self.rejections, 'joint_states')
             echo_decode = raw_topics.valve_state_decoder()
             self.valve_states = GuardedSubscription(
-                self, JointState, topics.VALVE_STATES,
+                self, endpoints.message_type(contract.VALVE_STATES), contract.VALVE_STATES.name(),
                 lambda data: self.handle_valve_states(
                     raw_topics.decode(echo_decode, data, self.rejections, 'valve_states')),
-                SENSOR_QOS, self.rejections, 'valve_states')
+                subscriber_qos(contract.VALVE_STATES), self.rejections, 'valve_states')
         self._pressure_topics = [topics.joint_topic(j, leaf) for leaf in PRESSURE_TOPICS]
-        for line in (0, 1):
-            self.create_subscription(
-                FluidPressure, self._pressure_topics[line], self._pressure_callback(line),
-                SENSOR_QOS, raw=True, event_callbacks=graph_events)
+        for line, entry in enumerate((contract.PRESSURE_A, contract.PRESSURE_B)):
+            endpoints.subscription(self, entry, self._pressure_callback(line), joint=j,
+                                   raw=True, event_callbacks=graph_events)
         self._mode_subscription = self._subscribe_mode()
-        self.create_subscription(Bool, topics.STOPPED, self._on_stopped, LATCHED_QOS)
+        endpoints.subscription(self, contract.STOPPED, self._on_stopped)
         for mode in MODES:
-            self.create_subscription(JointState, topics.stiffness_targets(mode),
-                                     self._stiffness_callback(mode), LATCHED_QOS)
-        self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, COMMAND_QOS)
+            endpoints.subscription(self, contract.STIFFNESS_TARGETS,
+                                   self._stiffness_callback(mode), mode=mode)
+        endpoints.subscription(self, contract.JOINT_COMMAND, self._on_command)
 
     def _init_cycle_state(self) -> None:
         """Set what the cycles, the valve link and the logs keep between samples."""
@@ -575,8 +564,8 @@ class JointDrive(LifecycleNode):
 
     def _subscribe_mode(self) -> Any:
         # Destroyed and made anew while spinning: no event handler (see flood_guard).
-        return self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS,
-                                        event_callbacks=without_events())
+        return endpoints.subscription(self, contract.MODE, self._on_mode,
+                                      event_callbacks=without_events())
 
     def _set_graph_problem(self, problem: str | None) -> None:
         if problem != self.inputs.graph_problem:

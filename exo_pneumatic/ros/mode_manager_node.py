@@ -65,12 +65,11 @@ from exo_pneumatic.control.drive_control import validate_mode
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.runtime import authority
+from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime import spinning
 from exo_pneumatic.runtime.node_parameters import declare
-from exo_pneumatic.runtime.qos import COMMAND_QOS
-from exo_pneumatic.runtime.qos import LATCHED_QOS
-from exo_pneumatic.runtime.qos import SENSOR_QOS
 from exo_pneumatic.runtime.rejections import RejectionLog
+from exo_pneumatic.wire import contract
 from exo_pneumatic.wire import topics
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
@@ -146,24 +145,23 @@ class ModeManager(Node):
             '{:g})'.format(AUTHORITY_WATCH_S), 0.0, 600.0, read_only=True)
         self.gave_way_to: list[str] | None = None
         self.rejections = RejectionLog(self.get_logger().warning)
-        self._pub_mode = self.create_publisher(String, topics.MODE, LATCHED_QOS)
-        self._pub_stopped = self.create_publisher(Bool, topics.STOPPED, LATCHED_QOS)
+        self._pub_mode = endpoints.publisher(self, contract.MODE)
+        self._pub_stopped = endpoints.publisher(self, contract.STOPPED)
         self.stopped = False
         self._deadman_s: float | None = None
         self.drive_states: dict[str, str] = {}
         for joint in self.joint_names:
-            self.create_subscription(
-                String, topics.joint_topic(joint, 'drive_state'),
-                functools.partial(self._on_drive_state, joint), LATCHED_QOS)
-        self.create_subscription(Bool, topics.DEADMAN, self._on_deadman, SENSOR_QOS)
+            endpoints.subscription(self, contract.DRIVE_STATE,
+                                   functools.partial(self._on_drive_state, joint), joint=joint)
+        endpoints.subscription(self, contract.DEADMAN, self._on_deadman)
         for mode in MODES:
             self.create_service(Trigger, topics.set_mode_service(mode),
                                 functools.partial(self._on_set_mode_service, mode))
         self.create_service(Trigger, topics.STOP_SERVICE, self._on_stop)
         self.create_service(Trigger, topics.RESUME_SERVICE, self._on_resume)
-        self._pub_targets = {mode: self.create_publisher(
-            JointState, topics.stiffness_targets(mode), LATCHED_QOS) for mode in MODES}
-        self.create_subscription(String, topics.MODE_REQUEST, self._on_request, COMMAND_QOS)
+        self._pub_targets = {mode: endpoints.publisher(self, contract.STIFFNESS_TARGETS, mode=mode)
+                             for mode in MODES}
+        endpoints.subscription(self, contract.MODE_REQUEST, self._on_request)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.mode = initial
         self.switches = 0

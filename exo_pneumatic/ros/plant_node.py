@@ -37,25 +37,21 @@ from exo_pneumatic.plant import valves
 from exo_pneumatic.plant.integrator import PneumaticPlant
 from exo_pneumatic.plant.physical_parameters import plant_params
 from exo_pneumatic.plant.physical_parameters import ValveSupply
+from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime import raw_topics
 from exo_pneumatic.runtime import spinning
 from exo_pneumatic.runtime.node_parameters import declare
 from exo_pneumatic.runtime.node_parameters import declare_geometry
 from exo_pneumatic.runtime.node_parameters import declare_joint
-from exo_pneumatic.runtime.qos import COMMAND_QOS
-from exo_pneumatic.runtime.qos import STATE_QOS
-from exo_pneumatic.runtime.qos import VALVE_TAKER_QOS
 from exo_pneumatic.runtime.rejections import RejectionLog
 from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import contract
 from exo_pneumatic.wire import topics
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import FluidPressure
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt8MultiArray
 
 MAX_HUMAN_TORQUE_NM = 100.0
 
@@ -148,7 +144,7 @@ class SimPlant(Node):
         self.lockstep_timeout_s = declare(self, 'lockstep_timeout_s', 0.5,
                                           'lockstep: wall time to wait for the drives, s',
                                           0.001, 60.0)
-        self.valve_timeout_s = declare(self, 'valve_timeout_s', 0.1,
+        self.valve_timeout_s = declare(self, 'valve_timeout_s', contract.VALVE_TIMEOUT_S,
                                        'close a joint whose valve command is older, sim s',
                                        0.001, 60.0)
         supply = ValveSupply(
@@ -198,29 +194,23 @@ class SimPlant(Node):
 
         # /joint_states, the pressures and the cycle timer are public: a probe (a benchmark, a
         # test) may wrap a publisher to count or time what the plant sends, or pause the cycle.
-        self.joint_states_publisher = self.create_publisher(
-            JointState, topics.JOINT_STATES, STATE_QOS)
-        self._pub_interaction = self.create_publisher(JointState, topics.INTERACTION_TORQUE,
-                                                      STATE_QOS)
+        self.joint_states_publisher = endpoints.publisher(self, contract.JOINT_STATES)
+        self._pub_interaction = endpoints.publisher(self, contract.INTERACTION_TORQUE)
         self.pressure_publishers = []
         for name in self.joint_names:
             self.pressure_publishers.append((
-                self.create_publisher(FluidPressure, topics.joint_topic(name, 'pressure_a'),
-                                      STATE_QOS),
-                self.create_publisher(FluidPressure, topics.joint_topic(name, 'pressure_b'),
-                                      STATE_QOS)))
-            self.create_subscription(
-                UInt8MultiArray, topics.joint_topic(name, 'valves'),
-                functools.partial(self._on_valves_data, name), VALVE_TAKER_QOS, raw=True)
-        self._pub_clock = (self.create_publisher(Clock, topics.CLOCK, STATE_QOS)
+                endpoints.publisher(self, contract.PRESSURE_A, joint=name),
+                endpoints.publisher(self, contract.PRESSURE_B, joint=name)))
+            endpoints.subscription(self, contract.VALVES,
+                                   functools.partial(self._on_valves_data, name), joint=name,
+                                   raw=True)
+        self._pub_clock = (endpoints.publisher(self, contract.CLOCK)
                            if self.publish_clock else None)
         self._pub_valve_states = (
-            self.create_publisher(JointState, topics.VALVE_STATES, STATE_QOS)
+            endpoints.publisher(self, contract.VALVE_STATES)
             if self.publish_valve_state else None)
-        self.create_subscription(JointState, topics.HUMAN_TORQUE, self._on_human_torque,
-                                 COMMAND_QOS)
-        self.create_subscription(JointState, topics.PATIENT_TARGET, self._on_patient_target,
-                                 COMMAND_QOS)
+        endpoints.subscription(self, contract.HUMAN_TORQUE, self._on_human_torque)
+        endpoints.subscription(self, contract.PATIENT_TARGET, self._on_patient_target)
 
         n = len(self.joint_names)
         self._valve_time = [-math.inf] * n

@@ -14,9 +14,10 @@ description".
 from typing import Any
 import xml.etree.ElementTree as ET
 
+from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime.node_parameters import declare
 from exo_pneumatic.runtime.package_data import package_file
-from exo_pneumatic.runtime.qos import LATCHED_QOS
+from exo_pneumatic.wire import contract
 from exo_pneumatic.wire import topics
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -78,7 +79,7 @@ class RobotDescriptionPublisher(Node):
                                  'the URDF file published on /robot_description',
                                  read_only=True)
         self.urdf = read_urdf(self.urdf_file)
-        self.publisher = self.create_publisher(String, ROBOT_DESCRIPTION, LATCHED_QOS)
+        self.publisher = endpoints.publisher(self, contract.ROBOT_DESCRIPTION_TOPIC)
         self.publisher.publish(String(data=self.urdf))
         self.get_logger().info('published {} ({} bytes) on {}'.format(
             self.urdf_file, len(self.urdf), ROBOT_DESCRIPTION))

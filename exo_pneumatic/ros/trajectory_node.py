@@ -50,14 +50,13 @@ from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.ros.drive_parameters import TUNING
 from exo_pneumatic.runtime import authority
+from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime import spinning
 from exo_pneumatic.runtime.node_parameters import declare
 from exo_pneumatic.runtime.node_parameters import declare_joint
-from exo_pneumatic.runtime.qos import COMMAND_QOS
-from exo_pneumatic.runtime.qos import LATCHED_QOS
-from exo_pneumatic.runtime.qos import STATE_QOS
 from exo_pneumatic.runtime.rejections import RejectionLog
 from exo_pneumatic.wire import cdr
+from exo_pneumatic.wire import contract
 from exo_pneumatic.wire import topics
 from rclpy.clock import ClockType
 from rclpy.clock import JumpHandle
@@ -69,7 +68,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
@@ -178,17 +176,15 @@ class TrajectoryFollower(Node):
         self._sent: collections.deque[tuple[tuple[str, ...], tuple[float, ...]]] = (
             collections.deque(maxlen=SENT_HISTORY))
 
-        self._pub_command = self.create_publisher(JointState, topics.JOINT_COMMAND, COMMAND_QOS)
-        self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY, self._on_trajectory,
-                                 COMMAND_QOS)
-        self.create_subscription(String, topics.MODE, self._on_mode, LATCHED_QOS)
-        self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command,
-                                 COMMAND_QOS)
+        self._pub_command = endpoints.publisher(self, contract.JOINT_COMMAND)
+        endpoints.subscription(self, contract.JOINT_TRAJECTORY, self._on_trajectory)
+        endpoints.subscription(self, contract.MODE, self._on_mode)
+        endpoints.subscription(self, contract.JOINT_COMMAND, self._on_command)
         for name in self.joint_names:
             # Kept as bytes, decoded only when a trajectory needs it (20 Hz per joint).
-            self.create_subscription(
-                Float64, topics.joint_topic(name, 'set_position'),
-                functools.partial(self._on_set_position, name), STATE_QOS, raw=True)
+            endpoints.subscription(self, contract.SET_POSITION,
+                                   functools.partial(self._on_set_position, name), joint=name,
+                                   raw=True)
         self._period_ns = int(round(1e9 / self.control_rate_hz))
         self._next_tick_ns = 0
         self._timer: Timer | None = None

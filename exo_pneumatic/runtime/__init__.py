@@ -4,7 +4,8 @@ What the nodes run on: the process runtime of every executable that joins the RO
 ``spinning`` is the spin loop and the clean stop on signals, ``discovery`` the discovery range
 of a context, ``node_help`` the ``--help`` of the node executables, ``node_parameters`` the
 declaration of parameters with descriptors and ranges, ``package_data`` the package's data
-files, ``qos`` the QoS profiles, ``authority`` the one-authority-per-topic checks of the graph,
+files, ``qos`` the QoS profiles (built from the contract), ``endpoints`` the endpoints
+created from a contract entry, ``authority`` the one-authority-per-topic checks of the graph,
 ``flood_guard`` a subscription that pauses while it floods, ``raw_topics`` the decoding of raw
 subscriptions (the codecs of :mod:`exo_pneumatic.wire`, ``rclpy.serialization`` as fallback),
 ``rejections`` the rate-limited logs of rejected input.  It knows no node of the stack: the

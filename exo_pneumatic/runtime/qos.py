@@ -17,21 +17,45 @@ The QoS profiles of the package's topics, chosen per kind of data.
   reliably, so a reliable reader (a recorder, a test's observer) gets every command.
 * ``LATCHED_QOS`` (the mode, stiffness targets, drive states): reliable, transient local,
   depth 1: a late joiner or a restarted node gets the current value at once.
+
+The settings are the contract's (:mod:`exo_pneumatic.wire.contract`: ``SENSOR``, ``STATE``,
+``COMMAND``, ``LATCHED``, ``VALVE_TAKER``); :func:`profile` builds the rclpy profile of any
+contract QoS, :func:`publisher_qos` and :func:`subscriber_qos` those of a contract topic.
 """
 
+from exo_pneumatic.wire import contract
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.BEST_EFFORT,
-                        durability=DurabilityPolicy.VOLATILE)
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+RELIABILITY = {contract.Reliability.RELIABLE: ReliabilityPolicy.RELIABLE,
+               contract.Reliability.BEST_EFFORT: ReliabilityPolicy.BEST_EFFORT}
+"""The rclpy reliability of each contract reliability."""
+DURABILITY = {contract.Durability.VOLATILE: DurabilityPolicy.VOLATILE,
+              contract.Durability.TRANSIENT_LOCAL: DurabilityPolicy.TRANSIENT_LOCAL}
+"""The rclpy durability of each contract durability."""
+
+
+def profile(qos: contract.QoS) -> QoSProfile:
+    """Return the rclpy profile of a contract QoS (keep last ``depth``)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
+                      reliability=RELIABILITY[qos.reliability],
+                      durability=DURABILITY[qos.durability])
+
+
+def publisher_qos(topic: contract.Topic) -> QoSProfile:
+    """Return the profile the publishers of a contract topic offer."""
+    return profile(topic.publisher_qos)
+
+
+def subscriber_qos(topic: contract.Topic) -> QoSProfile:
+    """Return the profile the subscribers of a contract topic ask for."""
+    return profile(topic.subscriber_qos)
+
+
+SENSOR_QOS = profile(contract.SENSOR)
+STATE_QOS = profile(contract.STATE)
 COMMAND_QOS = STATE_QOS
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = profile(contract.LATCHED)
 VALVE_TAKER_QOS = SENSOR_QOS
