@@ -18,6 +18,7 @@ EXECUTABLES = {
     'bag': 'exo_pneumatic.bag.cli:main',
     'calibrate': 'exo_pneumatic.calibration.cli:main',
     'driver_template': 'exo_pneumatic.ros.driver_template:main',
+    'check_driver': 'exo_pneumatic.ros.check_driver:main',
 }
 
 PREFIXED_ENTRY = 'exo-pneumatic'
