@@ -202,6 +202,7 @@ sim_plant:
     # choose another (ideal.yaml: the ideal plant).
     seed: 0  # noise and jitter seed
     valve_timeout_s: 0.1  # a joint whose valve command is older is closed, sim s
+    open_valve_timeout_s: 0.02  # ... and one in a pulse, sooner, sim s
     startup_brake_s: 3.0  # joints held at start while the drives build pressure, sim s
     human_stiffness_nm_per_rad: 30.0  # simulated patient impedance
     human_damping_nms_per_rad: 2.0

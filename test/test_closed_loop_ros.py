@@ -213,16 +213,24 @@ def test_the_drives_of_a_process_share_one_subscription_and_one_clock(ros_contex
         assert plant.count_subscribers(topics.CLOCK) == (0 if realtime else 1)
         assert stack.run_for(1.0)
         assert all(d.state == 'ok: patient_in_charge' for d in stack.drives.values())
-        # Lockstep needs a valve command per cycle; real time sends changes and keep-alives.
+        # Lockstep needs a valve command per cycle; real time sends a pulse every cycle, any
+        # other command on change and at the keep-alive: fewer than the cycles.
         cycles = {j: d.cycles for j, d in stack.drives.items()}
         sent = {j: d.valve_messages for j, d in stack.drives.items()}
+        opened = {j: d.valve_sender.renewals for j, d in stack.drives.items()}
         assert stack.run_for(1.0)
+        at_rest = {}  # joint: commands sent but pulses, cycles without a pulse
         for joint, drive in stack.drives.items():
             ran, valves = drive.cycles - cycles[joint], drive.valve_messages - sent[joint]
+            pulses = drive.valve_sender.renewals - opened[joint]
             if realtime:
-                assert valves < ran, (joint, valves, ran)
+                assert pulses <= valves <= ran, (joint, pulses, valves, ran)
+                if ran - pulses > 20:
+                    at_rest[joint] = (valves - pulses, ran - pulses)
             else:
                 assert valves == ran, (joint, valves, ran)
+        if realtime:
+            assert at_rest and all(sent < closed for sent, closed in at_rest.values()), at_rest
     finally:
         stack.shutdown()
 

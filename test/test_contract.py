@@ -91,6 +91,7 @@ def test_the_hardware_part_is_what_a_driver_serves():
 def test_the_figures_are_the_nodes_own(ros_context):
     from exo_pneumatic.ros.drive_node import JointDrive
     from exo_pneumatic.ros.plant_node import SimPlant
+    from exo_pneumatic.sim.loop import LossyLink
     assert contract.VALVE_CODES == tuple(sorted(VALVE_NAMES)) == (0, 1, 2, 3)
     assert contract.PRESSURE_RANGE_PA == (0.0, SENSOR_MAX_PA)
     from rclpy.parameter import Parameter
@@ -98,7 +99,9 @@ def test_the_figures_are_the_nodes_own(ros_context):
                        parameter_overrides=[Parameter('autostart', value=False)])
     plant = SimPlant(node_name='figures_plant', context=ros_context)
     try:
-        assert contract.VALVE_TIMEOUT_S == plant.valve_timeout_s
+        assert contract.VALVE_TIMEOUT_S == plant.valve_timeout_s == LossyLink().valve_timeout_s
+        assert (contract.OPEN_VALVE_TIMEOUT_S == plant.open_valve_timeout_s
+                == LossyLink().open_valve_timeout_s)
         assert contract.NOMINAL_RATE_HZ == plant.rate_hz == drive.control_rate_hz
         assert contract.STALE_TIMEOUT_S == drive.stale_timeout_s
         assert contract.KEEPALIVE_S == drive.valve_keepalive_s

@@ -31,7 +31,7 @@ from std_msgs.msg import UInt8MultiArray
 JOINTS = ('right_j3', 'right_j5')
 JOINT = 'right_j5'
 WATCHDOG_SLACK_S = 0.1
-"""The watchdog closes within ``valve_timeout_s`` plus this (a cycle, and a loaded machine)."""
+"""A watchdog closes within its timeout plus this (a cycle, and a loaded machine), s."""
 
 
 class Rig:
@@ -107,6 +107,8 @@ def test_valves_are_closed_at_start_before_anything_is_published(ros_context):
 
 
 def test_the_watchdog_closes_a_joint_whose_commands_stop(rig):
+    # A valve open: the drives renew the command every cycle, so the open-valve watchdog
+    # (shorter than the joint's valve watchdog) is the one that acts.
     rig.send((1, 2))
     assert rig.spin_until(lambda: rig.applied() == (1, 2), 5.0)
     opened = time.monotonic()
@@ -114,8 +116,8 @@ def test_the_watchdog_closes_a_joint_whose_commands_stop(rig):
     assert rig.spin_until(lambda: rig.applied() == (0, 0), 2.0)
     closed_after = time.monotonic() - opened
     print('closed {:.3f} s after the last command'.format(closed_after))
-    assert contract.VALVE_TIMEOUT_S - 0.01 <= closed_after
-    assert closed_after <= contract.VALVE_TIMEOUT_S + WATCHDOG_SLACK_S
+    assert contract.OPEN_VALVE_TIMEOUT_S - 0.01 <= closed_after
+    assert closed_after <= contract.OPEN_VALVE_TIMEOUT_S + WATCHDOG_SLACK_S
     assert rig.driver.watchdog_closures == 1
     # The echo reports the closed codes.
     rig.spin(0.05)
@@ -124,11 +126,12 @@ def test_the_watchdog_closes_a_joint_whose_commands_stop(rig):
         0.0, 0.0]
 
 
-def test_commands_kept_alive_keep_the_valves_open(rig):
+def test_commands_renewed_every_cycle_keep_the_valves_open(rig):
     rig.send((1, 1))
     assert rig.spin_until(lambda: rig.applied() == (1, 1), 5.0)
-    for _ in range(10):  # 0.4 s: four watchdog periods
-        rig.spin(contract.KEEPALIVE_S)
+    period = 1.0 / contract.NOMINAL_RATE_HZ
+    for _ in range(80):  # 0.4 s: twenty open-valve watchdog periods
+        rig.spin(period)
         assert rig.applied() == (1, 1)
         rig.send((1, 1))
     assert rig.driver.watchdog_closures == 0

@@ -32,7 +32,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
-NODES = ('joint_drive', 'mode_manager', 'sim_plant', 'trajectory_follower')
+NODES = ('driver_template', 'joint_drive', 'mode_manager', 'sim_plant', 'trajectory_follower')
 """The executables that run one node; their help lists its declared parameters."""
 
 HELP_BOUND_S = 30.0
@@ -186,7 +186,7 @@ def held_helps(observer, tmp_path_factory):
     Run the held help of every node executable at once, discovery off, while ``observer`` watches.
 
     Each child holds its node for :data:`HOLD_S` once it is built, the holds overlapping: the
-    observer watches for the four nodes together for as long as it watched for one.
+    observer watches for the nodes together for as long as it watched for one.
 
     :returns: ``({name: (returncode, output, seconds, its empty directory)}, the nodes that
         appeared)``.

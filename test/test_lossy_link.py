@@ -208,6 +208,8 @@ def test_ten_percent_loss_between_plant_and_drives_is_no_fault_and_an_outage_is_
             observer.kill()
         for name, proc in (('plant', plant), ('drives', drives)):
             outputs[name] = _stop(proc)
+    for name, (_, output) in outputs.items():
+        (tmp_path / '{}.log'.format(name)).write_text(output)  # kept for a failure's reader
     data = json.loads(record.read_text())
     start = data['start']
     states = {j: [(t - start, s) for t, s in history] for j, history in data['states'].items()}
@@ -229,15 +231,24 @@ def test_ten_percent_loss_between_plant_and_drives_is_no_fault_and_an_outage_is_
     # The arm: from the brakes' release (4 s after every drive ran) to the end.
     reference = None
     worst = dict.fromkeys(JOINT_NAMES, 0.0)
+    worst_at = dict.fromkeys(JOINT_NAMES, 0.0)
     for t, positions in data['samples']:
         if t - start < ok_at + 4.0:
             continue
         if reference is None:
             reference = positions
         for j, q in positions.items():
-            worst[j] = max(worst[j], abs(q - reference[j]))
-    print('largest excursion {:.3f} rad ({})'.format(max(worst.values()),
-                                                     max(worst, key=worst.get)))
+            if abs(q - reference[j]) > worst[j]:
+                worst[j], worst_at[j] = abs(q - reference[j]), t - start - first_js
+    joint = max(worst, key=worst.get)
+    # When: the switches are 10 s and 16 s after the first sample, the outage at 22 s.
+    print('largest excursion {:.3f} rad ({}, {:.1f} s after the first sample)'.format(
+        worst[joint], joint, worst_at[joint]))
+    # The link as each drive measured it, at its worst over the run.
+    shares = [float(values['samples_missed'].split()[0]) for history in data['paths'].values()
+              for _, values in history if values.get('samples_missed')]
+    if shares:
+        print('samples missed, worst report of a drive: {:.1f} %'.format(max(shares)))
     assert max(worst.values()) < BOUND_RAD, worst
     # The command path each drive measured through the lossy link: print the tail.
     highs = []

@@ -19,7 +19,7 @@ import dataclasses
 
 from exo_pneumatic.control.drive_control import PATIENT_IN_CHARGE
 from exo_pneumatic.control.drive_control import ROBOT_IN_CHARGE
-from exo_pneumatic.control.drive_inputs import MAX_SAMPLE_LOSS
+from exo_pneumatic.control.drive_inputs import RESUME_SAMPLE_LOSS
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.plant.hardware import LAB
 from exo_pneumatic.sim.loop import ClosedLoop
@@ -31,6 +31,8 @@ from test_transparency import TRANSPARENCY_RMS_NM
 
 ARM = JOINT_NAMES[:6]
 BOUND_RAD = 0.1
+OUTAGE_BOUND_RAD = 0.25
+"""Largest motion from a 0.5 s outage while the valves ramp the lines (trapped air), rad."""
 SEEDS = range(4)
 RATE_HZ = 200.0
 BRAKE_S = 3.0
@@ -130,6 +132,48 @@ def test_a_link_gone_longer_than_the_stale_timeout_holds_and_the_drives_resume()
     assert not any(m.faults for m in loop.monitors)
 
 
+def _outage_in_the_ramp(seed, open_valve_timeout_s):
+    """Return the largest motion from a 0.5 s outage 1 s into the ramp to patient_in_charge."""
+    outage_s = PATIENT_AT_S + 1.0 + 0.005 * seed
+    link = LossyLink(loss=0.1, seed=seed, outages=((outage_s, outage_s + 0.5),),
+                     open_valve_timeout_s=open_valve_timeout_s)
+    late = LAB.replace(command_delay_s=0.010, command_jitter_s=0.005)
+    loop = ClosedLoop(JOINT_NAMES, supervised=True, hardware=late, plant_kwargs={'seed': seed},
+                      link=link, startup_brake_s=BRAKE_S)
+    reference = None
+    worst = 0.0
+    for _ in range(int(round((outage_s + 2.0) * RATE_HZ))):
+        t = loop.plant.time_s
+        if abs(t - ROBOT_AT_S) < 1e-6:
+            loop.set_mode(ROBOT_IN_CHARGE)
+        elif abs(t - PATIENT_AT_S) < 1e-6:
+            loop.set_mode(PATIENT_IN_CHARGE)
+        loop.cycle()
+        if reference is None and t >= outage_s - 0.05:
+            reference = np.array(loop.plant.positions_rad)
+        if reference is not None:
+            worst = max(worst, float(np.abs(np.array(loop.plant.positions_rad)
+                                            - reference).max()))
+    assert not any(m.faults for m in loop.monitors)
+    return worst
+
+
+@pytest.mark.slow
+def test_a_link_lost_in_the_middle_of_the_valves_work_ends_the_pulses_within_four_cycles():
+    # While the lines ramp down to patient_in_charge every drive has pulses at work; the link
+    # goes for 0.5 s.  The plant closes a joint in a pulse once its command is older than
+    # open_valve_timeout_s (the drives renew a pulse every cycle): the pulses end there, and
+    # the arms move only as far as the trapped air lets them.  With the 0.1 s watchdog alone
+    # the pulses ran on for 0.1 s.
+    moved = [round(_outage_in_the_ramp(seed, LossyLink().open_valve_timeout_s), 3)
+             for seed in range(3)]
+    control = round(_outage_in_the_ramp(0, LossyLink().valve_timeout_s), 3)
+    print('outage in the ramp: moved per seed (rad):', moved, 'with the 0.1 s watchdog alone:',
+          control)
+    assert max(moved) < OUTAGE_BOUND_RAD, moved
+    assert control > OUTAGE_BOUND_RAD, control
+
+
 def test_a_link_that_loses_most_samples_holds_every_drive_and_is_no_fault():
     # 30 % of the messages: 30 % of the samples missed, two thirds lost or incomplete.
     loop = ClosedLoop(ARM, supervised=True, hardware=LAB, link=LossyLink(loss=0.3),
@@ -147,7 +191,9 @@ def test_a_link_that_loses_most_samples_holds_every_drive_and_is_no_fault():
     link = 'the link loses more than 25 % of the samples'
     stale = {'joint_states stale', 'pressure_a stale', 'pressure_b stale'}
     assert all(link in seen and seen <= stale | {link} for seen in reasons), reasons
-    assert all(inputs.missed_share > MAX_SAMPLE_LOSS for inputs in loop.inputs)
+    # the running share of a link that loses 30 % (it wanders by a few percent about the
+    # hold's bound, 25 %) stays above the bound the drives resume at
+    assert all(inputs.missed_share > RESUME_SAMPLE_LOSS for inputs in loop.inputs)
 
 
 def test_a_lossy_link_is_checked():

@@ -16,6 +16,31 @@ import numpy as np
 CLOSED, SUPPLY, VACUUM, ATMOSPHERE = 0, 1, 2, 3
 VALVE_NAMES = {0: 'closed', 1: 'supply', 2: 'vacuum', 3: 'atmosphere'}
 
+AT_ATMOSPHERE_PA = 10e3
+"""A line within this of atmospheric pressure, Pa, does not move with its atmosphere valve
+open: a line held open to atmosphere (the least stiffness) is at rest, not in a pulse."""
+
+
+def moves_line(code: int, pressure_pa: float, p_atm_pa: float,
+               at_atmosphere_pa: float = AT_ATMOSPHERE_PA) -> bool:
+    """
+    Return whether a line's valve code moves its pressure: a pulse, not a closed or vented line.
+
+    Supply and vacuum always do; atmosphere while the line is more than ``at_atmosphere_pa``
+    from ``p_atm_pa``.  The open-valve watchdog of a plant or driver closes a joint whose
+    code moves a line once its command is older than ``open_valve_timeout_s``; the drives renew
+    such a command every cycle (with half the margin, so that they renew whatever a driver
+    may close).
+
+    :param code: the line's valve code 0-3.
+    :param pressure_pa: the line's pressure, Pa absolute.
+    :param p_atm_pa: atmospheric pressure, Pa absolute.
+    :param at_atmosphere_pa: the band about ``p_atm_pa`` in which atmosphere is at rest, Pa.
+    """
+    if code == SUPPLY or code == VACUUM:
+        return True
+    return code == ATMOSPHERE and abs(pressure_pa - p_atm_pa) > at_atmosphere_pa
+
 
 def validate_code(code: object, name: str = 'valve') -> int:
     """

@@ -53,6 +53,7 @@ from exo_pneumatic.control.drive_inputs import PRESSURE_NAMES
 from exo_pneumatic.control.drive_inputs import Sample
 from exo_pneumatic.control.fault_monitor import ERROR
 from exo_pneumatic.control.fault_monitor import FaultMonitor
+from exo_pneumatic.control.valve_sender import renewal_due
 from exo_pneumatic.control.valve_sender import ValveSender
 from exo_pneumatic.model import valve_codes as valves
 from exo_pneumatic.model.joints import JOINT_NAMES
@@ -444,7 +445,9 @@ class JointDrive(LifecycleNode):
         self.last_output = out
         self.last_stamp_s = sample.stamp_s
         self.cycles += 1
-        self._publish_valves(out.valve_a, out.valve_b, now)
+        codes = (out.valve_a, out.valve_b)
+        self._publish_valves(out.valve_a, out.valve_b, now, renew=renewal_due(
+            codes, (sample.pa_pa, sample.pb_pa), self.controller.settings.geometry.p_atm_pa))
         self.effort_publisher.publish(cdr.pack_float64(out.effort_nm))
         self.stiffness_publisher.publish(cdr.pack_float64(out.stiffness_nm_per_rad))
         self._cycle += 1
@@ -638,8 +641,8 @@ class JointDrive(LifecycleNode):
     # -- outputs ------------------------------------------------------------------------------
 
     def _publish_valves(self, code_a: int, code_b: int, now: float | None = None,
-                        force: bool = False) -> None:
-        """Publish a valve command if it changed, is a repeat, or the keep-alive is due."""
+                        force: bool = False, renew: bool = False) -> None:
+        """Publish a valve command if it changed, is a repeat or a pulse, or is kept alive."""
         codes = (code_a, code_b)
         # type() is int: True and 1.0 would find the entry of 1.
         message = (VALVE_MESSAGES.get(codes) if type(code_a) is int and type(code_b) is int
@@ -654,7 +657,7 @@ class JointDrive(LifecycleNode):
         path = self.monitor.path
         self.valve_sender.keepalive_s = self.valve_keepalive_s  # a parameter set may change it
         if self.valve_sender.decide(codes, now, force, path.echo_contradicts(),
-                                    path.estimate.high_s):
+                                    path.estimate.high_s, renew):
             self.valves_publisher.publish(message)
 
     @property

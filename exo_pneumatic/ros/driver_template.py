@@ -7,8 +7,10 @@ with the names, types and QoS of :mod:`exo_pneumatic.wire.contract` (docs/hardwa
 keeps the contract's obligations itself, whatever the boards are:
 
 * both valves of every joint closed at start, before anything is published;
-* a joint whose last valve command is older than ``valve_timeout_s`` (0.1 s) closed, checked
-  every cycle; a malformed command (not two codes 0-3) closes that joint at once;
+* a joint whose last valve command is older than ``valve_timeout_s`` (0.1 s) closed, and one
+  in a pulse (a valve that moves its line) after ``open_valve_timeout_s`` (0.02 s: the drives
+  renew such a command every cycle), checked every cycle; a malformed command (not two codes
+  0-3) closes that joint at once;
 * both valves of every joint closed at exit (Ctrl-C, SIGTERM, an error of the boards);
 * one stamp per cycle, from the monotonic clock (wall time at the start plus the monotonic
   time since), so stamps never run back even when the system clock is set back;
@@ -38,9 +40,11 @@ import math
 import time
 from typing import Any
 
+from exo_pneumatic.model.geometry import P_ATM_PA
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import moves_line
 from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime import raw_topics
 from exo_pneumatic.runtime import spinning
@@ -144,6 +148,10 @@ class DriverTemplate(Node):
             self, 'valve_timeout_s', contract.VALVE_TIMEOUT_S,
             'close a joint whose last valve command is older, s', 0.001,
             contract.VALVE_TIMEOUT_S, read_only=True)
+        self.open_valve_timeout_s = declare(
+            self, 'open_valve_timeout_s', contract.OPEN_VALVE_TIMEOUT_S,
+            'close a joint in a pulse whose last valve command is older, s', 0.001,
+            contract.OPEN_VALVE_TIMEOUT_S, read_only=True)
         self.publish_valve_state = declare(
             self, 'publish_valve_state', True,
             'publish {} (the codes applied and for how long)'.format(topics.VALVE_STATES),
@@ -157,6 +165,8 @@ class DriverTemplate(Node):
         self.rejections = RejectionLog(self.get_logger().warning)
         n = len(self.joint_names)
         self.applied = [(CLOSED, CLOSED)] * n
+        self.last_pressures_pa = [(P_ATM_PA, P_ATM_PA)] * n
+        """The lines' last readings, Pa (the open-valve watchdog judges a pulse on them)."""
         """The codes each joint's valves apply now, ``(line a, line b)``."""
         self.applied_since = [time.monotonic()] * n
         self.last_command = [-math.inf] * n
@@ -208,9 +218,21 @@ class DriverTemplate(Node):
         self.apply(joint, codes[0], codes[1])
 
     def check_watchdog(self, now_s: float) -> None:
-        """Close every joint whose last command is older than ``valve_timeout_s``."""
+        """
+        Close every joint whose last command is older than ``valve_timeout_s``.
+
+        And every joint in a pulse (a valve that moves its line, on the last pressures read:
+        ``moves_line``) whose last command is older than ``open_valve_timeout_s``: the drives
+        renew such a command every cycle, so a lost link ends a pulse within a few cycles.
+        """
         for i, sent in enumerate(self.last_command):
-            if now_s - sent > self.valve_timeout_s and self.applied[i] != (CLOSED, CLOSED):
+            codes = self.applied[i]
+            if codes == (CLOSED, CLOSED):
+                continue
+            age = now_s - sent
+            pulse = any(moves_line(code, pressure, P_ATM_PA)
+                        for code, pressure in zip(codes, self.last_pressures_pa[i]))
+            if age > self.valve_timeout_s or (pulse and age > self.open_valve_timeout_s):
                 self.apply(i, CLOSED, CLOSED)
                 self.watchdog_closures += 1
 
@@ -229,6 +251,7 @@ class DriverTemplate(Node):
         try:
             positions, velocities, efforts = self.io.read_encoders()
             line_a, line_b = self.io.read_pressures()
+            self.last_pressures_pa = [(float(a), float(b)) for a, b in zip(line_a, line_b)]
         except Exception as error:  # a board failed: the safe state, the drives go stale
             self.rejections.reject('boards: read failed, valves closed', repr(error))
             self.close_all_valves()

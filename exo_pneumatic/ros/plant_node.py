@@ -21,7 +21,9 @@ Two clocks:
 Header stamps are simulated time (from 0); ``/clock`` is published too, for nodes run with
 ``use_sim_time``; the command transport's delay of the hardware model is simulated time under
 both clocks.  Like a hardware driver, the plant closes a joint's valves when its command is
-older than ``valve_timeout_s`` of simulated time.
+older than ``valve_timeout_s`` of simulated time, and a joint in a pulse (a valve that moves
+its line: ``model/valve_codes.py`` ``moves_line``) when its command is older than
+``open_valve_timeout_s`` (the drives renew such a command every cycle).
 """
 
 from collections.abc import Sequence
@@ -32,6 +34,7 @@ from typing import Any
 
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
+from exo_pneumatic.model.valve_codes import moves_line
 from exo_pneumatic.plant import hardware
 from exo_pneumatic.plant import valves
 from exo_pneumatic.plant.integrator import PneumaticPlant
@@ -147,6 +150,9 @@ class SimPlant(Node):
         self.valve_timeout_s = declare(self, 'valve_timeout_s', contract.VALVE_TIMEOUT_S,
                                        'close a joint whose valve command is older, sim s',
                                        0.001, 60.0)
+        self.open_valve_timeout_s = declare(
+            self, 'open_valve_timeout_s', contract.OPEN_VALVE_TIMEOUT_S,
+            'close a joint in a pulse whose valve command is older, sim s', 0.001, 60.0)
         supply = ValveSupply(
             supply_pa=declare(self, 'supply_pa', 600e3, 'supply pressure, Pa abs', 1e5, 1.2e6),
             vacuum_pa=declare(self, 'vacuum_pa', 0.0, 'vacuum source pressure, Pa abs', 0.0,
@@ -214,6 +220,8 @@ class SimPlant(Node):
 
         n = len(self.joint_names)
         self._valve_time = [-math.inf] * n
+        self._valve_codes = [(valves.CLOSED, valves.CLOSED)] * n
+        self._p_atm_pa = geometry.p_atm_pa
         self._first_command_s: list[float | None] = [None] * n
         self._brakes_on = self.startup_brake_s > 0.0
         self._awaiting: set[int] = set()
@@ -285,6 +293,8 @@ class SimPlant(Node):
                 self.lockstep_timeout_s = param.value
             elif name == 'valve_timeout_s':
                 self.valve_timeout_s = param.value
+            elif name == 'open_valve_timeout_s':
+                self.open_valve_timeout_s = param.value
             elif name == 'human_stiffness_nm_per_rad':
                 self.patient_stiffness = param.value
             elif name == 'human_damping_nms_per_rad':
@@ -313,6 +323,7 @@ class SimPlant(Node):
             self.plant.set_valves(i, data[0], data[1])
             if self._first_command_s[i] is None and (data[0] or data[1]):
                 self._first_command_s[i] = self.plant.time_s
+        self._valve_codes[i] = (data[0], data[1]) if len(data) == 2 else (0, 0)
         self._valve_time[i] = self.plant.time_s
         self._awaiting.discard(i)
         if not self.realtime and self.started and not self._awaiting:
@@ -369,9 +380,14 @@ class SimPlant(Node):
         """Advance one period of simulated time and publish the new state."""
         if self.started or self.realtime:
             now = self.plant.time_s
-            for i, sent in enumerate(self._valve_time):
-                if now - sent > self.valve_timeout_s:
+            pressures = zip(self.plant.pressures_a_pa, self.plant.pressures_b_pa)
+            for i, (sent, lines) in enumerate(zip(self._valve_time, pressures)):
+                if now - sent > self.valve_timeout_s or (
+                        now - sent > self.open_valve_timeout_s
+                        and any(moves_line(code, float(p), self._p_atm_pa)
+                                for code, p in zip(self._valve_codes[i], lines))):
                     self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
+                    self._valve_codes[i] = (valves.CLOSED, valves.CLOSED)
             self.plant.advance(1.0 / self.rate_hz)
             if self._brakes_on:
                 self._release_due_brakes()

@@ -30,11 +30,13 @@ from exo_pneumatic.control.fault_monitor import FaultConfig
 from exo_pneumatic.control.fault_monitor import FaultMonitor
 from exo_pneumatic.control.fault_monitor import supervised_step
 from exo_pneumatic.control.valve_sender import DEFAULT_KEEPALIVE_S
+from exo_pneumatic.control.valve_sender import renewal_due
 from exo_pneumatic.control.valve_sender import ValveSender
 from exo_pneumatic.model.checks import finite_fields
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JointSpec
 from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.model.valve_codes import moves_line
 from exo_pneumatic.plant.hardware import HardwareProfile
 from exo_pneumatic.plant.hardware import IDEAL
 from exo_pneumatic.plant.integrator import PneumaticPlant
@@ -59,7 +61,8 @@ class LossyLink:
     (:class:`~exo_pneumatic.control.drive_inputs.DriveInputs`: pairing by stamp, staleness,
     the valve link) and send their valves as it does
     (:class:`~exo_pneumatic.control.valve_sender.ValveSender`); the plant closes the valves of
-    a drive it has not heard from for ``valve_timeout_s``, as ``sim_plant`` does.
+    a drive it has not heard from for ``valve_timeout_s``, and those of a drive in a pulse after
+    ``open_valve_timeout_s``, as ``sim_plant`` does.
 
     :param loss: share of messages lost, in [0, 1).
     :param seed: seed of the losses (deterministic runs).
@@ -67,6 +70,7 @@ class LossyLink:
         (the link gone).
     :param keepalive_s: the drives' ``valve_keepalive_s``, s.
     :param valve_timeout_s: the plant's valve watchdog, s.
+    :param open_valve_timeout_s: the plant's watchdog of a joint in a pulse, s.
     :param stale_timeout_s: the drives' ``stale_timeout_s``, s.
     :param kinds: the kinds of message that ``loss`` applies to (of :data:`MESSAGE_KINDS`;
         an outage loses every kind).
@@ -77,6 +81,7 @@ class LossyLink:
     outages: tuple[tuple[float, float], ...] = ()
     keepalive_s: float = DEFAULT_KEEPALIVE_S
     valve_timeout_s: float = 0.1
+    open_valve_timeout_s: float = 0.02
     stale_timeout_s: float = InputSettings.stale_timeout_s
     kinds: frozenset[str] = frozenset(MESSAGE_KINDS)
 
@@ -88,7 +93,8 @@ class LossyLink:
         if not 0.0 <= self.loss < 1.0:
             raise ValueError('loss must be in [0, 1), got {!r}'.format(self.loss))
         finite_fields(self, ('keepalive_s',), minimum=0.0)
-        finite_fields(self, ('valve_timeout_s', 'stale_timeout_s'), minimum=0.0, open_min=True)
+        finite_fields(self, ('valve_timeout_s', 'open_valve_timeout_s', 'stale_timeout_s'),
+                      minimum=0.0, open_min=True)
         for span in self.outages:
             if len(span) != 2 or not span[0] <= span[1]:
                 raise ValueError('an outage is (start_s, end_s) with start <= end, got '
@@ -197,6 +203,8 @@ class ClosedLoop:
                 self.inputs.append(inputs)
                 self.senders.append(ValveSender(link.keepalive_s))
             self._heard_s = [0.0] * len(self.specs)
+            self._heard_codes = [(CLOSED, CLOSED)] * len(self.specs)
+            self._p_atm_pa = settings.geometry.p_atm_pa
             # (drive, code a, code b) of the commands sent in each cycle, not yet applied
             self._pending_sent: collections.deque[list[tuple[int, int, int]]] = (
                 collections.deque())
@@ -297,8 +305,9 @@ class ClosedLoop:
             if codes is None:
                 continue
             path = monitor.path
+            renew = renewal_due(codes, (float(pa[i]), float(pb[i])), self._p_atm_pa)
             if (self.senders[i].decide(codes, t, contradicted=path.echo_contradicts(),
-                                       resend_after_s=path.estimate.high_s)
+                                       resend_after_s=path.estimate.high_s, renew=renew)
                     and not self._lost(down, 'valves')):
                 commands.append((i, codes[0], codes[1]))
         self._pending_sent.append(commands)
@@ -306,9 +315,14 @@ class ClosedLoop:
             for i, code_a, code_b in self._pending_sent.popleft():
                 plant.set_valves(i, code_a, code_b)
                 self._heard_s[i] = t
-        for i in range(len(self.specs)):
-            if t - self._heard_s[i] > link.valve_timeout_s:
-                plant.set_valves(i, CLOSED, CLOSED)  # the plant's valve watchdog
+                self._heard_codes[i] = (code_a, code_b)
+        for i, lines in enumerate(zip(plant.pressures_a_pa, plant.pressures_b_pa)):
+            age = t - self._heard_s[i]
+            if age > link.valve_timeout_s or age > link.open_valve_timeout_s and any(
+                    moves_line(code, float(p), self._p_atm_pa)
+                    for code, p in zip(self._heard_codes[i], lines)):
+                plant.set_valves(i, CLOSED, CLOSED)  # the plant's valve watchdogs
+                self._heard_codes[i] = (CLOSED, CLOSED)
         self._advance()
 
     def _input_hold(self, i: int, reason: str) -> tuple[int, int]:

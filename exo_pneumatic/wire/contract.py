@@ -25,6 +25,7 @@ import enum
 import re
 
 from exo_pneumatic.model.joints import JOINT_NAMES
+from exo_pneumatic.model.valve_codes import AT_ATMOSPHERE_PA
 from exo_pneumatic.model.valve_codes import VALVE_NAMES
 from exo_pneumatic.wire import topics
 
@@ -234,6 +235,10 @@ NOMINAL_RATE_HZ = 200.0
 """The rate of ``/joint_states``, the pressures and the echo, Hz (the drives' control rate)."""
 VALVE_TIMEOUT_S = 0.1
 """A joint whose last valve command is older than this has both valves closed, s."""
+OPEN_VALVE_TIMEOUT_S = 0.02
+"""A joint in a pulse whose last command is older than this is closed, s: a drive renews such
+a command every cycle, so a link lost in the middle of a pulse ends the pulse within this
+time, not the valve watchdog's (four periods of the nominal rate)."""
 STALE_TIMEOUT_S = 0.025
 """A drive holds (valves closed) on an input older than this (its ``stale_timeout_s``), s."""
 PRESSURE_RANGE_PA = (0.0, 2e6)
@@ -370,6 +375,11 @@ OBLIGATIONS = (
     Obligation('valve_watchdog', 'A joint whose last valve command is older than {:g} s has '
                'both valves closed, until the next command.'.format(VALVE_TIMEOUT_S),
                ('valves',), VALVE_TIMEOUT_S, 's'),
+    Obligation('open_valve_watchdog', 'A joint in a pulse (supply or vacuum open, or '
+               'atmosphere on a line more than {:g} kPa from it) whose last valve command is '
+               'older than {:g} s has both valves closed: the drives renew such a command '
+               'every cycle.'.format(1e-3 * AT_ATMOSPHERE_PA, OPEN_VALVE_TIMEOUT_S),
+               ('valves',), OPEN_VALVE_TIMEOUT_S, 's'),
     Obligation('malformed_command', 'A valve command that is not two codes 0-3 closes both '
                'valves of that joint.', ('valves',)),
     Obligation('closed_at_exit', 'Both valves of every joint are closed when the driver stops '
