@@ -87,7 +87,8 @@ def test_every_clause_passes_on_the_lab_profile_and_the_profile_recovers_it(ros_
     assert report['complete'] and report['joints'] == ['right_j5']
     clauses = {row['clause'] for row in report['rows']}
     assert {'joints', 'qos', 'rate', 'rate_jitter', 'stamps', 'noise', 'response', 'valve_codes',
-            'leak', 'pressure_units', 'valve_watchdog', 'bounds', 'latency'} <= clauses
+            'leak', 'pressure_units', 'valve_watchdog', 'open_valve_watchdog', 'bounds',
+            'latency'} <= clauses
     figures = {name: f['value'] for name, f in report['figures'].items()}
     for name, value in sorted(figures.items()):
         print('{:28s} {:12.6g} true {:12.6g}'.format(name, value, true[name]))
@@ -203,6 +204,7 @@ def test_no_watchdog_fails_the_valve_watchdog_clause(miswired_report):
     report, _ = miswired_report
     # right_j5's supply valve of line a is stuck: the watchdog is tried on its line b.
     assert ('valve_watchdog', 'right_j5 b supply') in failures(report)
+    assert ('open_valve_watchdog', 'right_j5 b supply') in failures(report)
     assert report['rows'] and all(row['clause'] != 'bounds' or row['passed']
                                   for row in report['rows'])
 

@@ -156,10 +156,11 @@ def _stop(proc):
     return proc.returncode, output
 
 
-@pytest.mark.xfail(reason='known defect: two processes on UDP with 10 % of the datagrams '
-                   'dropped raise no false fault, but joints move 0.06-0.27 rad (bound 0.1) '
-                   'around the mode switches and in patient_in_charge after them, where the '
-                   'drive process runs short of CPU on a 2-core machine; '
+@pytest.mark.xfail(reason='known limit: with 10 % of the datagrams dropped no false fault and, '
+                   'on an idle 2-core machine, 0.05-0.08 rad in 9 runs of 9; with a core busy '
+                   'the drive process misses more than a quarter of its samples near the end '
+                   'of the switch ramp, every drive holds for the link and the trapped air '
+                   'moves the arm 0.13 rad (1 run of 4, bound 0.1); '
                    'docs/reliability.md#the-hot-paths-qos-on-a-lossy-link', strict=False)
 def test_ten_percent_loss_between_plant_and_drives_is_no_fault_and_an_outage_is_a_hold(
         namespace, tmp_path):

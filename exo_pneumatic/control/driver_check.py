@@ -121,12 +121,14 @@ class Contract:
     :param valve_timeout_s: the valve watchdog's timeout, s.
     :param stale_timeout_s: a drive holds on an input older than this, s.
     :param pressure_range_pa: the readings a drive accepts, Pa absolute.
+    :param open_valve_timeout_s: the open-valve watchdog's timeout (a joint in a pulse), s.
     """
 
     nominal_rate_hz: float
     valve_timeout_s: float
     stale_timeout_s: float
     pressure_range_pa: tuple[float, float]
+    open_valve_timeout_s: float = math.inf
 
 
 @dataclasses.dataclass(frozen=True)
@@ -749,10 +751,10 @@ class DriverCheck:
                                     'the atmosphere: {:g}-{:g} kPa absolute'.format(
                                         *(x / 1e3 for x in ATMOSPHERE_RANGE_PA)),
                                     ATMOSPHERE_RANGE_PA[0] <= vented <= ATMOSPHERE_RANGE_PA[1]))
-            else:  # the watchdog
+            else:  # the watchdog: a supply pulse whose commands stop
                 close = max(closes.get(step.joint, [math.nan]))
-                allowance = (self.contract.valve_timeout_s + close + jitter
-                             + WATCHDOG_PERIODS * self.period_s())
+                margin = close + jitter + WATCHDOG_PERIODS * self.period_s()
+                allowance = self.contract.valve_timeout_s + margin
                 stopped = None if ramp.end is None else ramp.end - step.ref_last
                 if not ramp.moved:
                     measured = 'no pressure moved: not judged'
@@ -762,11 +764,18 @@ class DriverCheck:
                     measured = 'stopped {} after the last command'.format(_ms(stopped))
                 if step.reason == 'bound':
                     measured += ' (the check closed it at the bound)'
-                rows.append(Row(
-                    'valve_watchdog', '{} {}'.format(subject, valve), measured,
-                    '<= {} ({:g} s + the close response {} + jitter + 2 periods)'.format(
-                        _ms(allowance), self.contract.valve_timeout_s, _ms(close)),
-                    stopped is not None and math.isfinite(allowance) and stopped <= allowance))
+                for clause, timeout in (('valve_watchdog', self.contract.valve_timeout_s),
+                                        ('open_valve_watchdog',
+                                         self.contract.open_valve_timeout_s)):
+                    if not math.isfinite(timeout):
+                        continue
+                    allowance = timeout + margin
+                    rows.append(Row(
+                        clause, '{} {}'.format(subject, valve), measured,
+                        '<= {} ({:g} s + the close response {} + jitter + 2 periods)'.format(
+                            _ms(allowance), timeout, _ms(close)),
+                        stopped is not None and math.isfinite(allowance)
+                        and stopped <= allowance))
         for joint in self.joints:
             values = [v for line in LINES for v in self.pressures[joint, line].values]
             inside = [v for v in values if math.isfinite(v)]

@@ -64,6 +64,7 @@ LISTEN = contract.QoS(contract.Reliability.BEST_EFFORT, contract.Durability.VOLA
 """The check's subscriptions: best effort (any publisher matches), deep enough to miss nothing."""
 CONTRACT = driver_check.Contract(
     nominal_rate_hz=contract.NOMINAL_RATE_HZ, valve_timeout_s=contract.VALVE_TIMEOUT_S,
+    open_valve_timeout_s=contract.OPEN_VALVE_TIMEOUT_S,
     stale_timeout_s=contract.STALE_TIMEOUT_S, pressure_range_pa=contract.PRESSURE_RANGE_PA)
 """The contract's figures the check judges with."""
 TICK_S = 0.02
