@@ -41,19 +41,25 @@ PATIENT_AT_S = 10.0
 END_S = 14.0
 
 
-def _run(link, settings=None, seed=0, hardware=LAB):
-    """Run the scenario; return (largest excursion after the brakes, faults, the loop)."""
-    loop = ClosedLoop(ARM, settings=settings, supervised=True, hardware=hardware,
-                      plant_kwargs={'seed': seed}, link=link, startup_brake_s=BRAKE_S)
-    reference = None
-    worst = 0.0
-    for _ in range(int(round(END_S * RATE_HZ))):
+def _switching(loop, seconds):
+    """Run the scenario's cycles and mode switches for ``seconds``; yield each cycle's time."""
+    for _ in range(int(round(seconds * RATE_HZ))):
         t = loop.plant.time_s
         if abs(t - ROBOT_AT_S) < 1e-6:
             loop.set_mode(ROBOT_IN_CHARGE)
         elif abs(t - PATIENT_AT_S) < 1e-6:
             loop.set_mode(PATIENT_IN_CHARGE)
         loop.cycle()
+        yield t
+
+
+def _run(link, settings=None, seed=0, hardware=LAB):
+    """Run the scenario; return (largest excursion after the brakes, faults, the loop)."""
+    loop = ClosedLoop(ARM, settings=settings, supervised=True, hardware=hardware,
+                      plant_kwargs={'seed': seed}, link=link, startup_brake_s=BRAKE_S)
+    reference = None
+    worst = 0.0
+    for _ in _switching(loop, END_S):
         if loop.plant.time_s >= BRAKE_S + 0.5:
             q = np.array(loop.plant.positions_rad)
             if reference is None:
@@ -142,13 +148,7 @@ def _outage_in_the_ramp(seed, open_valve_timeout_s):
                       link=link, startup_brake_s=BRAKE_S)
     reference = None
     worst = 0.0
-    for _ in range(int(round((outage_s + 2.0) * RATE_HZ))):
-        t = loop.plant.time_s
-        if abs(t - ROBOT_AT_S) < 1e-6:
-            loop.set_mode(ROBOT_IN_CHARGE)
-        elif abs(t - PATIENT_AT_S) < 1e-6:
-            loop.set_mode(PATIENT_IN_CHARGE)
-        loop.cycle()
+    for t in _switching(loop, outage_s + 2.0):
         if reference is None and t >= outage_s - 0.05:
             reference = np.array(loop.plant.positions_rad)
         if reference is not None:

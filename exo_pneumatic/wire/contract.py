@@ -265,7 +265,8 @@ PRESSURE_B = dataclasses.replace(
 VALVES = Topic(
     'valves', topics.joint_topic('{joint}', 'valves'), 'std_msgs/msg/UInt8MultiArray',
     Part.HARDWARE, DRIVE, (DRIVER,), COMMAND, VALVE_TAKER, None,
-    'on change (and twice again), at least every 40 ms; every cycle in lockstep', Stamp.NONE,
+    'on change (and twice again), every cycle in a pulse, at least every 40 ms; every '
+    'cycle in lockstep', Stamp.NONE,
     '`data` = [line_a, line_b], each 0 closed, 1 supply, 2 vacuum, 3 atmosphere')
 VALVE_STATES = Topic(
     'valve_states', topics.VALVE_STATES, 'sensor_msgs/msg/JointState', *_HW, (DRIVE,),
