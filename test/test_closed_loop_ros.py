@@ -217,12 +217,12 @@ def test_the_drives_of_a_process_share_one_subscription_and_one_clock(ros_contex
         # other command on change and at the keep-alive: fewer than the cycles.
         cycles = {j: d.cycles for j, d in stack.drives.items()}
         sent = {j: d.valve_messages for j, d in stack.drives.items()}
-        opened = {j: d.valve_sender.renewals for j, d in stack.drives.items()}
+        renewed = {j: d.valve_sender.renewals for j, d in stack.drives.items()}
         assert stack.run_for(1.0)
         at_rest = {}  # joint: commands sent but pulses, cycles without a pulse
         for joint, drive in stack.drives.items():
             ran, valves = drive.cycles - cycles[joint], drive.valve_messages - sent[joint]
-            pulses = drive.valve_sender.renewals - opened[joint]
+            pulses = drive.valve_sender.renewals - renewed[joint]
             if realtime:
                 assert pulses <= valves <= ran, (joint, pulses, valves, ran)
                 if ran - pulses > 20:

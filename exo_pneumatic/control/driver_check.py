@@ -62,8 +62,17 @@ AGE_BLOCK_S = 1.0
 PLANT_STEP_S = 0.001
 """The plant step the written velocity filter is for (``sim_plant``'s ``step_s``), s."""
 
+MALFORMED_OPEN_SENDS = 2
+"""The malformed command's step opens its valve at least this many cycles before it."""
+MALFORMED_OBSERVE_S = 0.03
+"""How long past its bound the check waits before it closes the valve itself, s."""
+MALFORMED_PERIODS = 2.0
+"""A malformed command must close the joint within this many periods besides the latency."""
+MALFORMED = -1
+"""The code of a command to send malformed: one byte, the atmosphere code, not two."""
+
 Command = tuple[str, int, int]
-"""``(joint, code_a, code_b)``: a valve command to send now."""
+"""``(joint, code_a, code_b)``: a valve command to send now (:data:`MALFORMED` both: one byte)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,6 +196,7 @@ class Step:
     end_stamp: float = math.nan
     reason: str = ''
     onset_stamp: float | None = None
+    malformed_stamp: float = math.nan
 
     def command(self, code: int) -> Command:
         """Return this step's joint's command with ``code`` on its line, the other closed."""
@@ -327,9 +337,12 @@ class DriverCheck:
     :param joints: the joints to pulse, in order.
     :param limits: the :class:`Limits`.
     :param contract: the contract's :class:`Contract` figures.
+    :param malformed: add, for each joint, the malformed command's step (judged on the echo of
+        the applied valves: only with one).
     """
 
-    def __init__(self, joints: Sequence[str], limits: Limits, contract: Contract) -> None:
+    def __init__(self, joints: Sequence[str], limits: Limits, contract: Contract,
+                 malformed: bool = False) -> None:
         self.joints = tuple(joints)
         self.limits = limits
         self.contract = contract
@@ -357,12 +370,16 @@ class DriverCheck:
                                Step('vent', joint, line, ATMOSPHERE, 0)]
             self.steps += [Step('watchdog', joint, 'a', SUPPLY, +1),
                            Step('vent', joint, 'a', ATMOSPHERE, 0)]
+            if malformed:
+                self.steps.append(Step('malformed', joint, 'a', ATMOSPHERE, 0))
         self._index = 0
         self.threshold_pa = MIN_THRESHOLD_PA
         self.dead_s: float | None = None
         """The longest response time seen so far (stamp of the move - stamp of the open), s."""
         self._previous: dict[tuple[str, str], tuple[float, float]] = {}
         self.bound_stops = 0
+        self.latest_stamp = -math.inf
+        """The latest cycle stamp so far (a stamp that ran back does not lower it), s."""
 
     # -- the record ------------------------------------------------------------------------
 
@@ -436,10 +453,11 @@ class DriverCheck:
         commands = self._cycle(stamp_s, receive_s, readings)
         for joint, code_a, code_b in commands:
             for line, code in zip(LINES, (code_a, code_b)):
-                if self._sent.get((joint, line)) != code:
+                if code != MALFORMED and self._sent.get((joint, line)) != code:
                     self._sent[joint, line] = code
                     self.sent_changes.append((stamp_s, joint, line, code))
         self._previous = {key: (stamp_s, value) for key, value in readings.items()}
+        self.latest_stamp = max(self.latest_stamp, stamp_s)
         return commands
 
     def _cycle(self, stamp_s: float, receive_s: float,
@@ -515,12 +533,17 @@ class DriverCheck:
             if step.kind == 'watchdog':
                 step.line = self._watchdog_line(step.joint)
                 self.steps[self._index + 1].line = step.line
+            if step.kind == 'malformed':
+                step.line = self._watchdog_line(step.joint)
             step.started_s, step.start_stamp = receive_s, stamp_s
             step.start_pa = readings.get((step.joint, step.line), math.nan)
             if step.kind == 'hold':
                 self._close(step, stamp_s, receive_s, 'hold')
                 return [step.command(CLOSED)]
-            if self._leaving_bounds(step.joint, stamp_s, readings) and step.kind != 'vent':
+            # a vent, and the malformed command's open atmosphere valve, move a line only
+            # towards the atmosphere, inside the bounds
+            if self._leaving_bounds(step.joint, stamp_s, readings) and step.kind not in (
+                    'vent', 'malformed'):
                 self._close(step, stamp_s, receive_s, 'bound')
                 return [step.command(CLOSED)]
             step.ref_open = step.ref_last = stamp_s
@@ -530,14 +553,18 @@ class DriverCheck:
         if step.closed_s is not None:  # settling, every valve of the joint closed
             return [step.command(CLOSED)]
         value = readings.get((step.joint, step.line), math.nan)
-        if (step.onset_stamp is None and math.isfinite(value) and math.isfinite(step.start_pa)
+        if (step.onset_stamp is None and step.kind != 'malformed' and math.isfinite(value)
+                and math.isfinite(step.start_pa)
                 and abs(value - step.start_pa) > self.threshold_pa):
             step.onset_stamp = stamp_s
             response = stamp_s - step.ref_open
             self.dead_s = response if self.dead_s is None else max(self.dead_s, response)
-        if self._leaving_bounds(step.joint, stamp_s, readings):
+        opening = step.kind == 'malformed' and not math.isfinite(step.malformed_stamp)
+        if not opening and self._leaving_bounds(step.joint, stamp_s, readings):
             self._close(step, stamp_s, receive_s, 'bound')
             return [step.command(CLOSED)]
+        if step.kind == 'malformed':
+            return self._run_malformed(step, stamp_s, receive_s)
         if step.kind == 'watchdog':
             if step.sends < WATCHDOG_SENDS:
                 step.sends += 1
@@ -560,6 +587,37 @@ class DriverCheck:
             return [step.command(CLOSED)]
         step.ref_last, step.last_sent_s = stamp_s, receive_s
         return [step.command(step.code)]
+
+    def malformed_bound_s(self) -> float:
+        """Return how soon after a malformed command the echo must show its joint closed, s."""
+        latency = self.latency()
+        delay = self.limits.max_response_s if latency is None else latency[0] + latency[1]
+        return delay + MALFORMED_PERIODS * self.period_s()
+
+    def _run_malformed(self, step: Step, stamp_s: float, receive_s: float) -> list[Command]:
+        """
+        Run the malformed command's step: its valve open, one malformed command, no more.
+
+        The valve (atmosphere, on a line vented to it: the line does not move) is sent open every
+        cycle until the echo shows it applied (at least :data:`MALFORMED_OPEN_SENDS` cycles, at
+        most the response time), then one malformed command; the check closes the valve itself
+        :data:`MALFORMED_OBSERVE_S` past the bound.
+        """
+        if not math.isfinite(step.malformed_stamp):
+            shown = self._echo_last.get((step.joint, step.line)) == step.code
+            waited = receive_s - step.started_s if step.started_s is not None else 0.0
+            if step.sends < MALFORMED_OPEN_SENDS or (
+                    not shown and waited < self.limits.max_response_s + 2.0 * self.period_s()):
+                step.sends += 1
+                step.ref_last, step.last_sent_s = stamp_s, receive_s
+                return [step.command(step.code)]
+            step.malformed_stamp = step.ref_last = max(stamp_s, self.latest_stamp)
+            step.last_sent_s = receive_s
+            return [(step.joint, MALFORMED, MALFORMED)]
+        if receive_s - step.last_sent_s >= self.malformed_bound_s() + MALFORMED_OBSERVE_S:
+            self._close(step, stamp_s, receive_s, 'deadline')
+            return [step.command(CLOSED)]
+        return []
 
     # -- the measures ----------------------------------------------------------------------
 
@@ -721,6 +779,9 @@ class DriverCheck:
                     '|dp/dt| <= {:g} Pa/s'.format(limits.max_leak_pa_s),
                     math.isfinite(slope) and abs(slope) <= limits.max_leak_pa_s))
                 continue
+            if step.kind == 'malformed':
+                rows.append(self.malformed_row(step))
+                continue
             ramp = self.ramp(step)
             if step.kind == 'pulse':
                 response = None if ramp.onset is None else ramp.onset - step.ref_open
@@ -795,6 +856,31 @@ class DriverCheck:
                 _ms(mean), _ms(spread), count), 'within {}'.format(_ms(limits.max_response_s)),
                 mean + spread <= limits.max_response_s))
         return rows
+
+    def malformed_row(self, step: Step) -> Row:
+        """Return the verdict of a malformed command's step, on the echo of the applied valves."""
+        bound = self.malformed_bound_s()
+        subject = '{} {} {}'.format(step.joint, step.line, VALVE_NAMES[step.code])
+        sent = step.malformed_stamp
+        opened = self.echo_applied(step.joint, step.line, step.code, step.ref_open)
+        closed = self.echo_applied(step.joint, step.line, CLOSED, sent)
+        if closed is not None and closed >= step.ref_close - 5e-4:
+            closed = None  # closed by the check's own close, not by the malformed command
+        delay = None if closed is None else closed - sent
+        if not math.isfinite(sent):
+            measured = 'a line out of the bounds: the check closed it, not judged'
+        elif opened is None or opened > sent:
+            measured = 'the echo never showed the valve open: not judged'
+        elif delay is None:
+            measured = 'still open {} after a one-byte command: the check closed it'.format(
+                _ms(step.ref_close - sent))
+        else:
+            measured = 'closed {} after a one-byte command'.format(_ms(delay))
+        return Row('malformed_command', subject, measured,
+                   'closed within {} (the latency + {:g} periods)'.format(
+                       _ms(bound), MALFORMED_PERIODS),
+                   opened is not None and opened <= sent and delay is not None
+                   and delay <= bound)
 
     # -- the profile -----------------------------------------------------------------------
 
@@ -886,6 +972,30 @@ class DriverCheck:
         return figures
 
 
+def closed_at_start_rows(
+        joints: Sequence[str],
+        states: Mapping[str, tuple[tuple[int, float], tuple[int, float]]]) -> list[Row]:
+    """
+    Return the ``closed_at_start`` verdicts: the echo before the check commanded anything.
+
+    :param joints: the joints checked.
+    :param states: the last echo heard before the check's first command, ``{joint: ((code,
+        dwell s), (code, dwell s))}`` (as :meth:`DriverCheck.record_echo` takes it).
+    """
+    rows = []
+    for joint in joints:
+        codes = states.get(joint)
+        if codes is None:
+            measured = 'not in the echo'
+        else:
+            measured = ', '.join('line {} {}'.format(line, VALVE_NAMES.get(code, str(code)))
+                                 for line, (code, _) in zip(LINES, codes))
+        rows.append(Row('closed_at_start', joint, measured + ' (echo, before any command)',
+                        'every line closed', codes is not None and all(
+                            code == CLOSED for code, _ in codes)))
+    return rows
+
+
 def _pooled_variance(series: Sequence[np.ndarray]) -> float:
     total, dof = 0.0, 0
     for values in series:
@@ -964,7 +1074,7 @@ def paired_row(name: str, trace: Trace, cycles: Trace, period_s: float) -> Row:
 
 
 __all__ = [
-    'ATMOSPHERE_RANGE_PA', 'Command', 'Contract', 'detrended_variance', 'DriverCheck',
-    'Figure', 'Limits', 'LINES', 'paired_row', 'qos_compatible', 'quantum', 'Ramp', 'Row',
-    'Step', 'stream_rows', 'Trace', 'velocity_filter_s',
+    'ATMOSPHERE_RANGE_PA', 'closed_at_start_rows', 'Command', 'Contract', 'detrended_variance',
+    'DriverCheck', 'Figure', 'Limits', 'LINES', 'MALFORMED', 'paired_row', 'qos_compatible',
+    'quantum', 'Ramp', 'Row', 'Step', 'stream_rows', 'Trace', 'velocity_filter_s',
 ]

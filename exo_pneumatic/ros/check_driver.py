@@ -37,6 +37,7 @@ from exo_pneumatic.control.driver_check import Limits
 from exo_pneumatic.control.driver_check import Row
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
+from exo_pneumatic.model.valve_codes import ATMOSPHERE
 from exo_pneumatic.model.valve_codes import CLOSED
 from exo_pneumatic.plant import hardware
 from exo_pneumatic.runtime import endpoints
@@ -165,6 +166,8 @@ class CheckDriver(Node):
         self.phase = 'discovery'
         self.check: DriverCheck | None = None
         self.valve_publishers: dict[str, Any] = {}
+        self.start_echo: dict[str, Any] | None = None
+        """The last echo of the applied valves before the check commands anything."""
         self.pre_rows: list[Row] = []
         self.report: dict[str, Any] | None = None
         self.status: int | None = None
@@ -208,9 +211,13 @@ class CheckDriver(Node):
 
     def _on_echo(self, data: bytes) -> None:
         value = raw_topics.decode(self._decode_echo, data, self.rejections, 'valve_states')
-        if value is not None and self.check is not None:
-            sec, nanosec, states = value
+        if value is None:
+            return
+        sec, nanosec, states = value
+        if self.check is not None:
             self.check.record_echo(sec + 1e-9 * nanosec, time.monotonic(), states)
+        else:  # before the check commands anything: closed_at_start
+            self.start_echo = dict(states)
 
     def _on_joint_states(self, data: bytes) -> None:
         view = raw_topics.decode(self._decode_js, data, self.rejections, 'joint_states')
@@ -237,7 +244,11 @@ class CheckDriver(Node):
     def send(self, joint: str, code_a: int, code_b: int) -> None:
         """Publish one joint's valve command (a joint the check commands only)."""
         publisher = self.valve_publishers.get(joint)
-        if publisher is not None:
+        if publisher is None:
+            return
+        if code_a == driver_check.MALFORMED:  # the malformed command's test: one byte
+            publisher.publish(UInt8MultiArray(data=bytes((ATMOSPHERE,))))
+        else:
             publisher.publish(UInt8MultiArray(data=bytes((code_a, code_b))))
 
     def close_valves(self, repeats: int = 3, pause_s: float = 0.005) -> None:
@@ -355,9 +366,11 @@ class CheckDriver(Node):
                 return
         if now - self.last_js_s > self.lost_driver_s:
             self.close_valves()
-            self.pre_rows.append(Row('driver', 'lost', 'no /joint_states for {:.2f} s'.format(
-                now - self.last_js_s), 'none missing for {:g} s'.format(self.lost_driver_s),
-                False))
+            measured = 'no /joint_states for {:.2f} s'.format(now - self.last_js_s)
+            self.get_logger().error('the driver is lost ({}): every valve it commanded '
+                                    'closed, the check stops'.format(measured))
+            self.pre_rows.append(Row('driver', 'lost', measured, 'none missing for {:g} s'.format(
+                self.lost_driver_s), False))
             self.finish()
 
     def refuse(self, reason: str) -> None:
@@ -379,14 +392,17 @@ class CheckDriver(Node):
             return
         joints, rows = self._served()
         self.pre_rows += rows
+        if self.start_echo is not None:  # the echo is optional: without it, not judged
+            self.pre_rows += driver_check.closed_at_start_rows(joints, self.start_echo)
         for joint in joints:
             self.valve_publishers[joint] = endpoints.publisher(self, contract.VALVES,
                                                                joint=joint)
-        self.check = DriverCheck(joints, self.limits, CONTRACT)
+        self.check = DriverCheck(joints, self.limits, CONTRACT,
+                                 malformed=self.start_echo is not None)
         self.phase = 'check'
         self.last_js_s = time.monotonic()
         self.get_logger().info('checking {} (about {:.0f} s)'.format(
-            ', '.join(joints) or 'no joint', self.limits.rest_s + 3.5 * len(joints)))
+            ', '.join(joints) or 'no joint', self.limits.rest_s + 3.7 * len(joints)))
 
     def finish(self) -> None:
         """Judge everything and keep the report; the check is over."""

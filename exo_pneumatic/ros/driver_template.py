@@ -187,7 +187,7 @@ class DriverTemplate(Node):
                                        if self.publish_valve_state else None)
         for i, name in enumerate(self.joint_names):
             endpoints.subscription(self, contract.VALVES,
-                                   functools.partial(self._on_valves, i), joint=name,
+                                   functools.partial(self.on_valves, i), joint=name,
                                    raw=True)
         self.timer = self.create_timer(1.0 / self.rate_hz, self.cycle)
 
@@ -205,7 +205,13 @@ class DriverTemplate(Node):
         for i in range(len(self.joint_names)):
             self.apply(i, CLOSED, CLOSED)
 
-    def _on_valves(self, joint: int, data: bytes) -> None:
+    def on_valves(self, joint: int, data: bytes) -> None:
+        """
+        Take one joint's valve command (the raw ``valves`` message): apply it, or close.
+
+        :param joint: the joint's index in ``joint_names``.
+        :param data: the serialized message; anything but two codes 0-3 closes the joint.
+        """
         codes = raw_topics.decode(raw_topics.decode_uint8_array, data, self.rejections,
                                   '{} valves'.format(self.joint_names[joint]))
         if codes is None or len(codes) != 2 or any(
