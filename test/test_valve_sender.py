@@ -16,6 +16,7 @@ from exo_pneumatic.model.valve_codes import CLOSED
 from exo_pneumatic.model.valve_codes import moves_line
 from exo_pneumatic.model.valve_codes import SUPPLY
 from exo_pneumatic.model.valve_codes import VACUUM
+from exo_pneumatic.model.valve_codes import watchdog_closes
 import pytest
 
 PERIOD_S = 0.005
@@ -91,3 +92,13 @@ def test_bad_settings_are_refused():
         ValveSender(keepalive_s=-1.0)
     with pytest.raises(ValueError, match='repeats'):
         ValveSender(repeats=True)
+
+
+def test_the_watchdogs_close_a_silent_joint_or_a_silent_pulse():
+    vented = (ATMOSPHERE, CLOSED), (P_ATM_PA + 4e3, 3e4)  # a line held open to atmosphere
+    pulse = (CLOSED, VACUUM), (2e5, 1e5)
+    for age_s, (codes, pressures), closes in [
+            (0.015, pulse, False), (0.025, pulse, True), (0.025, vented, False),
+            (0.11, vented, True), (0.11, ((CLOSED, CLOSED), (2e5, 1e5)), True)]:
+        assert watchdog_closes(age_s, codes, pressures, P_ATM_PA, 0.1, 0.02) is closes, (
+            age_s, codes)

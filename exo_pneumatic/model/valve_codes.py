@@ -42,6 +42,30 @@ def moves_line(code: int, pressure_pa: float, p_atm_pa: float,
     return code == ATMOSPHERE and abs(pressure_pa - p_atm_pa) > at_atmosphere_pa
 
 
+def watchdog_closes(age_s: float, codes: tuple[int, int], pressures_pa: tuple[float, float],
+                    p_atm_pa: float, valve_timeout_s: float,
+                    open_valve_timeout_s: float) -> bool:
+    """
+    Return whether a plant's or driver's watchdogs close a joint now.
+
+    The valve watchdog closes a joint whose last command is older than ``valve_timeout_s``,
+    the open-valve watchdog one in a pulse (:func:`moves_line`) whose last command is older
+    than ``open_valve_timeout_s``.  Nothing is due before the shorter of the two: a caller
+    may read the pressures only for a joint past it.
+
+    :param age_s: how old the joint's last command is, s.
+    :param codes: the codes it applies, line a then line b.
+    :param pressures_pa: the lines' pressures, Pa absolute.
+    :param p_atm_pa: atmospheric pressure, Pa absolute.
+    :param valve_timeout_s: the valve watchdog's timeout, s.
+    :param open_valve_timeout_s: the open-valve watchdog's timeout, s.
+    """
+    if age_s > valve_timeout_s:
+        return True
+    return age_s > open_valve_timeout_s and any(
+        moves_line(code, pressure, p_atm_pa) for code, pressure in zip(codes, pressures_pa))
+
+
 def validate_code(code: object, name: str = 'valve') -> int:
     """
     Return a valve code as an ``int`` after checking it is one of 0-3.

@@ -44,7 +44,7 @@ from exo_pneumatic.model.geometry import P_ATM_PA
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.model.valve_codes import CLOSED
-from exo_pneumatic.model.valve_codes import moves_line
+from exo_pneumatic.model.valve_codes import watchdog_closes
 from exo_pneumatic.runtime import endpoints
 from exo_pneumatic.runtime import raw_topics
 from exo_pneumatic.runtime import spinning
@@ -235,10 +235,8 @@ class DriverTemplate(Node):
             codes = self.applied[i]
             if codes == (CLOSED, CLOSED):
                 continue
-            age = now_s - sent
-            pulse = any(moves_line(code, pressure, P_ATM_PA)
-                        for code, pressure in zip(codes, self.last_pressures_pa[i]))
-            if age > self.valve_timeout_s or (pulse and age > self.open_valve_timeout_s):
+            if watchdog_closes(now_s - sent, codes, self.last_pressures_pa[i], P_ATM_PA,
+                               self.valve_timeout_s, self.open_valve_timeout_s):
                 self.apply(i, CLOSED, CLOSED)
                 self.watchdog_closures += 1
 

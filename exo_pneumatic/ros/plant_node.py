@@ -34,7 +34,7 @@ from typing import Any
 
 from exo_pneumatic.model.joints import JOINT_NAMES
 from exo_pneumatic.model.joints import validate_joint_name
-from exo_pneumatic.model.valve_codes import moves_line
+from exo_pneumatic.model.valve_codes import watchdog_closes
 from exo_pneumatic.plant import hardware
 from exo_pneumatic.plant import valves
 from exo_pneumatic.plant.integrator import PneumaticPlant
@@ -319,11 +319,12 @@ class SimPlant(Node):
             self.rejections.reject('{} valves: need [line_a, line_b] codes 0-3'.format(name),
                                    list(data))
             self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
+            self._valve_codes[i] = (valves.CLOSED, valves.CLOSED)
         else:
             self.plant.set_valves(i, data[0], data[1])
             if self._first_command_s[i] is None and (data[0] or data[1]):
                 self._first_command_s[i] = self.plant.time_s
-        self._valve_codes[i] = (data[0], data[1]) if len(data) == 2 else (0, 0)
+            self._valve_codes[i] = (data[0], data[1])
         self._valve_time[i] = self.plant.time_s
         self._awaiting.discard(i)
         if not self.realtime and self.started and not self._awaiting:
@@ -380,19 +381,26 @@ class SimPlant(Node):
         """Advance one period of simulated time and publish the new state."""
         if self.started or self.realtime:
             now = self.plant.time_s
-            pressures = zip(self.plant.pressures_a_pa, self.plant.pressures_b_pa)
-            for i, (sent, lines) in enumerate(zip(self._valve_time, pressures)):
-                if now - sent > self.valve_timeout_s or (
-                        now - sent > self.open_valve_timeout_s
-                        and any(moves_line(code, float(p), self._p_atm_pa)
-                                for code, p in zip(self._valve_codes[i], lines))):
-                    self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
-                    self._valve_codes[i] = (valves.CLOSED, valves.CLOSED)
+            self._watch_valves(now)
             self.plant.advance(1.0 / self.rate_hz)
             if self._brakes_on:
                 self._release_due_brakes()
         self.started = True
         self.publish_cycle()
+
+    def _watch_valves(self, now_s: float) -> None:
+        """Close the joints the valve watchdogs close (``watchdog_closes``), as a driver does."""
+        due = min(self.valve_timeout_s, self.open_valve_timeout_s)
+        stale = [i for i, sent in enumerate(self._valve_time) if now_s - sent > due]
+        if not stale:
+            return
+        line_a, line_b = self.plant.pressures_a_pa, self.plant.pressures_b_pa
+        for i in stale:
+            if watchdog_closes(now_s - self._valve_time[i], self._valve_codes[i],
+                               (float(line_a[i]), float(line_b[i])), self._p_atm_pa,
+                               self.valve_timeout_s, self.open_valve_timeout_s):
+                self.plant.set_valves(i, valves.CLOSED, valves.CLOSED)
+                self._valve_codes[i] = (valves.CLOSED, valves.CLOSED)
 
     def _release_due_brakes(self) -> None:
         # A joint's brake holds for startup_brake_s from the start and from the first valve

@@ -36,7 +36,7 @@ from exo_pneumatic.model.checks import finite_fields
 from exo_pneumatic.model.joints import default_spec
 from exo_pneumatic.model.joints import JointSpec
 from exo_pneumatic.model.valve_codes import CLOSED
-from exo_pneumatic.model.valve_codes import moves_line
+from exo_pneumatic.model.valve_codes import watchdog_closes
 from exo_pneumatic.plant.hardware import HardwareProfile
 from exo_pneumatic.plant.hardware import IDEAL
 from exo_pneumatic.plant.integrator import PneumaticPlant
@@ -316,13 +316,16 @@ class ClosedLoop:
                 plant.set_valves(i, code_a, code_b)
                 self._heard_s[i] = t
                 self._heard_codes[i] = (code_a, code_b)
-        for i, lines in enumerate(zip(plant.pressures_a_pa, plant.pressures_b_pa)):
-            age = t - self._heard_s[i]
-            if age > link.valve_timeout_s or age > link.open_valve_timeout_s and any(
-                    moves_line(code, float(p), self._p_atm_pa)
-                    for code, p in zip(self._heard_codes[i], lines)):
-                plant.set_valves(i, CLOSED, CLOSED)  # the plant's valve watchdogs
-                self._heard_codes[i] = (CLOSED, CLOSED)
+        due = min(link.valve_timeout_s, link.open_valve_timeout_s)
+        stale = [i for i, heard in enumerate(self._heard_s) if t - heard > due]
+        if stale:
+            line_a, line_b = plant.pressures_a_pa, plant.pressures_b_pa
+            for i in stale:
+                if watchdog_closes(t - self._heard_s[i], self._heard_codes[i],
+                                   (float(line_a[i]), float(line_b[i])), self._p_atm_pa,
+                                   link.valve_timeout_s, link.open_valve_timeout_s):
+                    plant.set_valves(i, CLOSED, CLOSED)  # the plant's valve watchdogs
+                    self._heard_codes[i] = (CLOSED, CLOSED)
         self._advance()
 
     def _input_hold(self, i: int, reason: str) -> tuple[int, int]:
