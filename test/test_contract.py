@@ -235,3 +235,13 @@ def test_the_check_finds_a_wrong_qos(live):
                                            '10)'.format(name)]
     finally:
         wrong.destroy_node()
+
+
+def test_a_publisher_serves_a_subscription_as_dds_matches_them():
+    reliable, best_effort = contract.STATE, contract.SENSOR
+    latched = contract.LATCHED
+    assert reliable.serves(best_effort) and reliable.serves(reliable)
+    assert not best_effort.serves(reliable)
+    assert latched.serves(reliable) and latched.serves(latched)
+    assert not reliable.serves(latched)  # a transient-local reader needs a transient-local writer
+    assert best_effort.serves(best_effort)

@@ -301,19 +301,6 @@ def velocity_filter_s(position_variance: float, velocity_variance: float,
     return min(-step_s / math.log(a), 1.0) if a < 1.0 else 1.0
 
 
-def qos_compatible(offered: tuple[str, str], requested: tuple[str, str]) -> bool:
-    """
-    Return True when a publisher's QoS satisfies a subscription's (reliability, durability).
-
-    :param offered: the publisher's ``(reliability, durability)``: ``reliable`` or
-        ``best_effort``, ``volatile`` or ``transient_local`` (the contract's words).
-    :param requested: the subscription's, the same words.
-    """
-    reliability_ok = requested[0] != 'reliable' or offered[0] == 'reliable'
-    durability_ok = requested[1] != 'transient_local' or offered[1] == 'transient_local'
-    return reliability_ok and durability_ok
-
-
 def _ms(value: float | None) -> str:
     return '-' if value is None or not math.isfinite(value) else '{:.1f} ms'.format(1e3 * value)
 
@@ -1075,6 +1062,6 @@ def paired_row(name: str, trace: Trace, cycles: Trace, period_s: float) -> Row:
 
 __all__ = [
     'ATMOSPHERE_RANGE_PA', 'closed_at_start_rows', 'Command', 'Contract', 'detrended_variance',
-    'DriverCheck', 'Figure', 'Limits', 'LINES', 'MALFORMED', 'paired_row', 'qos_compatible',
+    'DriverCheck', 'Figure', 'Limits', 'LINES', 'MALFORMED', 'paired_row',
     'quantum', 'Ramp', 'Row', 'Step', 'stream_rows', 'Trace', 'velocity_filter_s',
 ]

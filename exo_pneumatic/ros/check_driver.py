@@ -102,10 +102,10 @@ LIMIT_PARAMETERS = {
 
 def qos_words(profile: Any) -> tuple[str, str]:
     """Return the contract's words of an rclpy QoS profile's reliability and durability."""
-    reliability = {value: key.value for key, value in qos.RELIABILITY.items()}
-    durability = {value: key.value for key, value in qos.DURABILITY.items()}
-    return (reliability.get(profile.reliability, str(profile.reliability)),
-            durability.get(profile.durability, str(profile.durability)))
+    found = qos.contract_qos(profile)
+    if found is None:
+        return str(profile.reliability), str(profile.durability)
+    return found.reliability.value, found.durability.value
 
 
 def combined(rows: Sequence[Row], subject: str) -> Row:
@@ -320,14 +320,13 @@ class CheckDriver(Node):
                         continue
                     words = qos_words(info.qos_profile)
                     seen.add('{} {}'.format(*words).replace('_', ' '))
-                    if driver_side_publishes:
-                        wanted = entry.subscriber_qos
-                        ok = driver_check.qos_compatible(
-                            words, (wanted.reliability.value, wanted.durability.value))
+                    found = qos.contract_qos(info.qos_profile)
+                    if found is None:
+                        ok = False
+                    elif driver_side_publishes:
+                        ok = found.serves(entry.subscriber_qos)
                     else:
-                        offered = entry.publisher_qos
-                        ok = driver_check.qos_compatible(
-                            (offered.reliability.value, offered.durability.value), words)
+                        ok = entry.publisher_qos.serves(found)
                     if info.topic_type != entry.msg_type:
                         problems.append('{}: type {}'.format(name, info.topic_type))
                     if not ok:

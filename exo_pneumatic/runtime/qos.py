@@ -44,6 +44,15 @@ def profile(qos: contract.QoS) -> QoSProfile:
                       durability=DURABILITY[qos.durability])
 
 
+def contract_qos(qos: QoSProfile) -> contract.QoS | None:
+    """Return the contract QoS of an rclpy profile (one on the graph), None if it has none."""
+    reliability = {value: key for key, value in RELIABILITY.items()}.get(qos.reliability)
+    durability = {value: key for key, value in DURABILITY.items()}.get(qos.durability)
+    if reliability is None or durability is None:
+        return None
+    return contract.QoS(reliability, durability, qos.depth)
+
+
 def publisher_qos(topic: contract.Topic) -> QoSProfile:
     """Return the profile the publishers of a contract topic offer."""
     return profile(topic.publisher_qos)

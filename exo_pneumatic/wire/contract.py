@@ -89,6 +89,18 @@ class QoS:
         return '{}, {}, depth {}'.format(self.reliability.value.replace('_', ' '),
                                          self.durability.value.replace('_', ' '), self.depth)
 
+    def serves(self, requested: 'QoS') -> bool:
+        """
+        Return whether a publisher of this QoS serves a subscription of ``requested`` (DDS).
+
+        A reliable subscription needs a reliable publisher, a transient-local one a
+        transient-local publisher; the depth does not match endpoints.
+        """
+        return ((requested.reliability is not Reliability.RELIABLE
+                 or self.reliability is Reliability.RELIABLE)
+                and (requested.durability is not Durability.TRANSIENT_LOCAL
+                     or self.durability is Durability.TRANSIENT_LOCAL))
+
 
 SENSOR = QoS(Reliability.BEST_EFFORT, Durability.VOLATILE, 1)
 """Taking measurements: a control loop acts on the newest sample only."""
