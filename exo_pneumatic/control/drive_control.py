@@ -626,13 +626,14 @@ class DriveController:
         s = self.settings
         floor, ceil = s.p_floor_pa, s.p_ceil_pa
         difference = lines.ref_pa_pa - lines.ref_pb_pa
-        if self._switch_ramp or self.mode != PATIENT_IN_CHARGE:
-            path, now = self.command_path, self._time_s
-            pa_pa += path.in_flight_pa(0, now, pa_pa)
-            pb_pa += path.in_flight_pa(1, now, pb_pa)
+        in_flight = self._switch_ramp or self.mode != PATIENT_IN_CHARGE
         if difference >= 0.0:
+            if in_flight:
+                pb_pa += self.command_path.in_flight_pa(1, self._time_s, pb_pa)
             return lines._replace(target_pa_pa=_clamp(pb_pa + difference, floor, ceil),
                                   band_pa=band_pa, torque_line=0)
+        if in_flight:
+            pa_pa += self.command_path.in_flight_pa(0, self._time_s, pa_pa)
         return lines._replace(target_pb_pa=_clamp(pa_pa - difference, floor, ceil),
                               band_pa=band_pa, torque_line=1)
 

@@ -445,9 +445,9 @@ class JointDrive(LifecycleNode):
         self.last_output = out
         self.last_stamp_s = sample.stamp_s
         self.cycles += 1
-        codes = (out.valve_a, out.valve_b)
         self._publish_valves(out.valve_a, out.valve_b, now, renew=renewal_due(
-            codes, (sample.pa_pa, sample.pb_pa), self.controller.settings.geometry.p_atm_pa))
+            (out.valve_a, out.valve_b), (sample.pa_pa, sample.pb_pa),
+            self.controller.settings.geometry.p_atm_pa))
         self.effort_publisher.publish(cdr.pack_float64(out.effort_nm))
         self.stiffness_publisher.publish(cdr.pack_float64(out.stiffness_nm_per_rad))
         self._cycle += 1
