@@ -37,6 +37,7 @@ from exo_pneumatic.model.joints import validate_joint_name
 from exo_pneumatic.model.valve_codes import watchdog_closes
 from exo_pneumatic.plant import hardware
 from exo_pneumatic.plant import valves
+from exo_pneumatic.plant.brakes import StartupBrakes
 from exo_pneumatic.plant.integrator import PneumaticPlant
 from exo_pneumatic.plant.physical_parameters import plant_params
 from exo_pneumatic.plant.physical_parameters import ValveSupply
@@ -185,9 +186,7 @@ class SimPlant(Node):
             joints, supply=supply, step_s=step_s,
             initial_positions_rad=[spec.set_position_rad for spec in self.specs],
             initial_pressure_pa=initial_pressure, seed=seed, hardware=profile)
-        if self.startup_brake_s > 0.0:
-            for i in range(len(self.joint_names)):
-                self.plant.set_brake(i, True)
+        self.brakes = StartupBrakes(self.plant, self.startup_brake_s)
         self.rejections = RejectionLog(self.get_logger().warning)
         self._index = {name: i for i, name in enumerate(self.joint_names)}
         for name in self.joint_names:
@@ -222,8 +221,6 @@ class SimPlant(Node):
         self._valve_time = [-math.inf] * n
         self._valve_codes = [(valves.CLOSED, valves.CLOSED)] * n
         self._p_atm_pa = geometry.p_atm_pa
-        self._first_command_s: list[float | None] = [None] * n
-        self._brakes_on = self.startup_brake_s > 0.0
         self._awaiting: set[int] = set()
         self._published_at = -math.inf  # monotonic s; set by publish_cycle before it is read
         self.cycles = 0
@@ -322,8 +319,7 @@ class SimPlant(Node):
             self._valve_codes[i] = (valves.CLOSED, valves.CLOSED)
         else:
             self.plant.set_valves(i, data[0], data[1])
-            if self._first_command_s[i] is None and (data[0] or data[1]):
-                self._first_command_s[i] = self.plant.time_s
+            self.brakes.commanded(i, data[0], data[1])
             self._valve_codes[i] = (data[0], data[1])
         self._valve_time[i] = self.plant.time_s
         self._awaiting.discard(i)
@@ -383,7 +379,7 @@ class SimPlant(Node):
             now = self.plant.time_s
             self._watch_valves(now)
             self.plant.advance(1.0 / self.rate_hz)
-            if self._brakes_on:
+            if self.brakes.active:
                 self._release_due_brakes()
         self.started = True
         self.publish_cycle()
@@ -403,28 +399,16 @@ class SimPlant(Node):
                 self._valve_codes[i] = (valves.CLOSED, valves.CLOSED)
 
     def _release_due_brakes(self) -> None:
-        # A joint's brake holds for startup_brake_s from the start and from the first valve
-        # its drive opens, whichever is later: a plant started before its drives (or with
-        # drives that hold) keeps the arm held until they build their pressures.
-        now = self.plant.time_s + 1e-9
-        due = [i for i, first in enumerate(self._first_command_s)
-               if first is not None and now >= max(first, 0.0) + self.startup_brake_s]
-        due = [i for i in due if self.plant.braked[i]]
+        due = self.brakes.release_due()
         if due:
-            for i in due:
-                self.plant.set_brake(i, False)
             self.get_logger().info('startup brake released at t = {:.2f} s: {}'.format(
                 self.plant.time_s, ', '.join(self.joint_names[i] for i in due)))
-        self._brakes_on = bool(self.plant.braked.any())
 
     def release_brakes(self) -> None:
         """Release every joint's startup brake now."""
-        if self.plant.braked.any():
-            for i in range(len(self.joint_names)):
-                self.plant.set_brake(i, False)
+        if self.brakes.release_all():
             self.get_logger().info('startup brakes released at t = {:.2f} s'.format(
                 self.plant.time_s))
-        self._brakes_on = False
 
     def publish_cycle(self) -> None:
         """Publish pressures, valve states, ``/joint_states``, interaction torque and clock."""

@@ -19,7 +19,7 @@ import time
 
 from exo_pneumatic.model.geometry import PAPER_GEOMETRY
 from exo_pneumatic.model.joints import default_spec
-from exo_pneumatic.model.valve_codes import CLOSED
+from exo_pneumatic.plant.brakes import StartupBrakes
 from exo_pneumatic.plant.hardware import HardwareProfile
 from exo_pneumatic.plant.hardware import IDEAL
 from exo_pneumatic.plant.integrator import PneumaticPlant
@@ -51,10 +51,7 @@ class SimulatedBoard(DriverIO):
             [plant_params(spec, PAPER_GEOMETRY) for spec in specs], step_s=step_s,
             initial_positions_rad=[spec.set_position_rad for spec in specs],
             hardware=hardware)
-        for i in range(len(self.joints)):
-            self.plant.set_brake(i, True)
-        self.brake_s = brake_s
-        self.first_open_s: list[float | None] = [None] * len(self.joints)
+        self.brakes = StartupBrakes(self.plant, brake_s)
         self.calls: collections.deque[tuple[float, int, int, int]] = collections.deque(
             maxlen=CALLS_KEPT)
         """The last :meth:`set_valves` calls: ``(plant time s, joint, code_a, code_b)``."""
@@ -71,10 +68,8 @@ class SimulatedBoard(DriverIO):
         steps = int(behind / plant.step_s)
         if steps > 0:
             plant.advance(steps * plant.step_s)
-        for i, first in enumerate(self.first_open_s):
-            if (first is not None and plant.braked[i]
-                    and plant.time_s >= first + self.brake_s):
-                plant.set_brake(i, False)
+        if self.brakes.active:
+            self.brakes.release_due()
 
     def read_encoders(self) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
         """Return the encoders' positions, the velocities and the pneumatic torques."""
@@ -94,8 +89,7 @@ class SimulatedBoard(DriverIO):
         self.catch_up()
         self.plant.set_valves(joint, code_a, code_b)
         self.calls.append((self.plant.time_s, joint, code_a, code_b))
-        if self.first_open_s[joint] is None and (code_a != CLOSED or code_b != CLOSED):
-            self.first_open_s[joint] = self.plant.time_s
+        self.brakes.commanded(joint, code_a, code_b)
 
     def pressure_variance_pa2(self) -> float:
         """Return the transducers' noise and rounding variance, Pa^2."""
